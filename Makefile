@@ -1,0 +1,34 @@
+# Two set-up commands of a fresh machine: `make run` and `make test` (see README).
+PY      ?= python3
+VENV    ?= .venv
+BIN     := $(VENV)/bin
+EXTRAS_RUN  := sim,study
+EXTRAS_TEST := sim,speech,web,study,test
+export MUJOCO_GL ?= egl
+
+.PHONY: run test apt bench venv clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+
+venv: $(BIN)/python
+
+# System packages the simulation's renderer, the speech tests and the browser tests need.
+apt:
+	bash .ci/apt.sh
+
+run: venv apt
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_RUN)]"
+	$(BIN)/keylfd demo
+
+test: venv apt
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST)]"
+	$(BIN)/python -m pytest -q
+
+bench: venv apt
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST),bench]"
+	$(BIN)/python benchmarks/bench_hmm.py
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info .pytest_cache

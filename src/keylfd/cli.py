@@ -1,0 +1,50 @@
+"""The ``keylfd`` command.
+
+Core sub-commands live here; the outer layers (simulation, teaching, study)
+each add theirs through a ``register(subparsers)`` function in their
+``commands`` module, listed in ``_PLUGINS``.  A user error (any
+:class:`~keylfd.errors.KeylfdError`) prints one line to stderr and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from keylfd.errors import KeylfdError
+
+# Modules with a ``register(subparsers)`` function adding their sub-commands.
+_PLUGINS: tuple[str, ...] = ()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="keylfd",
+        description="Learn an action model and a goal model from keyframe demonstrations.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    from keylfd import core_commands
+
+    core_commands.register(sub)
+    for name in _PLUGINS:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeylfdError as err:
+        print(f"keylfd {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("keylfd: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
