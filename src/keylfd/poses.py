@@ -47,7 +47,9 @@ def check_pose(pose: np.ndarray, name: str = "pose", tol: float = UNIT_TOLERANCE
         idx = np.argwhere(np.atleast_1d(bad))[0]
         where = "" if p.ndim == 1 else f" (row {int(idx[0])})"
         raise DataError(f"{name}{where}: quaternion norm {float(np.atleast_1d(norms)[tuple(idx)]):.6g} is not 1 (tolerance {tol})")
-    p[..., 3:] /= norms[..., None]
+    # Rescale only what is off by more than rounding, so stored poses round-trip bit for bit.
+    off = np.abs(norms - 1.0) > 4 * np.finfo(float).eps
+    p[..., 3:] /= np.where(off, norms, 1.0)[..., None]
     return p
 
 
@@ -161,3 +163,20 @@ def pose_error(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dpos = np.linalg.norm(a[..., :3] - b[..., :3], axis=-1)
     dang = (rotation(a).inv() * rotation(b)).magnitude()
     return dpos, dang
+
+
+def common_hemisphere(q: np.ndarray) -> np.ndarray:
+    """Flip quaternions, shape (n, 4), onto one hemisphere: that of their principal direction.
+
+    The principal eigenvector of sum q q^T (the quaternion average of Markley
+    et al. 2007) is sign-free, so the result does not depend on the signs the
+    inputs came with; a Euclidean model of 7-D poses (the action HMM) needs this.
+    """
+    q = normalize_quaternions(q)
+    if q.ndim != 2:
+        raise DataError(f"common_hemisphere: expected shape (n, 4), got {q.shape}")
+    _, vecs = np.linalg.eigh(q.T @ q)
+    ref = vecs[:, -1]
+    if ref[0] < 0:
+        ref = -ref
+    return align_to_reference(q, ref)

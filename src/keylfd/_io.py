@@ -1,0 +1,88 @@
+"""Atomic, pickle-free ``.npz`` containers with a JSON manifest and a checksum.
+
+keylfd's user-facing files (demonstration sets, skills) are one ``.npz`` each:
+a JSON manifest stored as a unicode array under ``"manifest"`` plus float64
+arrays.  The manifest names the format and its version and holds the SHA-256
+of the arrays, so that a truncated, edited or foreign file is rejected with a
+:class:`~keylfd.errors.FormatError` instead of being half-read.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from keylfd.errors import FormatError
+
+
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(key.encode())
+        h.update(str(a.dtype).encode())
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def write_container(path: str | os.PathLike, fmt: str, version: int, manifest: dict[str, Any],
+                    arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``manifest`` and ``arrays`` to ``path`` atomically (temp file + fsync + rename)."""
+    path = Path(path)
+    if "manifest" in arrays:
+        raise ValueError("'manifest' is a reserved array name")
+    for key, a in arrays.items():
+        if a.dtype == object:
+            raise ValueError(f"array {key!r} has dtype object; only numeric arrays are stored")
+    head = {"format": fmt, "version": version, "sha256": _digest(arrays), **manifest}
+    payload = {"manifest": np.array(json.dumps(head, sort_keys=True))}
+    payload.update(arrays)
+    directory = path.parent if str(path.parent) else Path(".")
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **payload)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_container(path: str | os.PathLike, fmt: str, version: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Read a container written by :func:`write_container`, checking format, version and checksum."""
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(f"{path}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as err:
+        raise FormatError(f"{path}: not a readable keylfd {fmt} file (truncated or another format): {err}") from None
+    raw = arrays.pop("manifest", None)
+    if raw is None or raw.dtype.kind != "U" or raw.shape != ():
+        raise FormatError(f"{path}: no keylfd manifest; expected a {fmt} file written by keylfd")
+    try:
+        manifest = json.loads(str(raw))
+    except json.JSONDecodeError as err:
+        raise FormatError(f"{path}: manifest is not valid JSON: {err}") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != fmt:
+        got = manifest.get("format") if isinstance(manifest, dict) else None
+        raise FormatError(f"{path}: format {got!r}, expected {fmt!r}")
+    if manifest.get("version") != version:
+        raise FormatError(
+            f"{path}: {fmt} format version {manifest.get('version')!r}, this keylfd reads version {version}")
+    if manifest.get("sha256") != _digest(arrays):
+        raise FormatError(f"{path}: checksum mismatch: the file was edited or damaged after it was written")
+    return manifest, arrays

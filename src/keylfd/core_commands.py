@@ -1,0 +1,205 @@
+"""Core sub-commands of ``keylfd``: demo, learn, info, plan, monitor."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from keylfd.errors import DataError, FormatError
+from keylfd.monitor import Verdict
+
+_console = Console(highlight=False)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="learn a skill from a bundled synthetic demonstration set and show everything",
+                       description="Build a deterministic synthetic close-the-box demonstration set, learn both "
+                                   "models, print them, plan a trajectory and monitor a good and a bad execution.")
+    p.add_argument("--seed", type=int, default=0, help="seed of the data and of learning (default 0)")
+    p.add_argument("--restarts", type=int, default=10, help="Baum-Welch restarts per number of states (default 10)")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("learn", help="learn a skill from demonstrations", description="Learn an action model and a "
+                       "goal model (BIC model selection) from a demonstration set and write the skill file.")
+    p.add_argument("demos", help="demonstration set (.npz written by DemoSet.save)")
+    p.add_argument("-o", "--output", required=True, help="skill file to write (.npz)")
+    p.add_argument("--goal-from", choices=("all", "kinesthetic"), default="all",
+                   help="goal model from all demonstrations or the kinesthetic ones only (default all)")
+    p.add_argument("--restarts", type=int, default=10, help="Baum-Welch restarts per number of states (default 10)")
+    p.add_argument("--covariance", choices=("full", "diag"), default="full")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.set_defaults(func=cmd_learn)
+
+    p = sub.add_parser("info", help="print a skill's models", description="Print both models of a skill: states, "
+                       "prior, terminal and transition probabilities, and the BIC table.")
+    p.add_argument("skill", help="skill file (.npz)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("plan", help="plan a trajectory (Alg. 1)", description="Plan the skill's trajectory for an "
+                       "object pose and write it as CSV (t,x,y,z,qw,qx,qy,qz).")
+    p.add_argument("skill", help="skill file (.npz)")
+    p.add_argument("--object-pose", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
+                   help="object pose in the robot frame; without it the trajectory is in the object frame")
+    p.add_argument("--v-avg", type=float, default=0.1, help="average speed in m/s (default 0.1)")
+    p.add_argument("--dt", type=float, default=0.01, help="sampling period in s (default 0.01)")
+    p.add_argument("--angular-speed", type=float, default=0.5, help="rad/s for rotations (default 0.5)")
+    p.add_argument("-o", "--output", help="CSV file to write (default: print to stdout)")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("monitor", help="judge an execution with the goal model", description="Score observation "
+                       "keyframes (rows of a .csv, a .npy array, or 'observations' in a .npz) with the goal model.")
+    p.add_argument("skill", help="skill file (.npz)")
+    p.add_argument("observations", help="observation keyframes, shape (p, D)")
+    p.add_argument("--threshold", type=float, help="log tau (default: the skill's, -500 unless changed)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_monitor)
+
+
+def _skill_cls():
+    from keylfd.skill import Skill  # deferred: keeps `keylfd --help` fast
+
+    return Skill
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from keylfd.synthetic import synthetic_demoset, synthetic_observations
+
+    demos = synthetic_demoset(seed=args.seed)
+    _console.print(f"[bold]Demonstrations[/bold]: {demos!r}, keyframes per demonstration "
+                   f"{[d.n_keyframes for d in demos]}, goal space {demos.goal_dim}-D")
+    skill = _skill_cls().learn(demos, restarts=args.restarts, random_state=args.seed, progress=True)
+    print_skill(skill)
+    object_pose = np.array([0.55, 0.0, 0.075, 1.0, 0.0, 0.0, 0.0])
+    traj = skill.plan(object_pose)
+    path = skill.state_path()
+    _console.print(f"\n[bold]Plan[/bold] for the box at {object_pose[:3].tolist()}: state path {list(path.states)} "
+                   f"(log-prob {path.log_prob:.2f}), {traj.n_samples} samples over {traj.duration:.2f} s")
+    kt = Table("keyframe", "t (s)", "x", "y", "z", "qw", "qx", "qy", "qz", title="keyframes (robot frame)")
+    for i, idx in enumerate(traj.keyframe_index):
+        kt.add_row(str(i), f"{traj.times[idx]:.2f}", *(f"{v:.3f}" for v in traj.poses()[idx]))
+    _console.print(kt)
+    for label, ok in (("good execution (lid closes)", True), ("bad execution (lid falls back open)", False)):
+        print_verdict(label, skill.monitor(synthetic_observations(ok, seed=args.seed)))
+    return 0
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    from keylfd.demo import DemoSet
+
+    demos = DemoSet.load(args.demos)
+    skill = _skill_cls().learn(demos, goal_from=args.goal_from, restarts=args.restarts,
+                               covariance=args.covariance, random_state=args.seed, progress=True)
+    out = skill.save(args.output)
+    _console.print(f"learned: action model {skill.action_model.n_states} states, goal model "
+                   f"{skill.goal_model.n_states} states -> {out}")
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    skill = _skill_cls().load(args.skill)
+    if args.json:
+        print(json.dumps(skill_summary(skill)))
+    else:
+        print_skill(skill)
+    return 0
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    skill = _skill_cls().load(args.skill)
+    pose = None if args.object_pose is None else np.array(args.object_pose)
+    traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed)
+    if args.output:
+        traj.write_csv(args.output)
+        print(f"wrote {traj.n_samples} samples ({traj.duration:.2f} s, {len(traj.keyframe_index)} keyframes, "
+              f"frame {traj.frame}) to {args.output}", file=sys.stderr)
+    else:
+        tmp = Path(".keylfd-plan.csv")
+        try:
+            traj.write_csv(tmp)
+            sys.stdout.write(tmp.read_text())
+        finally:
+            tmp.unlink(missing_ok=True)
+    return 0
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    skill = _skill_cls().load(args.skill)
+    verdict = skill.monitor(load_observations(args.observations), threshold=args.threshold)
+    if args.json:
+        print(json.dumps(verdict.as_dict()))
+    else:
+        print_verdict(Path(args.observations).name, verdict)
+    return 0
+
+
+def load_observations(path: str) -> np.ndarray:
+    """Observation keyframes from a .csv (one keyframe a row, '#' comments), .npy or .npz ('observations')."""
+    p = Path(path)
+    if not p.is_file():
+        raise FormatError(f"{p}: no such file")
+    try:
+        if p.suffix == ".npy":
+            data = np.load(p, allow_pickle=False)
+        elif p.suffix == ".npz":
+            with np.load(p, allow_pickle=False) as npz:
+                if "observations" not in npz.files:
+                    raise FormatError(f"{p}: no array 'observations' (has {', '.join(npz.files) or 'none'})")
+                data = npz["observations"]
+        else:
+            data = np.loadtxt(p, delimiter=",", comments="#", ndmin=2)
+    except FormatError:
+        raise
+    except (ValueError, OSError) as err:
+        raise FormatError(f"{p}: cannot read observations: {err}") from None
+    data = np.asarray(data, dtype=np.float64)
+    if data.ndim != 2:
+        raise DataError(f"{p}: observations: expected a 2-D array (keyframes x features), got shape {data.shape}")
+    return data
+
+
+def _fmt(values: Any) -> str:
+    return " ".join(f"{v:.3f}" for v in np.ravel(values))
+
+
+def print_skill(skill) -> None:
+    for name, model, table in (("Action model", skill.action_model, skill.action_bic),
+                               ("Goal model", skill.goal_model, skill.goal_bic)):
+        _console.print(f"\n[bold]{name}[/bold]: {model.n_states} states over {model.n_features_}-D")
+        states = Table("state", "pi", "zeta", "T (row: from this state)", "mean (first 7 dims)")
+        for i in range(model.n_states):
+            states.add_row(str(i), f"{model.startprob_[i]:.3f}", f"{model.endprob_[i]:.3f}",
+                           _fmt(model.transmat_[i]), _fmt(model.means_[i][:7]))
+        _console.print(states)
+        bic = Table("N", "best log L", "BIC", "failed fits", title=f"{name}: BIC model selection")
+        for row in table:
+            bic.add_row(str(row.n_states), f"{row.log_likelihood:.2f}", f"{row.bic:.2f}", str(row.n_failed))
+        _console.print(bic)
+    _console.print(f"thresholds: goal log tau {skill.goal_threshold}, action log tau {skill.action_threshold}")
+
+
+def print_verdict(label: str, verdict: Verdict) -> None:
+    word = "[green]SUCCESS[/green]" if verdict.success else "[red]FAILURE[/red]"
+    _console.print(f"{label}: {word}  log P(Q; M_G) = {verdict.log_likelihood:.2f} vs log tau = "
+                   f"{verdict.threshold:g}; running {_fmt(verdict.running)}")
+
+
+def skill_summary(skill) -> dict[str, Any]:
+    def model_dict(model, table) -> dict[str, Any]:
+        return {"n_states": model.n_states, "n_features": model.n_features_,
+                "startprob": model.startprob_.tolist(), "endprob": model.endprob_.tolist(),
+                "transmat": model.transmat_.tolist(), "means": model.means_.tolist(),
+                "bic": [{"n_states": r.n_states, "log_likelihood": r.log_likelihood, "bic": r.bic,
+                         "n_failed": r.n_failed} for r in table]}
+
+    return {"action_model": model_dict(skill.action_model, skill.action_bic),
+            "goal_model": model_dict(skill.goal_model, skill.goal_bic),
+            "goal_threshold": skill.goal_threshold, "action_threshold": skill.action_threshold,
+            "info": skill.info}

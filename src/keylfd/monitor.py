@@ -1,0 +1,162 @@
+"""Goal monitoring (paper Sec. 4.7).
+
+The goal model scores the observations taken at the action keyframes of an
+execution with the forward algorithm *including* the terminal probabilities;
+the execution is judged a failure when log P(Q; M_G) < log tau.  The paper
+fixes log tau = -500 for goal models and -1000 for action models.
+
+:class:`Monitor` does the same online, one observation at a time: ``update``
+returns the running log-likelihood (forward alpha summed, no terminal term,
+since the execution is not over), ``finish`` applies the terminal term and
+returns the same :class:`Verdict` as the offline :func:`monitor`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from scipy.special import logsumexp
+
+from keylfd.errors import DataError
+
+#: The paper's fixed thresholds (log tau).
+GOAL_THRESHOLD = -500.0
+ACTION_THRESHOLD = -1000.0
+
+
+class ScoringModel(Protocol):
+    startprob_: np.ndarray
+    transmat_: np.ndarray
+    endprob_: np.ndarray | None
+    n_features_: int
+
+    def score(self, X: np.ndarray) -> float: ...
+    def forward(self, X: np.ndarray) -> np.ndarray: ...
+    def log_emission(self, X: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Outcome of monitoring one execution.
+
+    Attributes
+    ----------
+    log_likelihood : float
+        log P(Q; M) with terminal probabilities.
+    threshold : float
+        log tau the decision used.
+    success : bool
+        ``log_likelihood >= threshold``.
+    running : tuple of float
+        Running log-likelihood after each observation keyframe (no terminal term).
+    """
+
+    log_likelihood: float
+    threshold: float
+    success: bool
+    running: tuple[float, ...] = field(default_factory=tuple)
+
+    @property
+    def margin(self) -> float:
+        """log_likelihood - threshold (positive: judged successful)."""
+        return self.log_likelihood - self.threshold
+
+    def as_dict(self) -> dict[str, object]:
+        return {"log_likelihood": self.log_likelihood, "threshold": self.threshold,
+                "success": self.success, "running": list(self.running)}
+
+
+def _check_threshold(threshold: float) -> float:
+    threshold = float(threshold)
+    if math.isnan(threshold):
+        raise DataError("threshold: expected a number (log tau), got NaN")
+    return threshold
+
+
+def _observations(model: ScoringModel, observations: np.ndarray) -> np.ndarray:
+    q = np.asarray(observations, dtype=np.float64)
+    if q.ndim == 1:
+        q = q[None, :]
+    d = int(model.n_features_)
+    if q.ndim != 2 or q.shape[0] == 0 or q.shape[1] != d:
+        raise DataError(f"observations: expected shape (p, {d}) with p >= 1 keyframes, got {np.shape(observations)}")
+    if not np.isfinite(q).all():
+        row = int(np.argwhere(~np.isfinite(q))[0, 0])
+        raise DataError(f"observations: keyframe {row} contains NaN or infinite values")
+    return q
+
+
+def _log_terminal(model: ScoringModel) -> np.ndarray:
+    zeta = getattr(model, "endprob_", None)
+    if zeta is None:
+        return np.zeros(len(model.startprob_))
+    with np.errstate(divide="ignore"):
+        return np.log(np.asarray(zeta, dtype=np.float64))
+
+
+def monitor(model: ScoringModel, observations: np.ndarray, threshold: float = GOAL_THRESHOLD) -> Verdict:
+    """Judge an execution from its observation keyframes, array shape (p, D)."""
+    threshold = _check_threshold(threshold)
+    q = _observations(model, observations)
+    alpha = model.forward(q)
+    running = tuple(float(v) for v in logsumexp(alpha, axis=1))
+    ll = float(model.score(q))
+    return Verdict(ll, threshold, bool(ll >= threshold), running)
+
+
+class Monitor:
+    """Online monitoring: feed observation keyframes one at a time.
+
+    Parameters
+    ----------
+    model : fitted goal HMM
+    threshold : float
+        log tau of the final decision.
+    """
+
+    def __init__(self, model: ScoringModel, threshold: float = GOAL_THRESHOLD):
+        self.model = model
+        self.threshold = _check_threshold(threshold)
+        with np.errstate(divide="ignore"):
+            self._log_pi = np.log(np.asarray(model.startprob_, dtype=np.float64))
+            self._log_t = np.log(np.asarray(model.transmat_, dtype=np.float64))
+        self._log_zeta = _log_terminal(model)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the observations so far."""
+        self._alpha: np.ndarray | None = None
+        self._running: list[float] = []
+
+    @property
+    def running(self) -> tuple[float, ...]:
+        return tuple(self._running)
+
+    @property
+    def n_observations(self) -> int:
+        return len(self._running)
+
+    def update(self, observation: np.ndarray) -> float:
+        """Add one observation keyframe, shape (D,); return the running log-likelihood."""
+        q = _observations(self.model, observation)
+        if q.shape[0] != 1:
+            raise DataError(f"Monitor.update: expected one observation of shape ({q.shape[1]},), got {q.shape[0]}")
+        log_b = self.model.log_emission(q)[0]
+        if self._alpha is None:
+            alpha = self._log_pi + log_b
+        else:
+            alpha = logsumexp(self._alpha[:, None] + self._log_t, axis=0) + log_b
+        self._alpha = alpha
+        value = float(logsumexp(alpha))
+        self._running.append(value)
+        return value
+
+    def finish(self) -> Verdict:
+        """The terminal-weighted verdict on the observations so far (as :func:`monitor` would give)."""
+        if self._alpha is None:
+            raise DataError("Monitor.finish: no observation keyframe was given")
+        ll = float(logsumexp(self._alpha + self._log_zeta))
+        return Verdict(ll, self.threshold, bool(ll >= self.threshold), self.running)

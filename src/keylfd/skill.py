@@ -1,0 +1,180 @@
+"""A learned skill: an action model and a goal model from the same demonstrations (paper Sec. 3).
+
+The two are separate HMMs with their own number of states: the action model
+over the kinesthetic demonstrations' end-effector poses in the object frame
+(7-D), the goal model over the goal keyframes (43-D perceptual features) of
+all demonstrations (``goal_from="all"``) or of the kinesthetic ones only
+(``"kinesthetic"``, the paper's "Reduced").
+
+File format (``Skill.save``): one ``.npz`` (``allow_pickle=False``) with a JSON
+manifest (format ``"keylfd.skill"``, version, both models' hyperparameters,
+BIC tables, thresholds, provenance, SHA-256 of the arrays) and the models'
+arrays prefixed ``action__`` / ``goal__``.  Written atomically; a file of
+another version, edited or truncated, is rejected with a FormatError.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from keylfd import __version__, action, poses
+from keylfd._io import read_container, write_container
+from keylfd.demo import DemoSet
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
+from keylfd.hmm import BicRow, GaussianHMM, select_bic
+from keylfd.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, Verdict, monitor
+from keylfd.trajectory import Trajectory
+
+SKILL_FORMAT = "keylfd.skill"
+SKILL_VERSION = 1
+GOAL_FROM = ("all", "kinesthetic")
+
+
+def prepare_actions(sequences: list[np.ndarray]) -> list[np.ndarray]:
+    """Action keyframes with every quaternion on one common hemisphere (q and -q are one rotation)."""
+    lengths = [len(s) for s in sequences]
+    stacked = np.concatenate(sequences)
+    stacked[:, 3:] = poses.common_hemisphere(stacked[:, 3:])
+    return np.split(stacked, np.cumsum(lengths)[:-1])
+
+
+@dataclass(frozen=True, eq=False)
+class Skill:
+    """An action model (how) and a goal model (what) learned from one demonstration set.
+
+    Attributes
+    ----------
+    action_model, goal_model : GaussianHMM
+    action_bic, goal_bic : tuple of BicRow
+        The model-selection tables.
+    goal_threshold, action_threshold : float
+        log tau for monitoring (defaults: the paper's -500 and -1000).
+    info : dict
+        Provenance: skill name, teachers, numbers of demonstrations, learning settings.
+    """
+
+    action_model: GaussianHMM
+    goal_model: GaussianHMM
+    action_bic: tuple[BicRow, ...] = ()
+    goal_bic: tuple[BicRow, ...] = ()
+    goal_threshold: float = GOAL_THRESHOLD
+    action_threshold: float = ACTION_THRESHOLD
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def learn(cls, demoset: DemoSet, goal_from: str = "all", restarts: int = 10, random_state: int | None = None,
+              covariance: str = "full", progress: bool = False, goal_threshold: float = GOAL_THRESHOLD,
+              action_threshold: float = ACTION_THRESHOLD, **hmm_kwargs: Any) -> Skill:
+        """Learn both models with BIC model selection (``restarts`` Baum-Welch runs per N).
+
+        Needs at least 2 kinesthetic demonstrations (action model) and at least 2
+        goal demonstrations (goal model).
+        """
+        if not isinstance(demoset, DemoSet):
+            raise DataError(f"Skill.learn: expected a DemoSet, got {type(demoset).__name__}")
+        if goal_from not in GOAL_FROM:
+            raise InvalidChoiceError("goal_from", goal_from, GOAL_FROM)
+        actions = demoset.action_sequences()
+        goals = demoset.goal_sequences(include_goal_only=goal_from == "all")
+        if len(actions) < 2:
+            raise DataError(f"Skill.learn: the action model needs at least 2 kinesthetic demonstrations, got {len(actions)}")
+        if len(goals) < 2:
+            raise DataError(f"Skill.learn: the goal model needs at least 2 goal demonstrations, got {len(goals)}")
+        seeds = np.random.SeedSequence(random_state).generate_state(2)
+        action_model, action_bic = select_bic(prepare_actions(actions), restarts=restarts, covariance=covariance,
+                                              random_state=int(seeds[0]), progress=progress, **hmm_kwargs)
+        goal_model, goal_bic = select_bic(goals, restarts=restarts, covariance=covariance,
+                                          random_state=int(seeds[1]), progress=progress, **hmm_kwargs)
+        info = {
+            "skills": demoset.skills, "teachers": demoset.teachers,
+            "n_action_demonstrations": len(actions), "n_goal_demonstrations": len(goals),
+            "goal_from": goal_from, "restarts": restarts, "covariance": covariance,
+            "random_state": random_state, "keylfd_version": __version__,
+        }
+        return cls(action_model, goal_model, tuple(action_bic), tuple(goal_bic),
+                   float(goal_threshold), float(action_threshold), info)
+
+    def plan(self, object_pose: np.ndarray | None = None, v_avg: float = 0.1, dt: float = 0.01,
+             angular_speed: float = 0.5, start_pose: np.ndarray | None = None,
+             path: action.StatePath | None = None) -> Trajectory:
+        """Alg. 1: a trajectory through the action model's most likely state path.
+
+        Parameters
+        ----------
+        object_pose : array, shape (7,), optional
+            Object pose in the robot frame (from perception); without it the
+            trajectory is in the object frame.
+        start_pose : array, shape (7,), optional
+            Current end-effector pose in the object frame: only paths from the
+            nearest prior state are considered.
+        path : StatePath, optional
+            A path to execute instead of the most likely one (e.g. the next best).
+        """
+        chosen = path if path is not None else action.state_path(self.action_model, start_pose)
+        return action.trajectory(self.action_model, chosen, object_pose, v_avg=v_avg, dt=dt,
+                                 angular_speed=angular_speed)
+
+    def state_path(self, start_pose: np.ndarray | None = None) -> action.StatePath:
+        return action.state_path(self.action_model, start_pose)
+
+    def monitor(self, observations: np.ndarray, threshold: float | None = None) -> Verdict:
+        """The goal model's verdict on observation keyframes, shape (p, D)."""
+        return monitor(self.goal_model, observations, self.goal_threshold if threshold is None else threshold)
+
+    def recognize_actions(self, actions: np.ndarray, threshold: float | None = None) -> Verdict:
+        """The action model's verdict on a sequence of action keyframes, shape (p, 7), object frame."""
+        a = poses.check_pose(np.atleast_2d(actions), "actions")
+        a[:, 3:] = poses.align_to_reference(a[:, 3:], self._action_hemisphere())
+        return monitor(self.action_model, a, self.action_threshold if threshold is None else threshold)
+
+    def _action_hemisphere(self) -> np.ndarray:
+        q = np.asarray(self.action_model.means_)[:, 3:]
+        return poses.common_hemisphere(q).mean(axis=0)
+
+    def with_thresholds(self, goal: float | None = None, action_: float | None = None) -> Skill:
+        """A copy with other monitoring thresholds."""
+        return dataclasses.replace(self, goal_threshold=self.goal_threshold if goal is None else float(goal),
+                                   action_threshold=self.action_threshold if action_ is None else float(action_))
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the skill to ``path`` atomically (see the module docstring)."""
+        arrays = {}
+        for prefix, model in (("action", self.action_model), ("goal", self.goal_model)):
+            arrays.update({f"{prefix}__{k}": np.asarray(v) for k, v in model.get_params_arrays().items()})
+        manifest = {
+            "info": self.info, "goal_threshold": self.goal_threshold, "action_threshold": self.action_threshold,
+            "action_hyperparams": self.action_model.get_hyperparams(),
+            "goal_hyperparams": self.goal_model.get_hyperparams(),
+            "action_bic": [dataclasses.asdict(r) for r in self.action_bic],
+            "goal_bic": [dataclasses.asdict(r) for r in self.goal_bic],
+        }
+        return write_container(path, SKILL_FORMAT, SKILL_VERSION, manifest, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Skill:
+        """Read a skill written by :meth:`save`."""
+        manifest, arrays = read_container(path, SKILL_FORMAT, SKILL_VERSION)
+        models = {}
+        bic = {}
+        for prefix in ("action", "goal"):
+            sub = {k.split("__", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "__")}
+            hyper = manifest.get(f"{prefix}_hyperparams")
+            if not sub or not isinstance(hyper, dict):
+                raise FormatError(f"{path}: the {prefix} model is missing")
+            try:
+                models[prefix] = GaussianHMM.from_arrays(hyper, sub)
+                bic[prefix] = tuple(BicRow(**row) for row in manifest.get(f"{prefix}_bic", []))
+            except (DataError, TypeError, KeyError) as err:
+                raise FormatError(f"{path}: {prefix} model: {err}") from None
+        try:
+            return cls(models["action"], models["goal"], bic["action"], bic["goal"],
+                       float(manifest["goal_threshold"]), float(manifest["action_threshold"]),
+                       dict(manifest.get("info", {})))
+        except (KeyError, TypeError, ValueError) as err:
+            raise FormatError(f"{path}: field {err} missing or invalid") from None

@@ -1,0 +1,87 @@
+"""A deterministic synthetic demonstration set, for ``keylfd demo`` and for tests.
+
+It imitates the close-the-box skill without a simulator: the action keyframes
+are noisy end-effector poses around four canonical steps in the box frame
+(approach behind the open lid, under the lid, push it over, above the box),
+marked 3-6 times per demonstration; the goal keyframes are 43-D vectors that
+follow the lid angle through a fixed smooth map plus sensor-like noise, with
+some dimensions constant (as real features often are).  A failed execution is
+one whose lid falls back open.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from keylfd.demo import Demonstration, DemoSet
+
+#: Canonical action steps in the box frame: position (m) and rotation (rotvec, rad).
+ACTION_STEPS = np.array([
+    [-0.20, 0.0, 0.25, 0.0, 2.4, 0.0],   # behind the open lid
+    [-0.16, 0.0, 0.10, 0.0, 2.0, 0.0],   # fingers under the lid
+    [0.02, 0.0, 0.30, 0.0, 2.6, 0.0],    # lid pushed past vertical
+    [0.05, 0.0, 0.22, 0.0, 3.1, 0.0],    # above the closed box
+])
+#: Lid angle (rad, 0 = closed) the camera sees at each step.
+LID_AT_STEP = np.array([1.9, 1.85, 1.2, 0.0])
+GOAL_DIM = 43
+
+
+def _goal_map(rng: np.random.Generator):
+    w = rng.normal(size=(3, GOAL_DIM))
+    constant = rng.choice(GOAL_DIM, size=4, replace=False)
+    offset = rng.normal(size=GOAL_DIM) * 5
+
+    def features(lid: np.ndarray) -> np.ndarray:
+        basis = np.stack([np.cos(lid), np.sin(lid), lid], axis=-1)
+        f = basis @ w * 3 + offset
+        f[..., constant] = offset[constant]
+        return f
+
+    return features, constant
+
+
+def synthetic_demoset(n_kinesthetic: int = 6, n_goal_only: int = 3, seed: int = 0) -> DemoSet:
+    """Demonstrations of a synthetic close-the-box skill (3-6 keyframes each)."""
+    rng = np.random.default_rng(seed)
+    features, constant = _goal_map(np.random.default_rng(1234))
+    demos = []
+    for j in range(n_kinesthetic + n_goal_only):
+        kind = "kinesthetic" if j < n_kinesthetic else "goal_only"
+        steps = _marked_steps(rng)
+        goals = observe(features, constant, LID_AT_STEP[steps] + rng.normal(0, 0.05, len(steps)), rng)
+        actions = None
+        if kind == "kinesthetic":
+            pos = ACTION_STEPS[steps, :3] + rng.normal(0, 0.01, (len(steps), 3))
+            rot = Rotation.from_rotvec(ACTION_STEPS[steps, 3:] + rng.normal(0, 0.04, (len(steps), 3)))
+            actions = np.hstack([pos, rot.as_quat(scalar_first=True)])
+        demos.append(Demonstration.from_arrays(goals, actions, kind=kind, teacher=f"synthetic-{j % 3}",
+                                               skill="close_box", meta={"steps": steps.tolist()}))
+    return DemoSet(demos)
+
+
+def _marked_steps(rng: np.random.Generator) -> np.ndarray:
+    """Which canonical steps a teacher marks: always the first and last, sometimes repeats."""
+    steps = [0, 1, 2, 3]
+    if rng.random() < 0.3:
+        steps.remove(1)
+    for _ in range(rng.integers(0, 3)):
+        k = int(rng.integers(0, len(steps)))
+        steps.insert(k, steps[k])
+    return np.array(steps[:6])
+
+
+def observe(features, constant, lid: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    f = features(np.asarray(lid))
+    noise = rng.normal(0, 0.15, f.shape)
+    noise[:, constant] = 0.0
+    return f + noise
+
+
+def synthetic_observations(success: bool, seed: int = 0) -> np.ndarray:
+    """Goal observations at the keyframes of one execution, shape (4, 43): lid closes, or falls back open."""
+    rng = np.random.default_rng(seed + 10_000)
+    features, constant = _goal_map(np.random.default_rng(1234))
+    lid = LID_AT_STEP.copy() if success else np.array([1.9, 1.85, 1.2, 1.9])
+    return observe(features, constant, lid + rng.normal(0, 0.05, 4), rng)

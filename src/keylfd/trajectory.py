@@ -1,0 +1,226 @@
+"""End-effector trajectories: quintic splines through keyframe poses, and their CSV files.
+
+A trajectory joins keyframe poses by segments with zero velocity and
+acceleration at every keyframe (quintic Hermite segments,
+:meth:`scipy.interpolate.BPoly.from_derivatives`); orientation follows the same
+quintic time scaling along the shortest arc (:class:`scipy.spatial.transform.Slerp`).
+Segments are straight lines in position, as the paper's Sec. 4.6 says.
+
+CSV format (``Trajectory.write_csv``)::
+
+    # frame: robot            (or "# frame: object")
+    # keyframes: 0 41 97      (sample index of every keyframe; optional on reading)
+    t,x,y,z,qw,qx,qy,qz
+    0.000,0.5,0.0,0.2,1.0,0.0,0.0,0.0
+    ...
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import BPoly
+from scipy.spatial.transform import Rotation, Slerp
+
+from keylfd import poses
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
+
+FRAMES = ("robot", "object")
+CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A sampled end-effector trajectory.
+
+    Attributes
+    ----------
+    times : array, shape (S,)
+        Sample times in seconds, starting at 0, spaced by ``dt``.
+    positions : array, shape (S, 3)
+    quaternions : array, shape (S, 4)
+        Unit quaternions, w first, with continuous signs.
+    keyframe_index : array of int, shape (K,)
+        Sample index of every keyframe (where monitoring observes).
+    frame : {"robot", "object"}
+        Frame the poses are expressed in.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    quaternions: np.ndarray
+    keyframe_index: np.ndarray
+    frame: str = "robot"
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times, dtype=np.float64)
+        p = np.asarray(self.positions, dtype=np.float64)
+        q = np.asarray(self.quaternions, dtype=np.float64)
+        k = np.asarray(self.keyframe_index, dtype=np.int64)
+        if t.ndim != 1 or t.size == 0:
+            raise DataError(f"Trajectory.times: expected shape (S,) with S > 0, got {t.shape}")
+        if p.shape != (t.size, 3) or q.shape != (t.size, 4):
+            raise DataError(f"Trajectory: positions {p.shape} / quaternions {q.shape} do not match {t.size} times")
+        if not (np.isfinite(t).all() and np.isfinite(p).all() and np.isfinite(q).all()):
+            raise DataError("Trajectory: contains NaN or infinite values")
+        if np.any(np.diff(t) <= 0):
+            raise DataError("Trajectory.times: must be strictly increasing")
+        if k.ndim != 1 or np.any(k < 0) or np.any(k >= t.size) or np.any(np.diff(k) < 0):
+            raise DataError(f"Trajectory.keyframe_index: expected non-decreasing sample indices in [0, {t.size})")
+        if self.frame not in FRAMES:
+            raise InvalidChoiceError("Trajectory.frame", self.frame, FRAMES)
+        q = poses.check_pose(np.hstack([p, q]), "Trajectory.quaternions")[:, 3:]
+        for name, a in (("times", t), ("positions", p), ("quaternions", q), ("keyframe_index", k)):
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.times.size)
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0])
+
+    def poses(self) -> np.ndarray:
+        """All samples as poses, shape (S, 7)."""
+        return np.hstack([self.positions, self.quaternions])
+
+    def keyframe_poses(self) -> np.ndarray:
+        """The keyframe samples as poses, shape (K, 7)."""
+        return self.poses()[self.keyframe_index]
+
+    def in_robot_frame(self, object_pose: np.ndarray) -> Trajectory:
+        """An object-frame trajectory placed by ``object_pose`` (shape (7,), object in robot frame)."""
+        if self.frame == "robot":
+            return self
+        placed = poses.object_to_robot(object_pose, self.poses())
+        q = poses.align_quaternion_signs(placed[:, 3:])
+        return Trajectory(self.times, placed[:, :3], q, self.keyframe_index, "robot")
+
+    def write_csv(self, path: str | os.PathLike) -> Path:
+        """Write the CSV described in the module docstring, atomically."""
+        path = Path(path)
+        lines = [f"# frame: {self.frame}", "# keyframes: " + " ".join(str(int(i)) for i in self.keyframe_index),
+                 CSV_HEADER]
+        data = np.column_stack([self.times, self.positions, self.quaternions])
+        lines += [",".join(f"{v:.9g}" for v in row) for row in data]
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write("\n".join(lines) + "\n")
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def read_csv(cls, path: str | os.PathLike) -> Trajectory:
+        """Read a trajectory CSV; without a ``# keyframes`` line the first and last samples are the keyframes."""
+        path = Path(path)
+        try:
+            text = path.read_text().splitlines()
+        except OSError as err:
+            raise FormatError(f"{path}: cannot read trajectory: {err.strerror}") from None
+        if not text or not text[0].startswith("# frame:"):
+            raise FormatError(f"{path}: line 1: expected '# frame: robot' or '# frame: object'")
+        frame = text[0].split(":", 1)[1].strip()
+        if frame not in FRAMES:
+            raise FormatError(f"{path}: line 1: frame {frame!r}, expected one of {', '.join(FRAMES)}")
+        keyframes = None
+        row = 1
+        while row < len(text) and text[row].startswith("#"):
+            if text[row].startswith("# keyframes:"):
+                try:
+                    keyframes = [int(v) for v in text[row].split(":", 1)[1].split()]
+                except ValueError:
+                    raise FormatError(f"{path}: line {row + 1}: keyframe indices must be integers") from None
+            row += 1
+        if row >= len(text) or text[row].strip().replace(" ", "") != CSV_HEADER:
+            raise FormatError(f"{path}: line {row + 1}: expected the header '{CSV_HEADER}'")
+        values = []
+        for n, line in enumerate(text[row + 1:], start=row + 2):
+            if not line.strip():
+                continue
+            cells = line.split(",")
+            try:
+                parsed = [float(c) for c in cells]
+            except ValueError:
+                raise FormatError(f"{path}: line {n}: expected 8 numbers, got {line!r}") from None
+            if len(parsed) != 8:
+                raise FormatError(f"{path}: line {n}: expected 8 columns ({CSV_HEADER}), got {len(parsed)}")
+            values.append(parsed)
+        if not values:
+            raise FormatError(f"{path}: no samples after the header")
+        data = np.array(values)
+        if keyframes is None:
+            keyframes = sorted({0, len(data) - 1})
+        try:
+            return cls(data[:, 0] - data[0, 0], data[:, 1:4], data[:, 4:8], np.array(keyframes), frame)
+        except DataError as err:
+            raise FormatError(f"{path}: {err}") from None
+
+
+def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_speed: float = 0.5,
+           frame: str = "robot") -> Trajectory:
+    """Quintic spline through keyframe poses at an average speed.
+
+    Parameters
+    ----------
+    keyframes : array, shape (K, 7)
+        Poses x, y, z, qw, qx, qy, qz to pass through, in order.
+    v_avg : float
+        Average translational speed in m/s: a segment lasts distance / v_avg ...
+    dt : float
+        Sampling period in s.  Segment durations are rounded up to a whole
+        number of samples so that every keyframe is a sample.
+    angular_speed : float
+        ... or, if longer, rotation angle / angular_speed (rad/s), so a nearly
+        pure rotation still gets time.
+    frame : {"robot", "object"}
+
+    Returns
+    -------
+    Trajectory
+        Zero velocity and acceleration at every keyframe.
+    """
+    for name, value in (("v_avg", v_avg), ("dt", dt), ("angular_speed", angular_speed)):
+        if not (math.isfinite(value) and value > 0):
+            raise DataError(f"spline: {name} must be a positive number, got {value}")
+    kf = poses.check_pose(np.atleast_2d(keyframes), "spline: keyframes")
+    if kf.ndim != 2 or len(kf) == 0:
+        raise DataError(f"spline: keyframes: expected shape (K, 7) with K > 0, got {kf.shape}")
+    q = poses.align_quaternion_signs(kf[:, 3:])
+    if len(kf) == 1:
+        return Trajectory(np.zeros(1), kf[:, :3], q, np.zeros(1, dtype=int), frame)
+    dist, ang = poses.pose_error(kf[:-1], kf[1:])
+    seconds = np.maximum(dist / v_avg, ang / angular_speed)
+    steps = np.maximum(np.ceil(seconds / dt - 1e-9), 1).astype(np.int64)
+    index = np.concatenate([[0], np.cumsum(steps)])
+    knots = index * dt
+    zeros3 = np.zeros(3)
+    position = BPoly.from_derivatives(knots, [[p, zeros3, zeros3] for p in kf[:, :3]])
+    # The same quintic time scaling, as a knot counter u(t) in [i, i+1] on segment i.
+    progress = BPoly.from_derivatives(knots, [[float(i), 0.0, 0.0] for i in range(len(kf))])
+    slerp = Slerp(np.arange(len(kf), dtype=np.float64), Rotation.from_quat(q, scalar_first=True))
+    times = np.arange(index[-1] + 1) * dt
+    u = np.clip(progress(times), 0.0, len(kf) - 1.0)
+    quats = poses.align_quaternion_signs(slerp(u).as_quat(scalar_first=True))
+    positions = position(times)
+    positions[index] = kf[:, :3]
+    quats[index] = _match_signs(q, quats[index])
+    return Trajectory(times, positions, quats, index, frame)
+
+
+def _match_signs(exact: np.ndarray, sampled: np.ndarray) -> np.ndarray:
+    """Exact keyframe quaternions with the sampled sequence's signs (keeps signs continuous)."""
+    flip = np.sum(exact * sampled, axis=1) < 0
+    out = exact.copy()
+    out[flip] = -out[flip]
+    return out
