@@ -1,0 +1,167 @@
+"""Overhead RGB-D camera of the World: rendering plus a structured-light depth noise model.
+
+The camera imitates an ASUS Xtion Pro Live: 640 x 480, vertical field of view
+45 deg (horizontal ~58 deg), square pixels.  MuJoCo renders colour and metric
+depth (distance along the optical axis); :class:`DepthNoise` then degrades the
+depth the way structured-light sensors do:
+
+* Gaussian noise with a standard deviation growing with the square of the
+  distance, ``sigma = k z^2`` (k = 1.5e-3 / m, about 2 mm at 1.2 m; Khoshelham &
+  Elberink, Sensors 2012, report this quadratic law for the Kinect's disparity
+  sensor, which the Xtion shares);
+* optional quantisation of the disparity (depth steps growing as z^2);
+* missing depth at depth discontinuities (the projector's pattern is occluded or
+  smeared there): pixels whose 3 x 3 neighbourhood spans more than
+  ``edge_jump`` relative depth;
+* a small fraction of random dropouts, and nothing beyond ``max_range``.
+
+The noise generator is seeded from the World's seed and re-seeded on reset, so
+the same seed gives the same noisy frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from scipy.ndimage import maximum_filter, minimum_filter
+
+from keylfd.errors import SimulationError
+from keylfd.perception.cloud import PointCloud
+from keylfd.robot import Capture
+from keylfd.sim import layout
+
+if TYPE_CHECKING:
+    from keylfd.sim.world import World
+
+#: MuJoCo camera axes (x right, y up, looking along -z) to OpenCV axes (x right, y down, z forward).
+MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """Parameters of the structured-light depth degradation (see module docstring).
+
+    Parameters
+    ----------
+    sigma_per_m2 : float
+        k in ``sigma = k z^2`` (metres of noise per squared metre of depth).
+    edge_jump : float
+        Relative depth span in a 3 x 3 window above which a pixel is dropped.
+    dropout : float
+        Fraction of pixels dropped at random.
+    quantize : bool
+        Quantise disparity with ``disparity_step`` pixels (baseline ``baseline`` m).
+    max_range : float
+        Depths beyond this (m) are missing.
+    """
+
+    sigma_per_m2: float = 1.5e-3
+    edge_jump: float = 0.04
+    dropout: float = 0.003
+    quantize: bool = False
+    disparity_step: float = 0.125
+    baseline: float = 0.075
+    max_range: float = 3.5
+
+    def apply(self, depth: np.ndarray, fx: float, rng: np.random.Generator) -> np.ndarray:
+        """Noisy copy of ``depth`` (H, W) metres; missing pixels are NaN."""
+        # float32 throughout: the sensor's millimetre noise does not need more, and it halves the cost.
+        z = np.asarray(depth, dtype=np.float32)
+        valid = np.isfinite(z) & (z > 0) & (z <= self.max_range)
+        filled = np.where(valid, z, np.float32(self.max_range))
+        span = maximum_filter(filled, size=3) - minimum_filter(filled, size=3)
+        edge = span > np.float32(self.edge_jump) * filled
+        noise = rng.standard_normal(z.shape, dtype=np.float32)
+        noisy = filled + noise * np.float32(self.sigma_per_m2) * filled * filled
+        if self.quantize:
+            disparity = fx * self.baseline / noisy
+            noisy = fx * self.baseline / (np.round(disparity / self.disparity_step) * self.disparity_step)
+        drop = rng.random(z.shape, dtype=np.float32) < self.dropout
+        keep = valid & ~edge & ~drop
+        return np.where(keep, noisy.astype(np.float64), np.nan)
+
+
+def intrinsics_from_fovy(width: int, height: int, fovy_deg: float) -> np.ndarray:
+    """Pinhole matrix K, shape (3, 3), of a square-pixel camera with vertical field of view ``fovy_deg``.
+
+    The principal point is MuJoCo's: the image centre ``((W - 1) / 2, (H - 1) / 2)``
+    for pixel centres at integer coordinates.
+    """
+    f = (height / 2.0) / np.tan(np.radians(fovy_deg) / 2.0)
+    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+class OverheadCamera:
+    """Renders the World's camera ``name`` (implements :class:`keylfd.robot.Camera`).
+
+    Parameters
+    ----------
+    world : World
+    name : str
+        Camera name in the model.
+    noise : DepthNoise or None
+        None gives the renderer's exact depth.
+    """
+
+    def __init__(self, world: World, name: str, noise: DepthNoise | None = DepthNoise()):
+        self.world = world
+        self.name = name
+        self.noise = noise
+        self.width, self.height = layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT
+        self.cam_id = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        if self.cam_id < 0:
+            raise SimulationError(f"no camera named {name!r} in the model")
+        try:
+            self.renderer = mujoco.Renderer(world.model, self.height, self.width)
+        except Exception as err:  # no GL context: missing EGL/OSMesa, MUJOCO_GL unset on a headless machine
+            raise SimulationError(f"cannot create the renderer (set MUJOCO_GL=egl on a headless machine): {err}") from err
+        flags = self.renderer.scene.flags
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
+        self._option = mujoco.MjvOption()
+        self.intrinsics = intrinsics_from_fovy(self.width, self.height, float(world.model.cam_fovy[self.cam_id]))
+        self.reseed(world.seed)
+
+    def reseed(self, seed: int) -> None:
+        """Restart the noise stream (called by ``World.reset``)."""
+        self.rng = np.random.default_rng([int(seed), 0xCA3E7A])
+
+    def pose(self) -> np.ndarray:
+        """Camera-to-robot transform, shape (4, 4), OpenCV axes (x right, y down, z forward)."""
+        d = self.world.data
+        m = np.eye(4)
+        m[:3, :3] = d.cam_xmat[self.cam_id].reshape(3, 3) @ MJ_TO_CV
+        m[:3, 3] = d.cam_xpos[self.cam_id]
+        return m
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        """Exact RGB (H, W, 3) uint8 and depth (H, W) metres along the optical axis."""
+        w, r = self.world, self.renderer
+        mujoco.mj_kinematics(w.model, w.data)
+        mujoco.mj_camlight(w.model, w.data)
+        r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
+        rgb = r.render().copy()
+        r.enable_depth_rendering()
+        try:
+            depth = r.render().astype(np.float64)
+        finally:
+            r.disable_depth_rendering()
+        return rgb, depth
+
+    def capture(self) -> Capture:
+        """Render, add depth noise, back-project to a robot-frame :class:`PointCloud`."""
+        rgb, depth = self.render()
+        if self.noise is not None:
+            depth = self.noise.apply(depth, float(self.intrinsics[0, 0]), self.rng)
+        else:
+            depth = np.where(depth > 0, depth, np.nan)
+        pose = self.pose()
+        cloud = PointCloud.from_rgbd(rgb, depth, self.intrinsics, pose, frame="world")
+        return Capture(cloud=cloud, rgb=rgb, depth=depth, intrinsics=self.intrinsics.copy(), camera_pose=pose)
+
+    def close(self) -> None:
+        self.renderer.close()

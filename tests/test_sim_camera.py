@@ -1,0 +1,135 @@
+"""Overhead RGB-D camera: intrinsics, metric depth, cloud geometry, seeded noise."""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+pytest.importorskip("mujoco", reason="the sim extra (mujoco, mink) is not installed")
+
+import mujoco  # noqa: E402
+
+from keylfd.sim import layout  # noqa: E402
+from keylfd.sim.camera import DepthNoise, intrinsics_from_fovy  # noqa: E402
+from keylfd.sim.scene import EmptyScene  # noqa: E402
+from keylfd.sim.world import World  # noqa: E402
+
+BOX_CENTRE = np.array([0.60, 0.10])
+BOX_HALF = np.array([0.06, 0.04, 0.05])
+
+
+class BoxScene(EmptyScene):
+    """A fixed box of known size standing on the table."""
+
+    name = "test_box"
+
+    def build(self, spec, hand, rng):
+        spec.worldbody.add_geom(
+            name="test_box", type=mujoco.mjtGeom.mjGEOM_BOX, size=BOX_HALF,
+            pos=[*BOX_CENTRE, layout.TABLE_TOP_Z + BOX_HALF[2]], rgba=[0.2, 0.4, 0.8, 1],
+        )
+
+
+@pytest.fixture(scope="module")
+def box_world():
+    w = World(BoxScene(), seed=3)
+    yield w
+    w.close()
+
+
+def test_intrinsics_match_the_xtion_field_of_view(box_world):
+    cap = box_world.capture()
+    k = cap.intrinsics
+    h, w = cap.depth.shape
+    assert (w, h) == (layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT) and cap.rgb.shape == (h, w, 3) and cap.rgb.dtype == np.uint8
+    fovy = np.degrees(2 * np.arctan((h / 2) / k[1, 1]))
+    fovx = np.degrees(2 * np.arctan((w / 2) / k[0, 0]))
+    assert fovy == pytest.approx(45.0, abs=1e-9) and fovx == pytest.approx(58.0, abs=0.5)
+    np.testing.assert_allclose(k, intrinsics_from_fovy(w, h, 45.0))
+
+
+def test_rendered_depth_is_distance_along_the_optical_axis(box_world):
+    _, depth = box_world.camera.render()
+    cap = box_world.capture()
+    cam = cap.camera_pose
+    # OpenCV axes: z forward = straight down, camera 1.2 m above the table.
+    np.testing.assert_allclose(cam[:3, 2], [0, 0, -1], atol=1e-9)
+    np.testing.assert_allclose(cam[:3, 3], layout.CAMERA_POSITION, atol=1e-9)
+    k = cap.intrinsics
+    # Table pixels at the image border: a Euclidean-distance depth would be 1.2 / cos(angle) > 1.3 m there.
+    u, v = np.array([60, 580, 60, 580]), np.array([30, 30, 380, 380])
+    expected = layout.CAMERA_POSITION[2] - layout.TABLE_TOP_Z
+    np.testing.assert_allclose(depth[v, u], expected, atol=1e-4)
+    ray = np.hypot((u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1])
+    assert np.all(np.sqrt(1 + ray**2) * expected > expected + 0.05)
+
+
+def _inside(xyz, centre, half, margin):
+    return (np.abs(xyz[..., 0] - centre[0]) < half[0] - margin) & (np.abs(xyz[..., 1] - centre[1]) < half[1] - margin)
+
+
+def test_cloud_puts_table_and_box_top_at_their_heights(box_world):
+    cap = box_world.capture()
+    xyz = cap.cloud.xyz
+    assert cap.cloud.frame == "world"
+    valid = cap.cloud.valid
+    on_box = _inside(xyz, BOX_CENTRE, BOX_HALF, 0.01) & valid
+    table_area = (
+        _inside(xyz, layout.TABLE_CENTRE_XY, layout.TABLE_HALF_XY, 0.05)
+        & ~_inside(xyz, BOX_CENTRE, BOX_HALF, -0.05)
+        & (xyz[..., 0] > 0.42)  # in front of the arm (hand at x = 0.31), which hides the near edge
+        & valid
+    )
+    assert on_box.sum() > 500 and table_area.sum() > 50_000
+    z_table = xyz[table_area, 2]
+    z_box = xyz[on_box, 2]
+    sigma = 1.5e-3 * 1.2**2
+    assert abs(np.mean(z_table) - layout.TABLE_TOP_Z) < 3e-4
+    assert np.std(z_table) == pytest.approx(sigma, rel=0.15)
+    assert abs(np.mean(z_box) - (layout.TABLE_TOP_Z + 2 * BOX_HALF[2])) < 1e-3
+    assert np.std(z_box) == pytest.approx(1.5e-3 * (1.2 - 2 * BOX_HALF[2]) ** 2, rel=0.2)
+
+
+def test_depth_edges_and_dropouts_are_missing(box_world):
+    cap = box_world.capture()
+    k, pose = cap.intrinsics, cap.camera_pose
+    # Project the box's top-face corners into the image: the box outline is a depth edge.
+    corner = np.array([BOX_CENTRE[0] + BOX_HALF[0], BOX_CENTRE[1], 2 * BOX_HALF[2]])
+    cam = pose[:3, :3].T @ (corner - pose[:3, 3])
+    u, v = k[0, 0] * cam[0] / cam[2] + k[0, 2], k[1, 1] * cam[1] / cam[2] + k[1, 2]
+    ui, vi = int(round(u)), int(round(v))
+    assert np.isnan(cap.depth[vi - 1 : vi + 2, ui - 1 : ui + 2]).mean() > 0.5
+    # Away from edges only the random dropouts are missing (about 0.3 %).
+    flat = cap.depth[50:150, 100:500]
+    assert 0.0005 < np.isnan(flat).mean() < 0.01
+
+
+def test_same_seed_same_noise_and_reset_replays_it():
+    a, b, c = World(BoxScene(), seed=5), World(BoxScene(), seed=5), World(BoxScene(), seed=6)
+    da, db, dc = (w.capture().depth for w in (a, b, c))
+    np.testing.assert_array_equal(da, db)
+    assert np.nanmax(np.abs(da - dc)) > 1e-3
+    second = a.capture().depth
+    assert not np.array_equal(da, second, equal_nan=True)  # noise is fresh per frame...
+    a.reset()
+    np.testing.assert_array_equal(a.capture().depth, da)  # ...and replays after a reset
+    for w in (a, b, c):
+        w.close()
+
+
+def test_noise_model_statistics():
+    rng = np.random.default_rng(0)
+    depth = np.full((200, 200), 2.0)
+    depth[:, 100:] = 1.0
+    out = DepthNoise(dropout=0.0).apply(depth, 579.4, rng)
+    # Left half 2 m, right half 1 m: sigma scales with z^2, the step between them is dropped.
+    assert np.nanstd(out[:, :90]) == pytest.approx(1.5e-3 * 4, rel=0.05)
+    assert np.nanstd(out[:, 110:]) == pytest.approx(1.5e-3 * 1, rel=0.05)
+    assert np.isnan(out[:, 99:101]).all() and not np.isnan(out[:, :98]).any()
+    q = DepthNoise(sigma_per_m2=0.0, dropout=0.0, quantize=True).apply(depth, 579.4, rng)
+    step = 1.0**2 / (579.4 * 0.075) * 0.125
+    assert abs(q[0, 150] - 1.0) <= step / 2 + 1e-9

@@ -1,0 +1,110 @@
+import json
+
+import numpy as np
+import pytest
+
+from keylfd import poses
+from keylfd.demo import DemoSet
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
+from keylfd.skill import Skill
+from keylfd.synthetic import ACTION_STEPS, synthetic_demoset, synthetic_observations
+
+
+@pytest.fixture(scope="module")
+def skill():
+    return Skill.learn(synthetic_demoset(), restarts=3, random_state=0)
+
+
+def test_learns_two_models_with_own_sizes(skill):
+    assert skill.action_model.n_features_ == 7
+    assert skill.goal_model.n_features_ == 43
+    assert skill.info["n_action_demonstrations"] == 6 and skill.info["n_goal_demonstrations"] == 9
+    assert skill.action_bic and skill.goal_bic
+    assert skill.action_bic[0].n_states == min(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
+
+
+def test_monitoring_tells_success_from_failure(skill):
+    for seed in range(3):
+        assert skill.monitor(synthetic_observations(True, seed=seed)).success
+        assert not skill.monitor(synthetic_observations(False, seed=seed)).success
+
+
+def test_plan_reaches_the_canonical_steps(skill):
+    traj = skill.plan()  # object frame
+    kf = traj.keyframe_poses()
+    # The plan starts near the first canonical step and ends near the last one.
+    assert np.linalg.norm(kf[0, :3] - ACTION_STEPS[0, :3]) < 0.03
+    assert np.linalg.norm(kf[-1, :3] - ACTION_STEPS[-1, :3]) < 0.03
+    obj = np.array([0.55, 0.1, 0.07, np.cos(0.4), 0, 0, np.sin(0.4)])
+    placed = skill.plan(obj)
+    d, a = poses.pose_error(placed.keyframe_poses(), poses.object_to_robot(obj, kf))
+    assert np.all(d < 1e-9) and np.all(a < 1e-6)
+
+
+def test_reduced_goal_model_uses_kinesthetic_only():
+    s = Skill.learn(synthetic_demoset(), goal_from="kinesthetic", restarts=2, random_state=1)
+    assert s.info["n_goal_demonstrations"] == 6
+
+
+def test_same_seed_same_skill():
+    a = Skill.learn(synthetic_demoset(), restarts=2, random_state=5)
+    b = Skill.learn(synthetic_demoset(), restarts=2, random_state=5)
+    np.testing.assert_array_equal(a.goal_model.means_, b.goal_model.means_)
+    np.testing.assert_array_equal(a.action_model.transmat_, b.action_model.transmat_)
+
+
+def test_bad_learning_input():
+    demos = synthetic_demoset()
+    with pytest.raises(DataError, match="at least 2 kinesthetic"):
+        Skill.learn(DemoSet([demos[0]]), restarts=1)
+    with pytest.raises(InvalidChoiceError, match="'all', 'kinesthetic'"):
+        Skill.learn(demos, goal_from="some")
+    with pytest.raises(DataError, match="DemoSet"):
+        Skill.learn([demos[0], demos[1]])
+
+
+def test_save_load_exact_round_trip(skill, tmp_path):
+    path = skill.save(tmp_path / "s.npz")
+    back = Skill.load(path)
+    q = synthetic_observations(True)
+    assert back.monitor(q).log_likelihood == skill.monitor(q).log_likelihood
+    np.testing.assert_array_equal(back.plan().poses(), skill.plan().poses())
+    for a, b in ((skill.action_model, back.action_model), (skill.goal_model, back.goal_model)):
+        for name in ("startprob_", "transmat_", "endprob_", "means_", "covars_"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert back.action_bic == skill.action_bic and back.info == skill.info
+
+
+def test_load_rejects_damaged_files(skill, tmp_path):
+    path = skill.save(tmp_path / "s.npz")
+    raw = path.read_bytes()
+    (tmp_path / "t.npz").write_bytes(raw[:-100])
+    with pytest.raises(FormatError, match="t.npz"):
+        Skill.load(tmp_path / "t.npz")
+    with np.load(path, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    manifest = json.loads(str(arrays["manifest"]))
+    manifest["version"] = 0
+    np.savez(tmp_path / "old.npz", **{**arrays, "manifest": np.array(json.dumps(manifest))})
+    with pytest.raises(FormatError, match="version 0"):
+        Skill.load(tmp_path / "old.npz")
+    key = next(k for k in arrays if k.startswith("goal__"))
+    np.savez(tmp_path / "edit.npz", **{**arrays, key: arrays[key] * 1.01})
+    with pytest.raises(FormatError, match="edited"):
+        Skill.load(tmp_path / "edit.npz")
+    demo_file = synthetic_demoset().save(tmp_path / "demos.npz")
+    with pytest.raises(FormatError, match="keylfd.demoset.*expected 'keylfd.skill'"):
+        Skill.load(demo_file)
+
+
+def test_degenerate_but_valid_data_learns():
+    rng = np.random.default_rng(0)
+    from keylfd.demo import Demonstration
+
+    pose = np.array([0.1, 0, 0.2, 1.0, 0, 0, 0])
+    demos = DemoSet([Demonstration.from_arrays(np.ones((1, 43)) + rng.normal(0, 1e-3, (1, 43)) * (k % 2),
+                                               pose[None, :]) for k in range(3)])
+    s = Skill.learn(demos, restarts=2, random_state=0)
+    v = s.monitor(np.ones((1, 43)))
+    assert np.isfinite(v.log_likelihood)
+    assert s.plan().n_samples >= 1
