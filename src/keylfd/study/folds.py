@@ -1,0 +1,191 @@
+"""Cross-validation folds: what one fold trains and tests on, its seed, and running many folds in parallel.
+
+A :class:`FoldTask` is self-contained (training and test arrays, its seed), so
+folds run in any order, in any process, with the same result: the seed of a
+fold is derived from ``(seed, analysis, skill, teacher, variant, fold)`` through
+:class:`numpy.random.SeedSequence`, never from the order of execution.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import multiprocessing
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.study import thresholds
+from keylfd.study.thresholds import PAPER_THRESHOLDS, Calibration, CalibrationRule, json_float
+
+#: Variant -> (model kind, include goal-only demonstrations).
+VARIANTS: dict[str, tuple[str, bool]] = {"all": ("goal", True), "reduced": ("goal", False),
+                                         "action": ("action", False)}
+
+
+@dataclass(frozen=True)
+class TestScore:
+    """One held-out demonstration: its index in the analysed DemoSet, teacher, kind and log-likelihood."""
+
+    index: int
+    teacher: str
+    kind: str
+    log_likelihood: float
+
+    def recognised(self, threshold: float) -> bool:
+        return bool(self.log_likelihood >= threshold)
+
+
+@dataclass(frozen=True, eq=False)
+class FoldTask:
+    """One fold: fit on ``train``, score ``test``; ``teacher`` is the teacher the fold is about."""
+
+    analysis: str
+    skill: str
+    variant: str
+    teacher: str
+    fold: int
+    train: tuple[np.ndarray, ...]
+    test: tuple[np.ndarray, ...]
+    test_ids: tuple[tuple[int, str, str], ...]
+    seed: int
+
+    @property
+    def kind(self) -> str:
+        return VARIANTS[self.variant][0]
+
+
+@dataclass(frozen=True)
+class FoldResult:
+    """Outcome of one fold: test scores and both thresholds (computed from ``train`` only)."""
+
+    analysis: str
+    skill: str
+    variant: str
+    teacher: str
+    fold: int
+    n_train: int
+    n_states: int
+    tests: tuple[TestScore, ...]
+    thresholds: dict[str, float]
+    calibration: Calibration
+
+    def as_dict(self) -> dict[str, object]:
+        return {"teacher": self.teacher, "fold": self.fold, "n_train": self.n_train, "n_states": self.n_states,
+                "thresholds": dict(self.thresholds), "calibration": self.calibration.as_dict(),
+                "tests": [{"index": t.index, "teacher": t.teacher, "kind": t.kind,
+                           "log_likelihood": json_float(t.log_likelihood),
+                           "recognised": {r: t.recognised(v) for r, v in self.thresholds.items()}}
+                          for t in self.tests]}
+
+
+@dataclass(frozen=True)
+class CVConfig:
+    """Learning settings shared by every fold."""
+
+    restarts: int = 10
+    covariance: str = "full"
+    rule: CalibrationRule = field(default_factory=CalibrationRule)
+
+    def as_dict(self) -> dict[str, object]:
+        return {"restarts": self.restarts, "covariance": self.covariance, "calibration": self.rule.as_dict()}
+
+
+def _stable_int(text: str) -> int:
+    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+
+
+def fold_seed(seed: int, analysis: str, skill: str, teacher: str, variant: str, fold: int) -> int:
+    """The seed of one fold: a function of its identity only (not of execution order)."""
+    key = (_stable_int(analysis), _stable_int(skill), _stable_int(teacher), _stable_int(variant), int(fold))
+    return int(np.random.SeedSequence(int(seed), spawn_key=key).generate_state(1)[0])
+
+
+def sequences(demos: Sequence, variant: str) -> list[tuple[int, object]]:
+    """(index, demonstration) pairs a variant uses: all, kinesthetic only, kinesthetic (actions)."""
+    if variant not in VARIANTS:
+        raise InvalidChoiceError("variant", variant, tuple(VARIANTS))
+    include_goal_only = VARIANTS[variant][1]
+    return [(i, d) for i, d in demos if include_goal_only or d.kind == "kinesthetic"]
+
+
+def data_of(demo, variant: str) -> np.ndarray:
+    return demo.actions() if VARIANTS[variant][0] == "action" else demo.goals()
+
+
+def make_task(analysis: str, skill: str, variant: str, teacher: str, fold: int, train: Sequence[tuple[int, object]],
+              test: Sequence[tuple[int, object]], seed: int) -> FoldTask:
+    return FoldTask(analysis, skill, variant, teacher, fold,
+                    tuple(data_of(d, variant) for _, d in train), tuple(data_of(d, variant) for _, d in test),
+                    tuple((int(i), str(d.teacher), str(d.kind)) for i, d in test),
+                    fold_seed(seed, analysis, skill, teacher, variant, fold))
+
+
+def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
+    """Fit the fold's model, score its test demonstrations, calibrate on its training set."""
+    model_seed, cal_seed = (int(s) for s in np.random.SeedSequence(task.seed).generate_state(2))
+    where = f"{task.analysis} {task.skill!r} teacher {task.teacher!r} {task.variant} fold {task.fold}"
+    try:
+        model = thresholds.fit_model(task.train, task.kind, config.restarts, model_seed, config.covariance)
+        tests = tuple(TestScore(i, t, k, thresholds.score(model, x, task.kind))
+                      for (i, t, k), x in zip(task.test_ids, task.test))
+        # Only the training sequences are handed to the calibration (tests check this).
+        cal = thresholds.calibrate_threshold(list(task.train), task.kind, config.restarts, cal_seed,
+                                             config.rule, config.covariance)
+    except DataError as err:
+        raise DataError(f"{where}: {err}") from None
+    return FoldResult(task.analysis, task.skill, task.variant, task.teacher, task.fold, len(task.train),
+                      int(model.n_states), tests,
+                      {"paper": PAPER_THRESHOLDS[task.kind], "calibrated": float(cal.threshold)}, cal)
+
+
+def run_folds(tasks: Sequence[FoldTask], config: CVConfig, n_jobs: int | None = None,
+              progress: bool = False, description: str = "cross-validation") -> list[FoldResult]:
+    """Run every fold, in parallel over ``n_jobs`` processes; results in the order of ``tasks``."""
+    n_jobs = (os.cpu_count() or 1) if n_jobs is None else int(n_jobs)
+    if n_jobs < 1:
+        raise DataError(f"n_jobs: expected an integer >= 1, got {n_jobs}")
+    results: list[FoldResult | None] = [None] * len(tasks)
+    if n_jobs == 1 or len(tasks) <= 1:
+        with _progress(progress) as bar:
+            tid = bar.add_task(description, total=len(tasks))
+            for i, task in enumerate(tasks):
+                results[i] = run_fold(task, config)
+                bar.advance(tid)
+    else:
+        # fork (no re-import of the caller's __main__); every worker is forked at the first
+        # submit, before the progress bar starts its refresh thread.
+        ctx = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=min(n_jobs, len(tasks)), mp_context=ctx) as pool:
+            futures = {pool.submit(run_fold, task, config): i for i, task in enumerate(tasks)}
+            with _progress(progress) as bar:
+                tid = bar.add_task(description, total=len(tasks))
+                for future in as_completed(futures):
+                    results[futures[future]] = future.result()
+                    bar.advance(tid)
+    return [r for r in results if r is not None]
+
+
+class _NoProgress:
+    def __enter__(self) -> _NoProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def add_task(self, description: str, total: int) -> int:
+        return 0
+
+    def advance(self, task_id: int) -> None:
+        return None
+
+
+def _progress(enabled: bool):
+    if not enabled:
+        return _NoProgress()
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())

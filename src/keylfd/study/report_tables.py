@@ -1,0 +1,145 @@
+"""Tables 2 and 3 (and the aggregate analysis) as rows of strings, ours beside the paper's numbers.
+
+One builder feeds the terminal (rich), report.md and report.html, so the three
+never disagree.  Ours are given under both threshold rules (τp = the paper's
+fixed log τ, τc = calibrated); "paper" columns are the published numbers of the participant
+paired with our teacher (:func:`keylfd.study.paper.paper_participants`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from keylfd.study import paper
+
+Row = tuple[str, ...]
+LEGEND = ("τp: the paper's fixed log τ (-500 goal, -1000 action); τc: calibrated from each fold's training set; "
+          "paper: the published number of the participant paired with our teacher (layout only; compare averages).")
+
+
+@dataclass(frozen=True)
+class TextTable:
+    title: str
+    header: Row
+    rows: tuple[Row, ...]
+
+
+def pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:.1f}"
+
+
+def _paper_pct(value: float | None) -> str:
+    return "–" if value is None else f"{value:.1f}"
+
+
+def _participant(results: Mapping[str, Any], teacher: str) -> int | None:
+    return results["meta"].get("paper_participants", {}).get(teacher)
+
+
+def table2(results: Mapping[str, Any], skill: str, table: str) -> TextTable:
+    """Table 2(a) (``table="table2a"``) or 2(b) (``"table2b"``) for one skill."""
+    entry = results["skills"][skill][table]
+    ps = paper.paper_skill(skill)
+    published = (paper.TABLE2A if table == "table2a" else paper.TABLE2B).get(ps or "", {})
+    averages = (paper.TABLE2A_AVG if table == "table2a" else paper.TABLE2B_AVG).get(ps or "", {})
+    teachers = sorted(set(entry["all"]["per_teacher"]) | set(entry["reduced"]["per_teacher"]))
+    rows = []
+    for t in teachers:
+        row = [t]
+        for variant in ("all", "reduced"):
+            per = entry[variant]["per_teacher"].get(t, {})
+            pid = _participant(results, t)
+            row += [pct(per.get("paper")), pct(per.get("calibrated")),
+                    _paper_pct(published.get(variant, {}).get(pid) if pid else None)]
+        rows.append(tuple(row))
+    avg = ["Avg."]
+    for variant in ("all", "reduced"):
+        a = entry[variant]["average"]
+        avg += [pct(a["paper"]), pct(a["calibrated"]), _paper_pct(averages.get(variant))]
+    rows.append(tuple(avg))
+    name = "Table 2(a) 1-vs-rest" if table == "table2a" else "Table 2(b) within-teacher leave-one-out"
+    header = ("teacher", "All τp", "All τc", "All paper", "Red. τp", "Red. τc", "Red. paper")
+    return TextTable(f"{name}: {skill} (goal recognition accuracy, %)", header, tuple(rows))
+
+
+def aggregate_table(results: Mapping[str, Any], skill: str) -> TextTable:
+    """Sec. 6.1.1 leave-one-teacher-out: per-teacher accuracy of the goal (All, Reduced) and action models."""
+    entry = results["skills"][skill]["aggregate"]
+    ps = paper.paper_skill(skill)
+    teachers = sorted({t for v in entry.values() for t in v["per_teacher"]})
+    rows = []
+    for t in teachers:
+        row = [t]
+        for variant in ("all", "reduced", "action"):
+            per = entry[variant]["per_teacher"].get(t, {})
+            row += [pct(per.get("paper")), pct(per.get("calibrated"))]
+        rows.append(tuple(row))
+    avg = ["Avg."]
+    for variant in ("all", "reduced", "action"):
+        avg += [pct(entry[variant]["average"]["paper"]), pct(entry[variant]["average"]["calibrated"])]
+    rows.append(tuple(avg))
+    pub = paper.AGGREGATE.get(ps or "")
+    if pub:
+        rows.append(("Avg. (paper)", _paper_pct(pub["all"]), "", _paper_pct(pub["reduced"]), "",
+                     _paper_pct(pub["action"]), ""))
+    header = ("teacher", "goal All τp", "goal All τc", "goal Red. τp", "goal Red. τc", "action τp", "action τc")
+    return TextTable(f"Aggregate leave-one-teacher-out: {skill} (recognition accuracy, %)", header, tuple(rows))
+
+
+def _pn(row: Mapping[str, Any] | None, a: str, b: str) -> str:
+    return "–" if not row else f"{int(row[a])} : {int(row[b])}"
+
+
+def table3(results: Mapping[str, Any], skill: str) -> TextTable:
+    """Table 3 for one skill: execution success and monitoring TP:TN, FP:FN, both rules and the paper."""
+    entry = results["skills"][skill]
+    ps = paper.paper_skill(skill)
+    published = paper.TABLE3.get(ps or "", {})
+    execution = entry["execution"]["per_teacher"]
+    mon = entry["monitoring"]
+    rows = []
+    for t in sorted(execution):
+        pid = _participant(results, t)
+        pub = published.get(pid) if pid else None
+        rows.append((t, pct(execution[t]["rate"]), "–" if not pub else f"{pub['execution']:.0f}",
+                     _pn(mon["paper"]["per_teacher"].get(t), "tp", "tn"),
+                     _pn(mon["paper"]["per_teacher"].get(t), "fp", "fn"),
+                     _pn(mon["calibrated"]["per_teacher"].get(t), "tp", "tn"),
+                     _pn(mon["calibrated"]["per_teacher"].get(t), "fp", "fn"),
+                     _pn(pub, "tp", "tn"), _pn(pub, "fp", "fn")))
+    overall = entry["execution"]["overall"]
+    pub_all = paper.TABLE3_OVERALL.get(ps or "")
+    rows.append(("All", pct(overall["rate"]), "–" if not pub_all else f"{pub_all['execution']:.1f}",
+                 f"{pct(mon['paper']['overall']['accuracy'])}%", "",
+                 f"{pct(mon['calibrated']['overall']['accuracy'])}%", "",
+                 "–" if not pub_all else f"{pub_all['monitoring']:.1f}%", ""))
+    header = ("teacher", "exec. %", "exec. paper", "True P:N τp", "False P:N τp", "True P:N τc", "False P:N τc",
+              "True P:N paper", "False P:N paper")
+    return TextTable(f"Table 3 execution success and monitoring (last row: accuracy): {skill}", header,
+                     tuple(rows))
+
+
+def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
+    out = []
+    for skill in results["skills"]:
+        out += [aggregate_table(results, skill), table2(results, skill, "table2a"),
+                table2(results, skill, "table2b"), table3(results, skill)]
+    return out
+
+
+def print_tables(results: Mapping[str, Any], console=None) -> None:
+    """Print the aggregate analysis and Tables 2 and 3 to the terminal with rich, beside the paper's numbers."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = console or Console()
+    for t in all_tables(results):
+        table = Table(title=t.title, title_justify="left")
+        for k, h in enumerate(t.header):
+            table.add_column(h, justify="left" if k == 0 else "right", style="dim" if "paper" in h else None)
+        for r in t.rows:
+            table.add_row(*r)
+        console.print(table)
+    console.print(LEGEND)

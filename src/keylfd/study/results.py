@@ -1,0 +1,200 @@
+"""The study's ``results`` dict: built in one place (:func:`assemble_results`), checked by :func:`results_schema_check`.
+
+Layout (every accuracy / rate in [0, 1]; ``null`` for a log-likelihood means -inf)::
+
+    {"format": "keylfd.study.results", "version": 1,
+     "meta": {"seed", "config", "versions": {python, keylfd, numpy, scipy},
+              "threshold_rules": {"paper": {"goal": -500, "action": -1000}, "calibrated": {rule}},
+              "skills": [...], "teachers": [...], "paper_participants": {teacher: 1..8}},
+     "skills": {skill: {
+         "execution":  {"per_teacher": {t: {"successes", "trials", "rate"}}, "overall": {...}},
+         "monitoring": {"paper" | "calibrated": {"per_teacher": {t: {"tp", "tn", "fp", "fn", "accuracy",
+                                                                     "baseline", "threshold"}},
+                                                 "overall": {"tp", "tn", "fp", "fn", "accuracy", "baseline"}}},
+         "executions": [{teacher, skill, trial, pose, success, log_likelihood, running, quantities, judged}],
+         "calibrations": {t: {"threshold", "scores", "n_folds", "fallback"}},
+         "aggregate":  {"all" | "reduced" | "action": VARIANT},
+         "table2a":    {"all" | "reduced": VARIANT},
+         "table2b":    {"all" | "reduced": VARIANT},
+         "dropped":    [{"teacher", "skill", "reason", "kind", "index"}]}}}
+
+    VARIANT = {"per_teacher": {t: {"paper", "calibrated", "n_test", ...}},
+               "average": {"paper", "calibrated"}, "folds": [...], "skipped": [...]}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy
+
+from keylfd import __version__
+from keylfd.errors import DataError, FormatError
+from keylfd.monitor import GOAL_THRESHOLD
+from keylfd.study.analysis import ANALYSES, ANALYSIS_VARIANTS
+from keylfd.study.monitoring import Execution, Thresholds, confusion, monitoring_stats
+from keylfd.study.paper import paper_participants
+from keylfd.study.thresholds import PAPER_THRESHOLDS, RULES, Calibration, CalibrationRule
+
+RESULTS_FORMAT = "keylfd.study.results"
+RESULTS_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Dropped:
+    """A demonstration left out of the study, and why (e.g. the object fully occluded at a keyframe)."""
+
+    teacher: str
+    skill: str
+    reason: str
+    kind: str | None = None
+    index: int | None = None
+
+    def as_dict(self) -> dict[str, object]:
+        return {"teacher": self.teacher, "skill": self.skill, "reason": self.reason, "kind": self.kind,
+                "index": self.index}
+
+
+def _dropped(entry: Dropped | Mapping[str, Any]) -> dict[str, object]:
+    if isinstance(entry, Dropped):
+        return entry.as_dict()
+    missing = [k for k in ("teacher", "skill", "reason") if k not in entry]
+    if missing:
+        raise DataError(f"dropped: entry {dict(entry)!r} lacks {', '.join(missing)}")
+    return Dropped(str(entry["teacher"]), str(entry["skill"]), str(entry["reason"]), entry.get("kind"),
+                   entry.get("index")).as_dict()
+
+
+def _empty_trials() -> dict[str, object]:
+    return {"execution": {"per_teacher": {}, "overall": {"successes": 0, "trials": 0, "rate": None}},
+            "monitoring": {rule: {"per_teacher": {}, "overall": confusion([], lambda e: 0.0)} for rule in RULES},
+            "executions": []}
+
+
+def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[Execution] = (), *,
+                     calibrations: Mapping[str, Mapping[str, Calibration]] | None = None,
+                     thresholds: Thresholds | None = None, dropped: Iterable[Dropped | Mapping[str, Any]] = (),
+                     seed: int = 0, config: Mapping[str, Any] | None = None,
+                     rule: CalibrationRule | None = None) -> dict[str, Any]:
+    """The study's results dict (layout in the module docstring).
+
+    Parameters
+    ----------
+    cv : {skill: {analysis: summary}}
+        From :func:`keylfd.study.analysis.cross_validate` (all three analyses).
+    executions : iterable of Execution
+        The robot trials (may be empty).
+    calibrations : {skill: {teacher: Calibration}}, optional
+        From :func:`keylfd.study.analysis.teacher_calibrations`: the calibrated
+        threshold of each teacher's own goal model.  Gives the "calibrated"
+        monitoring rule unless ``thresholds`` is given.
+    thresholds : rule -> float or {(teacher, skill): float}, optional
+        Must hold "paper" and "calibrated".  Default: paper -500, calibrated from ``calibrations``.
+    dropped : iterable of Dropped or mappings with teacher, skill, reason
+    seed : int
+        The study's root seed.
+    config : mapping, optional
+        Settings to record (restarts, n_trials, ...); JSON-serialisable.
+    """
+    calibrations = {s: dict(v) for s, v in (calibrations or {}).items()}
+    execs = list(executions)
+    if thresholds is None:
+        thresholds = {"paper": GOAL_THRESHOLD,
+                      "calibrated": {(t, s): c.threshold for s, per in calibrations.items() for t, c in per.items()}}
+    for r in RULES:
+        if r not in thresholds:
+            raise DataError(f"thresholds: rule {r!r} missing (expected {', '.join(RULES)})")
+    trials = monitoring_stats(execs, thresholds) if execs else {}
+    drops = [_dropped(d) for d in dropped]
+    skills = sorted(set(cv) | set(trials))
+    teachers = sorted({t for s in cv.values() for v in s.get("table2b", {}).values() for t in v["per_teacher"]}
+                      | {e.teacher for e in execs})
+    out_skills: dict[str, Any] = {}
+    for skill in skills:
+        if skill not in cv or any(a not in cv[skill] for a in ANALYSES):
+            raise DataError(f"cv: skill {skill!r} lacks the analyses {', '.join(ANALYSES)} "
+                            "(run cross_validate with all of them)")
+        entry = dict(trials.get(skill) or _empty_trials())
+        entry["calibrations"] = {t: c.as_dict() for t, c in sorted(calibrations.get(skill, {}).items())}
+        entry.update({a: cv[skill][a] for a in ANALYSES})
+        entry["dropped"] = [d for d in drops if d["skill"] == skill]
+        out_skills[skill] = entry
+    versions = {"python": platform.python_version(), "keylfd": __version__, "numpy": np.__version__,
+                "scipy": scipy.__version__}
+    return {
+        "format": RESULTS_FORMAT, "version": RESULTS_VERSION,
+        "meta": {"seed": int(seed), "config": dict(config or {}), "versions": versions,
+                 "threshold_rules": {"paper": dict(PAPER_THRESHOLDS),
+                                     "calibrated": (rule or CalibrationRule()).as_dict()},
+                 "skills": skills, "teachers": teachers, "paper_participants": paper_participants(teachers)},
+        "skills": out_skills,
+    }
+
+
+def _need(d: Any, key: str, path: str) -> Any:
+    if not isinstance(d, Mapping) or key not in d:
+        raise FormatError(f"results: missing key {path}.{key}" if path else f"results: missing key {key}")
+    return d[key]
+
+
+def results_schema_check(results: Mapping[str, Any]) -> None:
+    """Raise FormatError naming the first missing key (dotted path) of the layout above."""
+    if _need(results, "format", "") != RESULTS_FORMAT:
+        raise FormatError(f"results: format is {results['format']!r}, expected {RESULTS_FORMAT!r}")
+    _need(results, "version", "")
+    meta = _need(results, "meta", "")
+    for key in ("seed", "config", "versions", "threshold_rules"):
+        _need(meta, key, "meta")
+    for key in RULES:
+        _need(meta["threshold_rules"], key, "meta.threshold_rules")
+    skills = _need(results, "skills", "")
+    for skill, entry in skills.items():
+        base = f"skills.{skill}"
+        for key in ("execution", "monitoring", "aggregate", "table2a", "table2b", "dropped"):
+            _need(entry, key, base)
+        ex = entry["execution"]
+        for t, row in _need(ex, "per_teacher", f"{base}.execution").items():
+            for key in ("successes", "trials", "rate"):
+                _need(row, key, f"{base}.execution.per_teacher.{t}")
+        _need(ex, "overall", f"{base}.execution")
+        for rule in RULES:
+            m = _need(entry["monitoring"], rule, f"{base}.monitoring")
+            for t, row in _need(m, "per_teacher", f"{base}.monitoring.{rule}").items():
+                for key in ("tp", "tn", "fp", "fn", "accuracy"):
+                    _need(row, key, f"{base}.monitoring.{rule}.per_teacher.{t}")
+            _need(m, "overall", f"{base}.monitoring.{rule}")
+        for analysis in ANALYSES:
+            for variant in ANALYSIS_VARIANTS[analysis]:
+                v = _need(entry[analysis], variant, f"{base}.{analysis}")
+                where = f"{base}.{analysis}.{variant}"
+                for t, row in _need(v, "per_teacher", where).items():
+                    for key in (*RULES, "n_test"):
+                        _need(row, key, f"{where}.per_teacher.{t}")
+                avg = _need(v, "average", where)
+                for key in RULES:
+                    _need(avg, key, f"{where}.average")
+        for k, d in enumerate(entry["dropped"]):
+            for key in ("teacher", "reason"):
+                _need(d, key, f"{base}.dropped.{k}")
+
+
+def read_results(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a ``results.json`` written by :func:`keylfd.study.report.write_report` and check its layout."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            results = json.load(fh)
+    except FileNotFoundError:
+        raise FormatError(f"{path}: no such file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise FormatError(f"{path}: not a JSON file ({err})") from None
+    try:
+        results_schema_check(results)
+    except FormatError as err:
+        raise FormatError(f"{path}: {err}") from None
+    return results
