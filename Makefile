@@ -29,6 +29,8 @@ test: venv apt
 bench: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST),bench]"
 	$(BIN)/python benchmarks/bench_hmm.py
+	$(BIN)/python benchmarks/bench_perception.py
+	$(BIN)/python benchmarks/bench_sim.py
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache

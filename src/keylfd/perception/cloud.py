@@ -26,11 +26,15 @@ class PointCloud:
         Colour of every pixel (also where depth is missing).
     frame : str
         Name of the frame the coordinates are expressed in (e.g. ``"world"``).
+    viewpoint : array, shape (3,), optional
+        Position of the sensor in ``frame`` (PCL's sensor origin), used to
+        orient normals towards the camera; ``None`` when unknown.
     """
 
     xyz: np.ndarray
     rgb: np.ndarray
     frame: str = "world"
+    viewpoint: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz, dtype=np.float64)
@@ -47,6 +51,11 @@ class PointCloud:
             raise DataError("PointCloud.xyz: infinite coordinates (missing points must be NaN)")
         # A point is either whole or missing: a partly-NaN point is made fully missing.
         xyz = np.where(np.isnan(xyz).any(axis=2, keepdims=True), np.nan, xyz)
+        if self.viewpoint is not None:
+            vp = np.asarray(self.viewpoint, dtype=np.float64)
+            if vp.shape != (3,) or not np.isfinite(vp).all():
+                raise DataError(f"PointCloud.viewpoint: expected a finite position, shape (3,), got {vp.shape}")
+            object.__setattr__(self, "viewpoint", vp)
         object.__setattr__(self, "xyz", xyz)
         object.__setattr__(self, "rgb", rgb)
 
@@ -82,7 +91,8 @@ class PointCloud:
         """
         m = _check_matrix(matrix, "matrix")
         xyz = self.xyz @ m[:3, :3].T + m[:3, 3]
-        return PointCloud(xyz, self.rgb, frame)
+        vp = None if self.viewpoint is None else m[:3, :3] @ self.viewpoint + m[:3, 3]
+        return PointCloud(xyz, self.rgb, frame, vp)
 
     @classmethod
     def from_rgbd(
@@ -130,7 +140,7 @@ class PointCloud:
         cam[..., 1] = (v - cy) / fy * z
         cam[..., 2] = z
         xyz = cam @ pose[:3, :3].T + pose[:3, 3]
-        return cls(xyz, rgb, frame)
+        return cls(xyz, rgb, frame, pose[:3, 3].copy())
 
 
 def _check_matrix(matrix: np.ndarray, name: str) -> np.ndarray:
