@@ -77,3 +77,26 @@ def test_demo_command_runs_in_a_subprocess():
     assert "Action model" in out.stdout and "Goal model" in out.stdout and "BIC" in out.stdout
     assert "good execution (lid closes): SUCCESS" in out.stdout
     assert "bad execution (lid falls back open): FAILURE" in out.stdout
+
+
+def test_learn_from_a_session_store(tmp_path, capsys):
+    store_mod = pytest.importorskip("keylfd.teach.store", reason="the teaching package provides the session store")
+    from keylfd.teach.capture import CapturedKeyframe
+
+    demos = synthetic_demoset()
+    db = tmp_path / "session.sqlite"
+    with store_mod.Store(db) as store:
+        session = store.begin_session("t1")
+        for d in demos:
+            demo_id = store.start_demo(session, "t1", "close_box", d.kind)
+            kfs = [CapturedKeyframe("go here", kf.action, kf.action, kf.goal, np.array([0.5, 0, 0.07, 1, 0, 0, 0.0]),
+                                    np.array([0.25, 0.25, 0.15]), np.zeros((0, 3), np.float32),
+                                    np.zeros((0, 3), np.uint8), 0.0) for kf in d.keyframes]
+            store.commit_demo(demo_id, kfs)
+    out = tmp_path / "skill.npz"
+    assert main(["learn", str(db), "--teacher", "t1", "--skill", "close_box", "-o", str(out), "--restarts", "2"]) == 0
+    assert main(["info", str(out), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert info["info"]["n_goal_demonstrations"] == len(demos)
+    assert main(["learn", str(db), "--teacher", "nobody", "-o", str(tmp_path / "x.npz")]) == 2
+    assert "nobody" in capsys.readouterr().err

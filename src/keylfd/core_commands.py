@@ -28,7 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("learn", help="learn a skill from demonstrations", description="Learn an action model and a "
                        "goal model (BIC model selection) from a demonstration set and write the skill file.")
-    p.add_argument("demos", help="demonstration set (.npz written by DemoSet.save)")
+    p.add_argument("demos", help="demonstration set (.npz written by DemoSet.save) or a session store (.sqlite/.db)")
+    p.add_argument("--teacher", help="with a session store: only this teacher's demonstrations")
+    p.add_argument("--skill", dest="skill_name", help="with a session store: only this skill's demonstrations")
     p.add_argument("-o", "--output", required=True, help="skill file to write (.npz)")
     p.add_argument("--goal-from", choices=("all", "kinesthetic"), default="all",
                    help="goal model from all demonstrations or the kinesthetic ones only (default all)")
@@ -91,10 +93,28 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_learn(args: argparse.Namespace) -> int:
+SESSION_SUFFIXES = (".sqlite", ".sqlite3", ".db")
+
+
+def load_demos(path: str, teacher: str | None = None, skill: str | None = None):
+    """A DemoSet from a DemoSet file or, by its suffix, from a teaching session store."""
     from keylfd.demo import DemoSet
 
-    demos = DemoSet.load(args.demos)
+    if Path(path).suffix in SESSION_SUFFIXES:
+        if not Path(path).is_file():
+            raise FormatError(f"{path}: no such file")
+        from keylfd.teach.store import Store  # the session store is an outer layer: import only when asked
+
+        with Store(path, recover=False) as store:
+            return store.to_demoset(teacher=teacher, skill=skill)
+    demos = DemoSet.load(path)
+    if teacher is not None or skill is not None:
+        demos = demos.filter(teacher=teacher, skill=skill)
+    return demos
+
+
+def cmd_learn(args: argparse.Namespace) -> int:
+    demos = load_demos(args.demos, args.teacher, args.skill_name)
     skill = _skill_cls().learn(demos, goal_from=args.goal_from, restarts=args.restarts,
                                covariance=args.covariance, random_state=args.seed, progress=True)
     out = skill.save(args.output)
