@@ -266,3 +266,23 @@ def test_tracks_orientation_changes_and_reports_velocity_limited_lag(world):
                            keyframe_index=np.array([0, 40]), frame="robot")
     rep = world.follow(back)
     assert rep.reachable and rep.max_position_error > 0.02
+
+
+def test_follow_approaches_a_distant_turned_first_pose_on_one_ik_branch(world):
+    # The first pose is 25 cm away and the hand turned by 150 degrees about the vertical:
+    # the approach and the trajectory are solved as one chain, so the arm arrives in the
+    # configuration the trajectory continues from and tracks it without a jump.
+    from scipy.spatial.transform import Rotation
+
+    from keylfd.trajectory import spline
+
+    home = world.ee_pose()
+    turn = Rotation.from_euler("z", 150, degrees=True) * Rotation.from_quat(home[3:], scalar_first=True)
+    q = turn.as_quat(scalar_first=True)
+    kf = np.array([[0.45, 0.15, 0.25, *q], [0.55, 0.05, 0.20, *q]])
+    traj = spline(kf, v_avg=0.1, dt=0.01)
+    rep = world.follow(traj)
+    assert rep.executed and rep.reachable
+    assert rep.max_position_error < 5e-3 and rep.max_orientation_error < np.radians(2)
+    d, a = pose_error(world.ee_pose(), kf[-1])
+    assert d < 3e-3 and a < np.radians(1.5)

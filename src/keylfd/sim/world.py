@@ -26,6 +26,8 @@ MAX_QVEL = 1e3
 _BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
 #: Teacher's hand speed when guiding the compliant arm.
 GUIDE_SPEED = 0.25
+#: How ``follow`` brings the arm to a trajectory's first pose: peak speeds and IK sampling period.
+APPROACH_SPEED, APPROACH_ANGULAR_SPEED, APPROACH_DT = 0.2, 1.0, 0.01
 
 
 class World:
@@ -241,14 +243,20 @@ class World:
         if self.controller.compliant:
             raise CommandError("follow: the arm is compliant (being taught); call set_compliant(False) first")
         plan = _plan_from_trajectory(trajectory)
-        qs, bad = self._solve_all(plan.poses)
+        # The approach and the trajectory are solved as one chain of warm-started IK
+        # solutions, so the arm reaches the first pose in the configuration the rest
+        # of the trajectory continues from (no jump between two IK branches).
+        approach = self._approach_plan(plan.poses[0])
+        n_app = 0 if approach is None else len(approach.poses)
+        chain = plan.poses if approach is None else np.concatenate([approach.poses, plan.poses])
+        qs, bad = self._solve_all(chain)
+        bad_traj = tuple(i - n_app for i in bad if i >= n_app)
         if bad and not execute_unreachable:
-            return TrackingReport(0.0, 0.0, False, tuple(bad), executed=False)
-        approach = self._approach(plan.poses[0])
-        if approach is not None and not approach.reachable and not execute_unreachable:
-            return TrackingReport(0.0, 0.0, False, (0,), executed=False)
-        plan = Plan(plan.times, plan.poses, plan.keyframe_index, qs)
-        return self.controller.run(plan, on_keyframe, reachable=not bad, unreachable=tuple(bad))
+            return TrackingReport(0.0, 0.0, False, bad_traj or (0,), executed=False)
+        if approach is not None:
+            self.controller.run(Plan(approach.times, approach.poses, approach.keyframe_index, qs[:n_app]))
+        plan = Plan(plan.times, plan.poses, plan.keyframe_index, qs[n_app:])
+        return self.controller.run(plan, on_keyframe, reachable=not bad, unreachable=bad_traj)
 
     def move_to(self, pose: np.ndarray, speed: float = 0.2, angular_speed: float = 1.0) -> TrackingReport:
         """Straight-line move of the end effector to ``pose`` (7,), peak speed ``speed`` m/s."""
@@ -263,13 +271,13 @@ class World:
             return TrackingReport(0.0, 0.0, False, tuple(bad), executed=False)
         return self.controller.run(Plan(plan.times, plan.poses, plan.keyframe_index, qs))
 
-    def _approach(self, first: np.ndarray) -> TrackingReport | None:
+    def _approach_plan(self, first: np.ndarray) -> Plan | None:
+        """A straight move from the current pose to ``first``, sampled densely enough for warm-started IK."""
         cur = self.ee_pose()
-        dp = np.linalg.norm(cur[:3] - first[:3])
-        da = 2 * np.arccos(min(1.0, abs(float(np.dot(cur[3:], first[3:])))))
+        dp, da = _pose_dist(cur, first)
         if dp < 2e-3 and da < np.radians(1.0):
             return None
-        return self.move_to(first)
+        return straight_line(cur, first, APPROACH_SPEED, APPROACH_ANGULAR_SPEED, dt=APPROACH_DT)
 
     def _solve_all(self, poses: np.ndarray) -> tuple[np.ndarray, list[int]]:
         q = self.controller.q_cmd.copy()
