@@ -108,3 +108,20 @@ def test_trajectory_through_means_in_robot_frame():
     assert action.trajectory(model, path).frame == "object"
     with pytest.raises(DataError, match="outside"):
         action.trajectory(model, [0, 5])
+
+
+def test_sampled_trajectory_draws_around_the_means():
+    from keylfd.hmm import GaussianHMM
+
+    m = random_model(3, seed=12)
+    covars = np.tile(np.eye(7) * 1e-4, (3, 1, 1))
+    hmm = GaussianHMM.from_params(m.startprob_, m.transmat_, m.endprob_, m.means_, covars)
+    path = action.state_path(hmm)
+    a = action.sampled_trajectory(hmm, path, random_state=0)
+    b = action.sampled_trajectory(hmm, path, random_state=0)
+    c = action.sampled_trajectory(hmm, path, random_state=1)
+    np.testing.assert_array_equal(a.poses(), b.poses())
+    assert not np.allclose(a.keyframe_poses(), c.keyframe_poses())
+    mean_kf = action.trajectory(hmm, path).keyframe_poses()
+    d, _ = poses.pose_error(a.keyframe_poses(), mean_kf)
+    assert np.all(d < 0.06) and np.all(d > 0)

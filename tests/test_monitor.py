@@ -68,3 +68,45 @@ def test_bad_observations():
     online.update(np.zeros(3))
     online.reset()
     assert online.n_observations == 0
+
+
+def test_running_scores_match_monitor():
+    m = model(4)
+    q = np.random.default_rng(7).normal(size=(5, 3))
+    from keylfd.monitor import running_scores
+
+    np.testing.assert_allclose(running_scores(m, q), monitor(m, q).running)
+
+
+def test_progress_threshold_rule_and_early_alarm():
+    from keylfd.monitor import EarlyMonitor, ProgressThreshold, running_scores
+
+    runs = [np.array([-1.0, -3.0, -6.0]), np.array([-2.0, -4.0]), np.array([-1.5, -5.0, -7.0, -9.0])]
+    pt = ProgressThreshold.from_running(runs, rel_margin=0.5, abs_margin=1.0)
+    # k=0: min -2, median -1.5 -> margin max(1, 0.25) = 1 -> -3; k=1: min -5, median -4 -> -6;
+    # k=2: min -7, median -6.5 -> -8; k=3 has one demonstration only: the k=2 threshold carries on.
+    assert pt.thresholds == (-3.0, -6.0, -8.0)
+    assert pt.support == (3, 3, 2)
+    assert pt.at(10) == -8.0
+    m = model(5)
+    good = m.sample(random_state=1, max_len=4)[0]
+    flat = ProgressThreshold((-1e9,))
+    mon = EarlyMonitor(m, flat, threshold=-1e9)
+    assert not any(mon.check(x).failed for x in good)
+    strict = ProgressThreshold((float(running_scores(m, good[:1])[0]) + 1.0,))
+    alarm = EarlyMonitor(m, strict).check(good[0])
+    assert alarm.failed and alarm.keyframe == 0
+    with pytest.raises(DataError):
+        ProgressThreshold.from_running([np.array([-1.0])])
+
+
+def test_start_score_prefers_start_states():
+    from keylfd.monitor import start_score
+
+    covars = np.tile(np.eye(2) * 0.01, (2, 1, 1))
+    m = GaussianHMM.from_params(startprob=np.array([1.0, 0.0]), transmat=np.array([[0.0, 1.0], [0.0, 1.0]]),
+                                endprob=np.array([0.0, 1.0]), means=np.array([[0.0, 0.0], [1.0, 1.0]]),
+                                covars=covars)
+    assert start_score(m, np.array([0.0, 0.0])) > start_score(m, np.array([1.0, 1.0])) + 20
+    with pytest.raises(DataError):
+        start_score(m, np.zeros((2, 2)))

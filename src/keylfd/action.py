@@ -26,7 +26,8 @@ from keylfd import poses
 from keylfd.errors import DataError, NotFittedError
 from keylfd.trajectory import Trajectory, spline
 
-__all__ = ["StatePath", "Trajectory", "nearest_prior_state", "spline", "state_path", "state_paths", "trajectory"]
+__all__ = ["StatePath", "Trajectory", "nearest_prior_state", "sampled_trajectory", "spline", "state_path", "state_paths",
+           "trajectory"]
 
 #: Metres of position error that weigh as much as one radian of orientation error
 #: when choosing the prior state nearest a start pose.
@@ -155,13 +156,37 @@ def trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose:
         otherwise in the object frame.
     v_avg, dt, angular_speed : see :func:`keylfd.trajectory.spline`
     """
+    states = _checked_states(model, path)
+    return _splined(np.asarray(model.means_, dtype=np.float64)[states], object_pose, v_avg, dt, angular_speed)
+
+
+def sampled_trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose: np.ndarray | None = None,
+                       v_avg: float = 0.1, dt: float = 0.01, angular_speed: float = 0.5,
+                       random_state: int | np.random.Generator | None = None) -> Trajectory:
+    """Like :func:`trajectory`, with keyframes drawn from the states' emission Gaussians instead of their means.
+
+    A different plan of the same skill: for retrying after a monitored failure
+    and for exploring executions in self-improvement.  ``model`` needs a
+    ``sample(random_state, path=...)`` method (as :class:`keylfd.hmm.GaussianHMM`).
+    """
+    states = _checked_states(model, path)
+    drawn, _ = model.sample(random_state=random_state, path=np.asarray(states, dtype=np.intp))
+    return _splined(drawn, object_pose, v_avg, dt, angular_speed)
+
+
+def _checked_states(model: ActionModel, path: StatePath | Sequence[int]) -> list[int]:
     states = list(path.states if isinstance(path, StatePath) else path)
-    means = np.asarray(model.means_, dtype=np.float64)
+    means = np.asarray(model.means_)
     if means.ndim != 2 or means.shape[1] != 7:
         raise DataError(f"trajectory: the action model must be over 7-D poses, its means have shape {means.shape}")
     if not states or min(states) < 0 or max(states) >= len(means):
         raise DataError(f"trajectory: path {states} has states outside 0..{len(means) - 1}")
-    keyframes = poses.project_to_se3(means[states], "action model means")
+    return states
+
+
+def _splined(points: np.ndarray, object_pose: np.ndarray | None, v_avg: float, dt: float,
+             angular_speed: float) -> Trajectory:
+    keyframes = poses.project_to_se3(points, "action model keyframes")
     keyframes[:, 3:] = poses.align_quaternion_signs(keyframes[:, 3:])
     frame = "object"
     if object_pose is not None:

@@ -160,3 +160,122 @@ class Monitor:
             raise DataError("Monitor.finish: no observation keyframe was given")
         ll = float(logsumexp(self._alpha + self._log_zeta))
         return Verdict(ll, self.threshold, bool(ll >= self.threshold), self.running)
+
+
+def running_scores(model: ScoringModel, observations: np.ndarray) -> np.ndarray:
+    """Running log-likelihood after each keyframe (forward alpha summed, no terminal term), shape (p,)."""
+    q = _observations(model, observations)
+    return logsumexp(model.forward(q), axis=1)
+
+
+def _min_minus_margin(values: np.ndarray, rel_margin: float, abs_margin: float) -> float:
+    lo = float(np.min(values))
+    return lo - max(abs_margin, rel_margin * (float(np.median(values)) - lo))
+
+
+@dataclass(frozen=True)
+class ProgressThreshold:
+    """A threshold on the running log-likelihood that depends on how far the execution is.
+
+    In the spirit of Park et al. (2016)'s progress-varying threshold: after
+    keyframe k of an execution, the running log-likelihood of the observations
+    so far is compared with ``thresholds[k]``, learned from the demonstrations'
+    forward scores at keyframe index k.  Indices past the last learned one use
+    the last threshold.
+
+    Attributes
+    ----------
+    thresholds : tuple of float
+        One per keyframe index 0, 1, ...
+    support : tuple of int
+        How many demonstrations reached each index.
+    """
+
+    thresholds: tuple[float, ...]
+    support: tuple[int, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.thresholds or not all(math.isfinite(t) for t in self.thresholds):
+            raise DataError("ProgressThreshold: expected at least one finite threshold")
+
+    def at(self, k: int) -> float:
+        """The threshold after keyframe ``k`` (0-based)."""
+        if k < 0:
+            raise DataError(f"ProgressThreshold.at: keyframe index must be >= 0, got {k}")
+        return self.thresholds[min(k, len(self.thresholds) - 1)]
+
+    @classmethod
+    def from_running(cls, running: list[np.ndarray], rel_margin: float = 0.5, abs_margin: float = 1.0,
+                     min_support: int = 2) -> ProgressThreshold:
+        """Learn from running scores of demonstrations (ideally held out: see ``keylfd.study``).
+
+        At every index k reached by at least ``min_support`` demonstrations,
+        tau_k = min(r_k) - max(abs_margin, rel_margin * (median(r_k) - min(r_k))):
+        every demonstration passes, with a margin that grows with their spread.
+        Later indices, reached by fewer demonstrations, keep the last such threshold.
+        """
+        runs = [np.asarray(r, dtype=np.float64) for r in running]
+        if not runs or any(r.ndim != 1 or r.size == 0 for r in runs):
+            raise DataError("ProgressThreshold.from_running: expected a non-empty list of 1-D score arrays")
+        longest = max(r.size for r in runs)
+        thresholds: list[float] = []
+        support: list[int] = []
+        for k in range(longest):
+            column = np.array([r[k] for r in runs if r.size > k])
+            column = column[np.isfinite(column)]
+            if column.size < min_support:
+                break
+            thresholds.append(_min_minus_margin(column, rel_margin, abs_margin))
+            support.append(int(column.size))
+        if not thresholds:
+            raise DataError(f"ProgressThreshold.from_running: fewer than {min_support} finite scores at keyframe 0")
+        return cls(tuple(thresholds), tuple(support))
+
+    @classmethod
+    def fit(cls, model: ScoringModel, sequences: list[np.ndarray], **rule: float) -> ProgressThreshold:
+        """Learn from the model's own training sequences (in-sample scores: optimistic)."""
+        return cls.from_running([running_scores(model, s) for s in sequences], **rule)
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """Outcome of one online monitoring step."""
+
+    keyframe: int
+    running: float
+    threshold: float
+
+    @property
+    def failed(self) -> bool:
+        return self.running < self.threshold
+
+
+class EarlyMonitor(Monitor):
+    """Online monitoring that raises an alarm as soon as the running score drops below its progress threshold.
+
+    ``check(q)`` adds one observation and returns an :class:`Alarm`; once the
+    execution is over, ``finish()`` gives the usual terminal-weighted verdict.
+    """
+
+    def __init__(self, model: ScoringModel, progress: ProgressThreshold, threshold: float = GOAL_THRESHOLD):
+        super().__init__(model, threshold)
+        self.progress = progress
+
+    def check(self, observation: np.ndarray) -> Alarm:
+        value = self.update(observation)
+        k = self.n_observations - 1
+        return Alarm(k, value, self.progress.at(k))
+
+
+def start_score(model: ScoringModel, observation: np.ndarray) -> float:
+    """log sum_i pi_i N(q; mu_i, Sigma_i): how well one observation fits the model's start states.
+
+    The pre-condition check (paper Sec. 7.2): before executing, is the scene one
+    the skill starts from?  (E.g. a box that is already closed is not.)
+    """
+    q = _observations(model, observation)
+    if q.shape[0] != 1:
+        raise DataError(f"start_score: expected one observation keyframe, got {q.shape[0]}")
+    with np.errstate(divide="ignore"):
+        log_pi = np.log(np.asarray(model.startprob_, dtype=np.float64))
+    return float(logsumexp(log_pi + model.log_emission(q)[0]))
