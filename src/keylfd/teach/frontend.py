@@ -1,0 +1,212 @@
+"""Text front end: a teaching session on the simulator, typed at a terminal or read from a script.
+
+Lines are the 11 phrases of Table 1, keylfd's ``learn`` and ``try it``, or these
+simulator actions (standing in for what the teacher does with their hands):
+
+``move X Y Z QW QX QY QZ``
+    Bring the end effector to this pose **in the object frame** (the scene's true
+    object pose now): the teacher guides the released arm there (``guide``), or,
+    when the arm is held, it moves there itself (``move_to``).
+``lid DEG``
+    (close_box) The teacher turns the box's lid by hand to DEG degrees (0 = closed).
+``reset [POSE]``
+    Put the scene back to its start, with object pose 1, 2 or 3 (the paper's Fig. 6).
+``wait SECONDS``
+    Let the simulation run (things settle, a lid falls).
+``help``, ``quit``
+    Blank lines and ``#`` comments are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import shlex
+import sys
+from collections.abc import Iterable
+from typing import Any, TextIO
+
+import numpy as np
+
+from keylfd import poses
+from keylfd.errors import CommandError, DataError, KeylfdError
+from keylfd.teach.phrases import Command, normalize
+from keylfd.teach.session import Feedback, Session
+
+ACTIONS = ("move", "lid", "reset", "wait", "help", "quit")
+
+HELP = """Say (type) the commands of the paper's Table 1:
+  let's begin the experiment | release your arm | hold your arm | let's learn a new skill
+  watch me do it | I will guide you | start here | go here | end here | close your hand | open your hand
+keylfd's additions: learn | try it
+Simulator actions: move X Y Z QW QX QY QZ (object frame) | lid DEG | reset [POSE] | wait SECONDS | help | quit"""
+
+
+class SimulatedWorld:
+    """The simulator a front end teaches on; ``world`` is replaced by ``reset`` (a new object pose).
+
+    Parameters
+    ----------
+    skill : str
+        Scene name ("touch", "close_box", "pour").
+    seed : int
+        World and scene seed.
+    pose : int
+        Object pose 1..3.
+    """
+
+    def __init__(self, skill: str, seed: int = 0, pose: int = 1):
+        from keylfd.sim.scenes import make_scene
+        from keylfd.sim.world import World
+
+        self._make_scene, self._world_cls = make_scene, World
+        self.skill, self.seed, self.pose = skill, seed, pose
+        self.world = World(make_scene(skill, pose, seed), seed)
+
+    def reset(self, pose: int | None = None) -> None:
+        pose = self.pose if pose is None else pose
+        if pose != self.pose:
+            self.world.close()
+            self.world = self._world_cls(self._make_scene(self.skill, pose, self.seed), self.seed)
+            self.pose = pose
+        else:
+            self.world.reset(self.seed)
+
+    def __getattr__(self, name: str) -> Any:
+        # Robot and Camera methods go to the current World.
+        return getattr(self.__dict__["world"], name)
+
+
+class Frontend:
+    """Runs lines (phrases or simulator actions) against a session on a simulated world."""
+
+    def __init__(self, session: Session, sim: SimulatedWorld, out: TextIO = sys.stdout):
+        self.session, self.sim, self.out = session, sim, out
+
+    def say(self, text: str) -> None:
+        print(text, file=self.out, flush=True)
+
+    def show(self, fb: Feedback) -> None:
+        if fb.ok:
+            self.say(f"ok: {fb.message}")
+        else:
+            self.say(f"not done: {fb.message}")
+            self.say("  valid now: " + " | ".join(fb.valid_commands))
+
+    def run_line(self, line: str) -> bool:
+        """Carry out one line; False after ``quit``."""
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            return True
+        word = line.split()[0].lower()
+        if word not in ACTIONS:
+            fb = self.session.handle(line)
+            self.show(fb)
+            if fb.ok and fb.command == Command.TRY.phrase:
+                # The simulator knows the ground truth the goal model only estimates.
+                outcome = self.sim.world.outcome()
+                self.say(f"  simulator: {'success' if outcome.success else 'failure'} ({outcome.reason})")
+            return True
+        if word == "quit":
+            return False
+        if word == "help":
+            self.say(HELP)
+            return True
+        try:
+            self.say("ok: " + self._action(word, shlex.split(line)[1:]))
+        except KeylfdError as err:
+            self.say(f"not done: {err}")
+        return True
+
+    def _action(self, word: str, args: list[str]) -> str:
+        try:
+            values = [float(a) for a in args]
+        except ValueError:
+            raise DataError(f"{word}: expected numbers, got {' '.join(args)!r}") from None
+        if not all(math.isfinite(v) for v in values):
+            raise DataError(f"{word}: values must be finite")
+        world = self.sim.world
+        if word == "move":
+            if len(values) != 7:
+                raise DataError(f"move: expected X Y Z QW QX QY QZ (7 numbers, object frame), got {len(values)}")
+            target = poses.object_to_robot(world.object_pose(), poses.check_pose(np.array(values), "move pose"))
+            guided = bool(world.controller.compliant)
+            report = world.guide(target) if guided else world.move_to(target)
+            how = "guided" if guided else "moved"
+            return f"{how} the arm (tracking error {1000 * report.max_position_error:.1f} mm)"
+        if word == "lid":
+            if len(values) != 1:
+                raise DataError("lid: expected one angle in degrees")
+            return self._set_lid(world, values[0])
+        if word == "reset":
+            if self.session.state.value == "demonstrating":
+                raise CommandError("reset: a demonstration is in progress (say end here first)")
+            if len(values) > 1 or (values and values[0] not in (1, 2, 3)):
+                raise DataError("reset: expected an optional object pose 1, 2 or 3")
+            self.sim.reset(int(values[0]) if values else None)
+            return f"scene reset (object pose {self.sim.pose}; the arm is held and the hand open)"
+        if len(values) != 1 or not 0 <= values[0] <= 30:
+            raise DataError("wait: expected seconds between 0 and 30")
+        world.advance(values[0])
+        return f"waited {values[0]:g} s"
+
+    @staticmethod
+    def _set_lid(world: Any, angle_deg: float) -> str:
+        import mujoco
+
+        if world.scene.name != "close_box":
+            raise CommandError(f"lid: the {world.scene.name} scene has no lid")
+        if not -5.0 <= angle_deg <= 120.0:
+            raise DataError(f"lid: angle {angle_deg:g} deg outside -5..120")
+        joint = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_JOINT, "box_hinge")
+        world.data.qpos[world.model.jnt_qposadr[joint]] = math.radians(angle_deg)
+        world.data.qvel[world.model.jnt_dofadr[joint]] = 0.0
+        mujoco.mj_forward(world.model, world.data)
+        return f"lid turned to {angle_deg:g} deg"
+
+    def run_script(self, lines: Iterable[str]) -> None:
+        for line in lines:
+            self.say(f"> {line.rstrip()}")
+            if not self.run_line(line):
+                break
+
+    def listen(self, recognizer: Any) -> None:
+        """Take the commands from the microphone (``Recognizer.listen``) until interrupted.
+
+        Only the 11 spoken phrases exist here; speech that is not one of them is rejected and
+        said to be so.  The simulator actions need typed lines (or a script).
+        """
+        self.say("listening; say the commands of Table 1 (Ctrl-C ends)")
+        for heard in recognizer.listen():
+            if heard.command is None:
+                self.say("(not a command)")
+                continue
+            self.say(f"heard: {heard.command.phrase}")
+            self.run_line(heard.command.phrase)
+
+    def interactive(self) -> None:
+        """Prompt for lines with readline completion until ``quit`` or end of input."""
+        try:
+            import readline
+        except ImportError:  # pragma: no cover - no readline on this platform
+            readline = None
+        if readline is not None:
+            words = sorted({c.phrase.lower() for c in Command} | set(ACTIONS))
+
+            def complete(text: str, state: int) -> str | None:
+                buf = normalize(readline.get_line_buffer())
+                hits = [w for w in words if normalize(w).startswith(buf)]
+                # Complete the whole phrase from where the current word starts.
+                start = len(readline.get_line_buffer()) - len(text)
+                return hits[state][start:] if state < len(hits) else None
+
+            readline.set_completer_delims("")
+            readline.set_completer(complete)
+            readline.parse_and_bind("tab: complete")
+        self.say(HELP)
+        while True:
+            try:
+                line = input("keylfd> ")
+            except EOFError:
+                break
+            if not self.run_line(line):
+                break

@@ -1,0 +1,275 @@
+"""The session store: teachers, skills, demonstrations and their keyframes in one SQLite file.
+
+Durability
+----------
+* WAL journal with ``synchronous=FULL``: every commit is fsynced, so a
+  committed demonstration survives a power loss or OS crash, not only a killed
+  process (WAL + NORMAL would survive ``kill -9`` but could lose the last
+  commits on power loss).  Commits are rare (one per command, a few per
+  minute, and one per demonstration), so the fsync costs nothing noticeable,
+  while a lost demonstration costs a teacher minutes of work.
+* A demonstration is committed atomically at "end here": one transaction
+  writes all its keyframes and marks its row ``complete``.  Keyframes in
+  progress live in memory only; at "start here" a row with status
+  ``pending`` is committed so that an interrupted demonstration leaves a
+  trace.  When a store is opened for teaching, pending rows of sessions whose
+  process is gone (same host, pid not running) become ``abandoned``.  Only
+  ``complete`` demonstrations are ever returned for learning.
+
+Keyframe data (goal vector, action pose, end-effector and box pose, box size,
+the raw object points and colours) is stored per keyframe as one
+``np.savez_compressed`` BLOB and read back with ``allow_pickle=False``.
+The schema version is ``PRAGMA user_version``; another version is a FormatError.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import socket
+import sqlite3
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from keylfd.errors import DataError, FormatError
+from keylfd.teach.capture import CapturedKeyframe
+
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE teachers (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE);
+CREATE TABLE skills (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE);
+CREATE TABLE sessions (
+    id INTEGER PRIMARY KEY, teacher_id INTEGER NOT NULL REFERENCES teachers(id),
+    pid INTEGER NOT NULL, host TEXT NOT NULL, started REAL NOT NULL);
+CREATE TABLE demonstrations (
+    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id),
+    teacher_id INTEGER NOT NULL REFERENCES teachers(id), skill_id INTEGER NOT NULL REFERENCES skills(id),
+    kind TEXT NOT NULL CHECK (kind IN ('kinesthetic', 'goal_only')),
+    status TEXT NOT NULL CHECK (status IN ('pending', 'complete', 'abandoned')),
+    n_keyframes INTEGER NOT NULL DEFAULT 0, object_pose TEXT, started REAL NOT NULL, ended REAL);
+CREATE TABLE keyframes (
+    demo_id INTEGER NOT NULL REFERENCES demonstrations(id), idx INTEGER NOT NULL,
+    command TEXT NOT NULL, time REAL NOT NULL, data BLOB NOT NULL, PRIMARY KEY (demo_id, idx));
+CREATE TABLE events (
+    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id), time REAL NOT NULL,
+    state_from TEXT NOT NULL, state_to TEXT NOT NULL, command TEXT, ok INTEGER NOT NULL, message TEXT NOT NULL);
+CREATE INDEX demonstrations_by_teacher_skill ON demonstrations (teacher_id, skill_id, status);
+"""
+
+_ARRAYS = ("goal", "action", "ee_pose", "box_pose", "box_size", "object_xyz", "object_rgb")
+
+
+def _pack(kf: CapturedKeyframe) -> bytes:
+    arrays = {k: getattr(kf, k) for k in _ARRAYS if getattr(kf, k) is not None}
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return buf.getvalue()
+
+
+def _unpack(blob: bytes, where: str) -> dict[str, np.ndarray]:
+    try:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (ValueError, OSError) as err:
+        raise FormatError(f"{where}: keyframe data is not a valid .npz ({err})") from None
+
+
+def _process_gone(pid: int, host: str) -> bool:
+    if host != socket.gethostname():
+        return False  # cannot tell; leave it pending rather than guess
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    return False
+
+
+class Store:
+    """A SQLite session store.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The database file (created if missing), or ``":memory:"``.
+    recover : bool
+        Mark pending demonstrations of dead teaching processes ``abandoned`` on opening
+        (teaching front ends pass True; read-only tools leave the file untouched).
+
+    Raises
+    ------
+    FormatError
+        The file is no SQLite database, or one of another schema or version.
+    """
+
+    def __init__(self, path: str | os.PathLike, recover: bool = True):
+        self.path = str(path)
+        try:
+            self.db = sqlite3.connect(self.path, isolation_level=None, timeout=10.0)
+            self.db.execute("PRAGMA foreign_keys = ON")
+            if self.path != ":memory:":
+                self.db.execute("PRAGMA journal_mode = WAL")
+            self.db.execute("PRAGMA synchronous = FULL")
+            version = self.db.execute("PRAGMA user_version").fetchone()[0]
+            tables = self.db.execute("SELECT count(*) FROM sqlite_master").fetchone()[0]
+        except sqlite3.DatabaseError as err:
+            raise FormatError(f"{self.path}: not a keylfd session store ({err})") from None
+        if version == 0 and tables == 0:
+            with self._transaction():
+                self._create()
+        elif version != SCHEMA_VERSION:
+            self.db.close()
+            raise FormatError(f"{self.path}: session store schema version {version}, expected {SCHEMA_VERSION}")
+        if recover:
+            self.recover()
+
+    def _create(self) -> None:
+        for stmt in filter(str.strip, _SCHEMA.split(";")):
+            self.db.execute(stmt)
+        self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    def _transaction(self) -> _Tx:
+        return _Tx(self.db)
+
+    def close(self) -> None:
+        self.db.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- writing ---------------------------------------------------------------------------
+    def _id(self, table: str, name: str) -> int:
+        self.db.execute(f"INSERT OR IGNORE INTO {table} (name) VALUES (?)", (name,))
+        return int(self.db.execute(f"SELECT id FROM {table} WHERE name = ?", (name,)).fetchone()[0])
+
+    def begin_session(self, teacher: str) -> int:
+        """Register a teaching session of this process; returns its id."""
+        with self._transaction():
+            tid = self._id("teachers", teacher)
+            cur = self.db.execute("INSERT INTO sessions (teacher_id, pid, host, started) VALUES (?, ?, ?, ?)",
+                                  (tid, os.getpid(), socket.gethostname(), time.time()))
+        return int(cur.lastrowid)
+
+    def log_event(self, session_id: int, state_from: str, state_to: str, command: str | None,
+                  ok: bool, message: str) -> None:
+        with self._transaction():
+            self.db.execute("INSERT INTO events (session_id, time, state_from, state_to, command, ok, message) "
+                            "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                            (session_id, time.time(), state_from, state_to, command, int(ok), message))
+
+    def start_demo(self, session_id: int, teacher: str, skill: str, kind: str) -> int:
+        """Commit a ``pending`` demonstration row; returns its id."""
+        with self._transaction():
+            tid, sid = self._id("teachers", teacher), self._id("skills", skill)
+            cur = self.db.execute(
+                "INSERT INTO demonstrations (session_id, teacher_id, skill_id, kind, status, started) "
+                "VALUES (?, ?, ?, ?, 'pending', ?)", (session_id, tid, sid, kind, time.time()))
+        return int(cur.lastrowid)
+
+    def commit_demo(self, demo_id: int, keyframes: Sequence[CapturedKeyframe]) -> None:
+        """Write all keyframes of a pending demonstration and mark it complete, in one transaction."""
+        if not keyframes:
+            raise DataError(f"demonstration {demo_id}: no keyframes to commit")
+        pose = json.dumps([float(v) for v in keyframes[0].box_pose])
+        with self._transaction():
+            row = self.db.execute("SELECT status FROM demonstrations WHERE id = ?", (demo_id,)).fetchone()
+            if row is None or row[0] != "pending":
+                raise DataError(f"demonstration {demo_id}: not pending (status {row and row[0]!r})")
+            self.db.executemany(
+                "INSERT INTO keyframes (demo_id, idx, command, time, data) VALUES (?, ?, ?, ?, ?)",
+                [(demo_id, i, kf.command, kf.time, _pack(kf)) for i, kf in enumerate(keyframes)])
+            self.db.execute("UPDATE demonstrations SET status = 'complete', n_keyframes = ?, object_pose = ?, "
+                            "ended = ? WHERE id = ?", (len(keyframes), pose, time.time(), demo_id))
+
+    def abandon_demo(self, demo_id: int) -> None:
+        with self._transaction():
+            self.db.execute("UPDATE demonstrations SET status = 'abandoned', ended = ? "
+                            "WHERE id = ? AND status = 'pending'", (time.time(), demo_id))
+
+    def recover(self) -> int:
+        """Mark pending demonstrations of teaching processes that no longer run abandoned; returns how many."""
+        rows = self.db.execute("SELECT d.id, s.pid, s.host FROM demonstrations d JOIN sessions s "
+                               "ON d.session_id = s.id WHERE d.status = 'pending'").fetchall()
+        gone = [r[0] for r in rows if _process_gone(r[1], r[2])]
+        for demo_id in gone:
+            self.abandon_demo(demo_id)
+        return len(gone)
+
+    # -- reading ---------------------------------------------------------------------------
+    def list_demos(self) -> list[dict[str, Any]]:
+        """Every demonstration: id, teacher, skill, kind, status, complete, n_keyframes, started, ended."""
+        rows = self.db.execute(
+            "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.started, d.ended "
+            "FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id JOIN skills k ON d.skill_id = k.id "
+            "ORDER BY d.id").fetchall()
+        return [{"id": r[0], "teacher": r[1], "skill": r[2], "kind": r[3], "status": r[4],
+                 "complete": r[4] == "complete", "n_keyframes": r[5], "started": r[6], "ended": r[7]}
+                for r in rows]
+
+    def count_demos(self, teacher: str | None = None, skill: str | None = None) -> int:
+        return sum(1 for d in self.list_demos() if d["complete"] and teacher in (None, d["teacher"])
+                   and skill in (None, d["skill"]))
+
+    def keyframe_data(self, demo_id: int) -> list[dict[str, Any]]:
+        """Raw data of a demonstration's keyframes: per keyframe ``command``, ``time`` and the arrays."""
+        rows = self.db.execute("SELECT idx, command, time, data FROM keyframes WHERE demo_id = ? ORDER BY idx",
+                               (demo_id,)).fetchall()
+        return [{"command": c, "time": t, **_unpack(b, f"{self.path}: demonstration {demo_id} keyframe {i}")}
+                for i, c, t, b in rows]
+
+    def events(self, session_id: int | None = None) -> list[dict[str, Any]]:
+        q = "SELECT session_id, time, state_from, state_to, command, ok, message FROM events"
+        rows = self.db.execute(q + (" WHERE session_id = ?" if session_id is not None else "") + " ORDER BY id",
+                               (() if session_id is None else (session_id,))).fetchall()
+        keys = ("session_id", "time", "state_from", "state_to", "command", "ok", "message")
+        return [dict(zip(keys, r)) for r in rows]
+
+    def to_demoset(self, teacher: str | None = None, skill: str | None = None) -> Any:
+        """The complete demonstrations (optionally of one teacher / skill) as a ``keylfd.demo.DemoSet``.
+
+        Raises DataError when there is none.
+        """
+        from keylfd.demo import Demonstration, DemoSet, Keyframe
+
+        demos = []
+        for d in self.list_demos():
+            if not d["complete"] or teacher not in (None, d["teacher"]) or skill not in (None, d["skill"]):
+                continue
+            pose = self.db.execute("SELECT object_pose FROM demonstrations WHERE id = ?", (d["id"],)).fetchone()[0]
+            kfs, data = [], self.keyframe_data(d["id"])
+            for i, k in enumerate(data):
+                action = k.get("action") if d["kind"] == "kinesthetic" else None
+                if d["kind"] == "kinesthetic" and action is None:
+                    raise FormatError(f"{self.path}: demonstration {d['id']} keyframe {i}: action missing")
+                kfs.append(Keyframe(action, k["goal"]))
+            demos.append(Demonstration(tuple(kfs), kind=d["kind"], teacher=d["teacher"], skill=d["skill"],
+                                       object_pose=None if pose is None else np.array(json.loads(pose)),
+                                       meta={"store_id": d["id"], "commands": [k["command"] for k in data]}))
+        if not demos:
+            raise DataError(f"{self.path}: no complete demonstration for teacher={teacher!r}, skill={skill!r}")
+        return DemoSet(demos)
+
+
+class _Tx:
+    """``with`` block running its statements in one IMMEDIATE transaction (rolled back on error)."""
+
+    def __init__(self, db: sqlite3.Connection):
+        self.db = db
+
+    def __enter__(self) -> None:
+        self.db.execute("BEGIN IMMEDIATE")
+
+    def __exit__(self, exc_type: object, *rest: object) -> None:
+        self.db.execute("COMMIT" if exc_type is None else "ROLLBACK")
+

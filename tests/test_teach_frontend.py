@@ -1,0 +1,113 @@
+"""The text front end on the simulator: a terminal session (pexpect) and scripted sessions."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco", reason="the simulator (sim extra) is needed")
+pexpect = pytest.importorskip("pexpect", reason="pexpect (test extra) drives the terminal")
+
+from keylfd import poses  # noqa: E402
+from keylfd.cli import main  # noqa: E402
+from keylfd.teach.store import Store  # noqa: E402
+
+KEYLFD = str(Path(sys.executable).with_name("keylfd"))
+Q = "0.1305 0 0.9914 0"  # fingers down, pitched 15 deg towards the box's front
+
+
+def kinesthetic(dy: float) -> list[str]:
+    """A close-the-box demonstration through the arm: behind the lid, under it, push it over, press."""
+    path = [(-0.28, 0.375), (-0.26, 0.125), (-0.08, 0.185), (0.06, 0.135), (0.06, 0.095), (0.06, 0.275)]
+    lines = ["close your hand", "release your arm"]
+    for i, (x, z) in enumerate(path):
+        lines.append(f"move {x} {dy} {z} {Q}")
+        lines.append("start here" if i == 0 else "end here" if i == len(path) - 1 else "go here")
+    return lines + ["hold your arm", "reset"]
+
+
+GOAL_ONLY = ["watch me do it", "start here", "lid 70", "go here", "lid 30", "go here", "lid 0", "end here"]
+SESSION = (["let's begin the experiment", "let's learn a new skill"] + kinesthetic(0.0) + kinesthetic(0.01)
+           + GOAL_ONLY + ["learn", "reset", "close your hand", "try it"])
+
+
+def check_store(db: Path, teacher: str) -> None:
+    with Store(db, recover=False) as store:
+        demos = store.list_demos()
+        assert [(d["teacher"], d["skill"], d["kind"], d["n_keyframes"], d["status"]) for d in demos] == [
+            (teacher, "close_box", "kinesthetic", 6, "complete"), (teacher, "close_box", "kinesthetic", 6, "complete"),
+            (teacher, "close_box", "goal_only", 4, "complete")]
+        ds = store.to_demoset(teacher=teacher, skill="close_box")
+        raw = store.keyframe_data(demos[0]["id"])
+    assert [d.kind for d in ds] == ["kinesthetic", "kinesthetic", "goal_only"]
+    assert all(kf.goal.shape == (43,) for d in ds for kf in d.keyframes)
+    # Action keyframes: where the script put the arm, in the object frame perception gave (within the
+    # guiding error and the perceived-vs-true object pose difference).
+    np.testing.assert_allclose(ds[0].actions()[0, :3], [-0.28, 0.0, 0.375], atol=0.03)
+    np.testing.assert_allclose(ds[0].actions()[3, :3], [0.06, 0.0, 0.135], atol=0.03)
+    assert all(kf.action is None for kf in ds[2].keyframes)
+    # The raw object points of every keyframe are kept (perception's segment of the box).
+    assert all(len(k["object_xyz"]) > 500 and k["object_rgb"].shape == k["object_xyz"].shape for k in raw)
+    # The box pose at the first keyframe is the object frame: the recorded robot-frame ee pose maps onto it.
+    np.testing.assert_allclose(poses.robot_to_object(ds[0].object_pose, raw[1]["ee_pose"]), ds[0].actions()[1],
+                               atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_terminal_session_two_kinesthetic_one_goal_only(tmp_path):
+    db = tmp_path / "s.sqlite"
+    env = {**os.environ, "MUJOCO_GL": "egl", "TERM": "dumb", "PYTHONUNBUFFERED": "1"}
+    child = pexpect.spawn(KEYLFD, ["teach", "--skill", "close_box", "--db", str(db), "--teacher", "ann",
+                                   "--seed", "0", "--no-speak"], env=env, encoding="utf-8", timeout=120,
+                          cwd=str(tmp_path))
+    try:
+        child.expect("keylfd> ")
+        child.sendline("end here")  # not valid yet: says why and what is valid
+        child.expect("not done: .*experiment has not begun")
+        child.expect("valid now: let's begin the experiment")
+        child.expect("keylfd> ")
+        child.send("let's beg\t")  # readline completes the phrase
+        child.sendline("")
+        child.expect("ok: the experiment has begun")
+        for line in SESSION[1:]:
+            child.expect("keylfd> ")
+            child.sendline(line)
+            child.expect(r"\r\nok: ")
+        child.expect(r"simulator: (success|failure)")
+        tried = child.before + child.after
+        child.expect("keylfd> ")
+        child.sendline("quit")
+        child.expect(pexpect.EOF)
+    finally:
+        child.close(force=True)
+    assert child.exitstatus == 0
+    assert "tried close_box:" in tried
+    check_store(db, "ann")
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_scripted_session_and_its_mistakes(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    script = tmp_path / "session.txt"
+    mistakes = ["start here", "move 1 2 3", "move a b c d e f g", "lid 200", "wait 99", "reset 7", "dance"]
+    script.write_text("\n".join(mistakes + ["# a comment", ""] + SESSION
+                                + ["start here", "reset", "go here", "end here", "quit", "end here"]) + "\n")
+    db = tmp_path / "s.sqlite"
+    assert main(["teach", "--script", str(script), "--db", str(db), "--teacher", "bob", "--no-speak"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("not done:") == len(mistakes) + 1  # + the reset during a demonstration
+    assert "move: expected X Y Z QW QX QY QZ" in out and "lid: angle 200" in out
+    assert "reset: a demonstration is in progress" in out
+    assert "'dance' is not a command" in out
+    assert "simulator: " in out
+    assert out.rstrip().endswith("> quit")  # nothing after quit
+    with Store(db, recover=False) as store:
+        kinds = [(d["kind"], d["n_keyframes"], d["status"]) for d in store.list_demos()]
+    assert kinds[3:] == [("kinesthetic", 3, "complete")]
+    assert main(["teach", "--script", str(tmp_path / "missing.txt"), "--db", str(db), "--no-speak"]) == 2

@@ -1,0 +1,148 @@
+"""The SQLite session store: round trip, versions, crash safety (kill -9), the sessions CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _teach_fakes import FakeWorld, box_pose
+
+from keylfd.cli import main
+from keylfd.demo import DemoSet
+from keylfd.errors import DataError, FormatError
+from keylfd.teach.session import Session
+from keylfd.teach.store import SCHEMA_VERSION, Store
+
+TESTS = Path(__file__).parent
+DEMO = ["start here", "go here", "close your hand", "end here"]
+
+
+def teach(store, world, teacher="ann", skill="close_box", plan=(("kin", 4), ("goal", 3), ("kin", 2))):
+    """Give demonstrations; returns the goal vectors perception produced, per demonstration."""
+    s = Session(world, world, store, teacher=teacher, skills=(skill,), perceive=world.perceive)
+    assert s.handle("let's begin the experiment").ok and s.handle("let's learn a new skill").ok
+    goals = []
+    for j, (kind, n) in enumerate(plan):
+        if kind == "goal":
+            assert s.handle("watch me do it").ok
+        goals.append([])
+        for i in range(n):
+            world.box = box_pose(0.5 + 0.01 * i, 0.02 * j, 10.0 * i)
+            world.ee = world.ee + np.array([0.01, 0.0, -0.01, 0, 0, 0, 0])
+            goals[-1].append(world.perceive(world.capture().cloud).features)
+            cmd = "start here" if i == 0 else "end here" if i == n - 1 else "go here"
+            assert s.handle(cmd).ok
+    return goals
+
+
+def test_round_trip_through_file_and_export(tmp_path, capsys):
+    db = tmp_path / "s.sqlite"
+    with Store(db) as store:
+        goals = teach(store, FakeWorld())
+    with Store(db) as store:
+        assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+        assert store.db.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+        demos = store.to_demoset(teacher="ann", skill="close_box")
+        raw = store.keyframe_data(demos[1].meta["store_id"])
+    assert [d.kind for d in demos] == ["kinesthetic", "goal_only", "kinesthetic"]
+    for d, g in zip(demos, goals):
+        np.testing.assert_array_equal(d.goals(), np.array(g))
+    assert raw[0]["object_rgb"].dtype == np.uint8 and "action" not in raw[0]
+    with pytest.raises(DataError, match="no complete demonstration"):
+        Store(db).to_demoset(teacher="nobody")
+
+    assert main(["sessions", "list", str(db), "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [(r["teacher"], r["skill"], r["kind"], r["n_keyframes"], r["complete"]) for r in rows] == [
+        ("ann", "close_box", "kinesthetic", 4, True), ("ann", "close_box", "goal_only", 3, True),
+        ("ann", "close_box", "kinesthetic", 2, True)]
+    out = tmp_path / "demos.npz"
+    assert main(["sessions", "export", str(db), "--teacher", "ann", "--skill", "close_box", "-o", str(out)]) == 0
+    loaded = DemoSet.load(out)
+    assert len(loaded) == 3
+    for a, b in zip(loaded, demos):
+        np.testing.assert_array_equal(a.goals(), b.goals())
+        if a.kind == "kinesthetic":
+            np.testing.assert_allclose(a.actions(), b.actions(), atol=1e-12)
+        np.testing.assert_allclose(a.object_pose, b.object_pose)
+    assert main(["sessions", "export", str(db), "--skill", "pour", "-o", str(out)]) == 2
+
+
+def test_other_formats_are_rejected(tmp_path):
+    other = tmp_path / "v99.sqlite"
+    con = sqlite3.connect(other)
+    con.execute("PRAGMA user_version = 99")
+    con.close()
+    with pytest.raises(FormatError, match="version 99"):
+        Store(other)
+    foreign = tmp_path / "foreign.sqlite"
+    con = sqlite3.connect(foreign)
+    con.execute("CREATE TABLE t (x)")
+    con.close()
+    with pytest.raises(FormatError, match="version 0"):
+        Store(foreign)
+    text = tmp_path / "notes.sqlite"
+    text.write_text("hello, this is not a database at all " * 50)
+    with pytest.raises(FormatError, match="not a keylfd session store"):
+        Store(text)
+    assert main(["sessions", "list", str(tmp_path / "missing.sqlite")]) == 2
+
+
+def test_corrupt_keyframe_blob_is_a_format_error(tmp_path):
+    db = tmp_path / "s.sqlite"
+    with Store(db) as store:
+        teach(store, FakeWorld(), plan=(("kin", 2), ("kin", 2)))
+        store.db.execute("UPDATE keyframes SET data = ? WHERE demo_id = 1 AND idx = 0", (b"garbage",))
+        with pytest.raises(FormatError, match="demonstration 1 keyframe 0"):
+            store.to_demoset()
+
+
+SCRIPT = textwrap.dedent("""
+    import sys, time
+    sys.path.insert(0, {tests!r})
+    from _teach_fakes import FakeWorld
+    from keylfd.teach.session import Session
+    from keylfd.teach.store import Store
+    world = FakeWorld()
+    s = Session(world, world, Store({db!r}), teacher="bob", skills=("close_box",), perceive=world.perceive)
+    for c in ["let's begin the experiment", "let's learn a new skill"]:
+        assert s.handle(c).ok
+    for demo in range(3):
+        for c in {demo!r}:
+            if demo == 2 and c == "end here":
+                print("MARKER", flush=True)
+                time.sleep(120)
+            assert s.handle(c).ok, c
+""")
+
+
+@pytest.mark.timeout(60)
+def test_kill_9_loses_only_the_demonstration_in_progress(tmp_path):
+    db = tmp_path / "crash.sqlite"
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT.format(tests=str(TESTS), db=str(db), demo=DEMO)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.strip() == "MARKER", proc.stderr.read()
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=10)
+    assert proc.returncode == -signal.SIGKILL
+    with Store(db, recover=False) as store:  # as the crash left it
+        assert [d["status"] for d in store.list_demos()] == ["complete", "complete", "pending"]
+    with Store(db) as store:
+        assert store.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        demos = store.list_demos()
+        assert [(d["status"], d["n_keyframes"]) for d in demos] == [("complete", 4), ("complete", 4),
+                                                                     ("abandoned", 0)]
+        assert store.db.execute("SELECT count(*) FROM keyframes").fetchone()[0] == 8
+        learnable = store.to_demoset()
+        assert len(learnable) == 2 and all(d.n_keyframes == 4 for d in learnable)
