@@ -1,0 +1,106 @@
+"""``keylfd teach --web`` / ``python -m keylfd.teach.web``: serve the teaching UI (see :mod:`keylfd.teach.web_app`).
+
+By default the UI is served on 127.0.0.1 only.  ``--host ADDR`` with any other
+address is refused unless ``--allow-remote`` is given too; the page and its
+websocket are then protected by a token (``--token``, or a random one), which
+the printed URL carries as ``?token=...`` (see :mod:`keylfd.teach.web_gate`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any
+
+from keylfd.errors import CommandError, KeylfdError
+
+__all__ = ["DEFAULT_PORT", "WebTeacher", "add_arguments", "main", "serve"]
+
+DEFAULT_PORT = 8080
+
+
+def __getattr__(name: str) -> Any:
+    # The app needs the 'web' and 'sim' extras; the options and ``serve`` are importable without them.
+    if name == "WebTeacher":
+        from keylfd.teach.web_app import WebTeacher
+
+        return WebTeacher
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The web UI's own options (``--host``, ``--port``, ``--allow-remote``, ``--token``)."""
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address of the web UI (default 127.0.0.1; another needs --allow-remote)")
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"web UI port (default {DEFAULT_PORT})")
+    parser.add_argument("--allow-remote", action="store_true",
+                        help="allow serving on an address other than 127.0.0.1, protected by a token")
+    parser.add_argument("--token", default=None,
+                        help="the token remote clients must present (default: a random one, printed)")
+
+
+def serve(args: argparse.Namespace) -> int:
+    """Serve the teaching UI until interrupted (Ctrl-C).
+
+    Reads ``args.db`` (session store), and if present ``teacher``, ``skills``,
+    ``pose``, ``seed`` (also the learning seed), ``speak`` (spoken feedback with
+    espeak-ng), ``host``, ``port``, ``allow_remote``, ``token``.
+    """
+    try:
+        import viser  # noqa: F401
+    except ImportError:
+        raise CommandError("the web teaching UI needs the 'web' extra (pip install 'keylfd[web]')") from None
+    from keylfd.teach.web_app import WebTeacher
+
+    skills = getattr(args, "skills", None) or ["close_box"]
+    if isinstance(skills, str):
+        skills = [s for s in skills.replace(",", " ").split() if s]
+    seed = int(getattr(args, "seed", None) or 0)
+    options: dict[str, Any] = {"learner": lambda demos: _learn(demos, seed)}
+    if getattr(args, "speak", False):
+        from keylfd.teach.voice import Speaker
+
+        options["speaker"] = Speaker(enabled=True)
+    app = WebTeacher(args.db, teacher=getattr(args, "teacher", None) or "teacher", skills=skills,
+                     pose=getattr(args, "pose", None) or 1, seed=seed,
+                     host=getattr(args, "host", "127.0.0.1"), port=getattr(args, "port", DEFAULT_PORT),
+                     allow_remote=bool(getattr(args, "allow_remote", False)), token=getattr(args, "token", None),
+                     session_options=options)
+    app.start()
+    try:
+        print(f"keylfd teaching UI: {app.url}", flush=True)
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.stop()
+    return 0
+
+
+def _learn(demos: Any, seed: int) -> Any:
+    from keylfd.skill import Skill
+
+    return Skill.learn(demos, random_state=seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m keylfd.teach.web DB [--teacher T] [--skills S ...] [--host ...]``."""
+    p = argparse.ArgumentParser(prog="python -m keylfd.teach.web", description=__doc__.splitlines()[0])
+    p.add_argument("db", metavar="DB", help="session store (SQLite; created if missing)")
+    p.add_argument("--teacher", default="teacher")
+    p.add_argument("--skills", nargs="+", default=["close_box"], help="skills of the session, in order")
+    p.add_argument("--pose", type=int, default=1, choices=(1, 2, 3), help="object pose of the scene")
+    p.add_argument("--seed", type=int, default=0)
+    add_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return serve(args)
+    except KeylfdError as err:
+        print(f"keylfd: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
