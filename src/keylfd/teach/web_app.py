@@ -312,6 +312,15 @@ class WebTeacher:
         self.refresh_panel()
         return None
 
+    def talk(self) -> Feedback | None:
+        """Push-to-talk: record from the server's microphone and carry out the command heard."""
+        phrase = self._in_session_thread(self.speech.record)
+        if phrase is not None:
+            return self.command(phrase)
+        self.notice = "microphone: no command recognised"
+        self.refresh_panel()
+        return None
+
     def set_hand_target(self, pose: np.ndarray) -> None:
         """Where the teacher's hand moves the released arm's end effector (7,); applied by the refresh thread."""
         target = poses.check_pose(pose, "hand target")

@@ -10,8 +10,8 @@ Spoken commands come as uploaded WAV files (:mod:`keylfd.teach.web_speech`).
 
 Gizmo orientation inputs are Euler angles in degrees, extrinsic x-y-z
 (``Rotation.from_euler("xyz", ..., degrees=True)``), of the end-effector or
-object frame in the robot frame.  Push-to-talk is not offered here: speech
-recording needs a microphone, which the page cannot reach (see :mod:`keylfd.teach.web_speech`).
+object frame in the robot frame.  Push-to-talk records from the microphone of
+the machine running keylfd, where it has one (see :mod:`keylfd.teach.web_speech`).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from keylfd.errors import KeylfdError
 from keylfd.teach import web_objects as objects
 from keylfd.teach.phrases import Command
 from keylfd.teach.session import Mode
+from keylfd.teach.web_speech import TALK_SECONDS, microphone_available
 
 if TYPE_CHECKING:
     from keylfd.teach.web_app import WebTeacher
@@ -64,6 +65,9 @@ class TeachingPanel:
             upload = gui.add_upload_button("spoken command (WAV file)", mime_type="audio/*",
                                            hint="a recorded utterance of one of the 11 commands")
             upload.on_upload(lambda e: self._safe(self.app.spoken, e.target.value.content, e.target.value.name))
+            if microphone_available():
+                gui.add_button(f"push to talk ({TALK_SECONDS:g} s, robot's microphone)").on_click(
+                    lambda _e: self._safe(self.app.talk))
         ee = app.world.ee_pose()
         with gui.add_folder("Hand (guide the released arm)"):
             self.hand_xyz = gui.add_vector3("hand target (m)", tuple(round(float(v), 4) for v in ee[:3]), step=0.001)

@@ -1,10 +1,11 @@
-"""Spoken commands in the web UI: a WAV file uploaded from the page, recognised like the terminal's speech.
+"""Spoken commands in the web UI: a WAV file uploaded from the page, or push-to-talk on the server's microphone.
 
-viser's page cannot record the browser's microphone, and the server's own
-microphone (``Recognizer.listen`` with sounddevice) is the terminal front end's
-business; so the page offers an upload button for a recorded utterance
-instead.  The file is decoded by :class:`keylfd.teach.speech.Recognizer` (the
-11 commands of Table 1 with garbage-loop rejection), loaded on first use.
+viser's page cannot record the browser's microphone, so the page offers an
+upload button for a recorded utterance and, where the machine running keylfd
+(the robot's) has a microphone, a push-to-talk button that records a few
+seconds from it with sounddevice.  Both are decoded by
+:class:`keylfd.teach.speech.Recognizer` (the 11 commands of Table 1 with
+garbage-loop rejection), loaded on first use.
 """
 
 from __future__ import annotations
@@ -12,8 +13,26 @@ from __future__ import annotations
 import os
 import tempfile
 
+import numpy as np
+
 from keylfd.errors import FormatError
-from keylfd.teach.audio import read_wav
+from keylfd.teach.audio import SAMPLE_RATE, read_wav
+
+#: Seconds one push-to-talk press records.
+TALK_SECONDS = 3.0
+
+
+def microphone_available() -> bool:
+    """Whether sounddevice loads (PortAudio present) and lists an input device."""
+    try:
+        import sounddevice
+    except (ImportError, OSError):
+        return False
+    try:
+        sounddevice.query_devices(kind="input")
+    except Exception:  # noqa: BLE001 - PortAudio reports "no device" in several ways
+        return False
+    return True
 
 
 class UploadedSpeech:
@@ -27,8 +46,6 @@ class UploadedSpeech:
 
         Raises FormatError (naming ``name``) when the bytes are no PCM WAV.
         """
-        from keylfd.teach.speech import Recognizer
-
         fd, path = tempfile.mkstemp(prefix="keylfd-upload-", suffix=".wav")
         try:
             with os.fdopen(fd, "wb") as f:
@@ -39,6 +56,19 @@ class UploadedSpeech:
                 raise type(err)(str(err).replace(path, name)) from None
         finally:
             os.unlink(path)
+        return self._decode(samples)
+
+    def record(self, seconds: float = TALK_SECONDS) -> str | None:
+        """Record ``seconds`` from the default microphone and return the command phrase heard, or None."""
+        import sounddevice
+
+        audio = sounddevice.rec(int(seconds * SAMPLE_RATE), samplerate=SAMPLE_RATE, channels=1, dtype="int16")
+        sounddevice.wait()
+        return self._decode(np.asarray(audio).reshape(-1))
+
+    def _decode(self, samples: np.ndarray) -> str | None:
+        from keylfd.teach.speech import Recognizer
+
         if self._recognizer is None:
             self._recognizer = Recognizer()
         heard = self._recognizer.decode(samples)
