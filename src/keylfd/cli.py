@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from keylfd.errors import KeylfdError
 
 # Modules with a ``register(subparsers)`` function adding their sub-commands.
-_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands")
+_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,56 @@
+"""``keylfd study``: the whole simulated user study, printed beside the paper's Tables 2 and 3.
+
+``keylfd study [--teachers 8] [--trials 5] [--seed S] [--restarts 10] [--quick] [--out report/] [--jobs N]``
+
+Writes ``OUT/results.json`` (same seed -> same bytes), the CSV tables, figures,
+``report.md`` / ``report.html``, the teachers' session stores under
+``OUT/sessions/`` and ``OUT/timings.json`` (wall-clock figures of this run,
+kept out of results.json so that it stays reproducible).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("study", help="run the simulated user study (teachers, cross-validation, robot trials)",
+                       description="Simulated naive teachers demonstrate close_box and pour; cross-validation (Table 2), "
+                                   "robot trials and goal monitoring (Table 3); report beside the paper.")
+    p.add_argument("--teachers", type=int, default=8, help="number of simulated teachers, 2..8 (default 8)")
+    p.add_argument("--trials", type=int, default=5, help="robot trials per teacher and skill (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--restarts", type=int, default=10, help="Baum-Welch restarts per number of states (default 10)")
+    p.add_argument("--quick", action="store_true",
+                   help="reduced study: 2 teachers, close_box, 2 trials, 2 restarts, no practice")
+    p.add_argument("--out", default="report", help="output directory (default report/)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=cmd_study)
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from keylfd.study.report import write_report
+    from keylfd.study.run import StudyConfig, quick_config, run_study
+
+    config = quick_config(args.seed) if args.quick else StudyConfig(
+        n_teachers=args.teachers, n_trials=args.trials, seed=args.seed, restarts=args.restarts)
+    console = Console()
+    run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    write_report(run.results, args.out, show=True, console=console)
+    timings = {"seconds": run.seconds,
+               "demonstrations": [{"teacher": lg.teacher, **t} for lg in run.logs for t in lg.timings],
+               "trials": [{"teacher": b.teacher, "skill": b.skill, "learn_seconds": b.learn_seconds, **n}
+                          for b in run.batches for n in b.notes]}
+    Path(args.out, "timings.json").write_text(json.dumps(timings, indent=1) + "\n")
+    n_drop = sum(len(e["dropped"]) for e in run.results["skills"].values())
+    console.print(f"{len(run.demoset)} demonstrations kept, {n_drop} dropped; "
+                  f"{sum(len(b.executions) for b in run.batches)} robot trials; "
+                  f"{run.seconds['total']:.0f} s (collect {run.seconds['collect']:.0f}, "
+                  f"cross-validation {run.seconds['cross_validation']:.0f}, trials {run.seconds['trials']:.0f})")
+    console.print(f"report written to {args.out}/")
+    return 0

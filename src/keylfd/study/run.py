@@ -1,0 +1,167 @@
+"""The whole study end to end: collect -> cross-validation -> robot trials -> results -> report.
+
+Work is split into independent units run in worker processes (each builds
+its own worlds): one teaching session per teacher, then one batch of robot
+trials per (teacher, skill); the cross-validation folds run in
+:func:`keylfd.study.analysis.cross_validate`'s own pool.  Every seed derives
+from (seed, teacher, skill, pose, demonstration / trial) via SeedSequence, so
+results do not depend on the number of workers or the order they finish in.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import time
+import warnings
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from collections.abc import Sequence
+from typing import Any
+
+from keylfd.demo import DemoSet
+from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.study.analysis import cross_validate, teacher_calibrations
+from keylfd.study.protocol import TeacherLog, collect_teacher
+from keylfd.study.results import assemble_results
+from keylfd.study.teachers import PROFILES, TeacherProfile, teachers
+from keylfd.study.trials import TrialBatch, run_trials
+from keylfd.teach.store import Store
+
+log = logging.getLogger(__name__)
+
+#: The paper's two evaluation skills (touch is the practice skill of every session).
+STUDY_SKILLS: tuple[str, ...] = ("close_box", "pour")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Settings of one study run (recorded in results.json)."""
+
+    n_teachers: int = 8
+    n_trials: int = 5
+    seed: int = 0
+    restarts: int = 10
+    skills: tuple[str, ...] = STUDY_SKILLS
+    practice: bool = True
+
+    def __post_init__(self) -> None:
+        teachers(self.n_teachers)  # validates the number
+        if self.n_teachers < 2:
+            raise InvalidChoiceError("number of teachers", self.n_teachers, range(2, len(PROFILES) + 1))
+        if self.n_trials < 1 or self.restarts < 1:
+            raise DataError(f"study: trials and restarts must be >= 1, got {self.n_trials}, {self.restarts}")
+        for s in self.skills:
+            if s not in STUDY_SKILLS:
+                raise InvalidChoiceError("study skill", s, STUDY_SKILLS)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["skills"] = list(self.skills)
+        return d
+
+
+def quick_config(seed: int = 0) -> StudyConfig:
+    """The reduced study for tests: 2 teachers, close_box, 2 trials, 2 restarts, no practice."""
+    return StudyConfig(n_teachers=2, n_trials=2, seed=seed, restarts=2, skills=("close_box",), practice=False)
+
+
+@dataclass
+class StudyRun:
+    """A finished study: the results dict, the demonstrations and what the run measured (not in results)."""
+
+    results: dict[str, Any]
+    demoset: DemoSet
+    logs: list[TeacherLog] = field(default_factory=list)
+    batches: list[TrialBatch] = field(default_factory=list)
+    seconds: dict[str, float] = field(default_factory=dict)
+
+
+def _quiet() -> None:
+    # Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not useful.
+    warnings.simplefilter("ignore", RuntimeWarning)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _collect(args: tuple) -> TeacherLog:
+    _quiet()
+    return collect_teacher(*args)
+
+
+def _trials(args: tuple) -> TrialBatch:
+    _quiet()
+    teacher, index, skill, demos, n_trials, seed, restarts = args
+    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts)
+
+
+def _pool_map(fn, items: list, jobs: int, label: str, progress: bool) -> list:
+    """Map in worker processes (in-process for jobs == 1), results in input order, with a progress bar."""
+    from rich.progress import Progress
+
+    out: list = [None] * len(items)
+    with Progress(disable=not progress, transient=False) as bar:
+        task = bar.add_task(label, total=len(items))
+        if jobs <= 1:
+            for i, item in enumerate(items):
+                out[i] = fn(item)
+                bar.advance(task)
+            return out
+        # spawn, not fork: a parent that has rendered holds an EGL context a forked child must not inherit.
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            from concurrent.futures import as_completed
+
+            for f in as_completed(futures):
+                out[futures[f]] = f.result()
+                bar.advance(task)
+    return out
+
+
+def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None = None,
+              progress: bool = True, profiles: Sequence[TeacherProfile] | None = None) -> StudyRun:
+    """Run the study; session stores go to ``out_dir/sessions/<teacher>.sqlite``.
+
+    ``profiles`` replaces the first ``config.n_teachers`` standard teachers (e.g. a test's own).
+    The report itself is written by the caller (:func:`keylfd.study.report.write_report`).
+    """
+    _quiet()
+    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    out = Path(out_dir)
+    (out / "sessions").mkdir(parents=True, exist_ok=True)
+    profiles = tuple(profiles) if profiles is not None else teachers(config.n_teachers)
+    if len({p.name for p in profiles}) != len(profiles) or len(profiles) < 2:
+        raise DataError(f"study: needs at least 2 teachers with distinct names, got {[p.name for p in profiles]}")
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    items = []
+    for i, p in enumerate(profiles):
+        path = out / "sessions" / f"{p.name}.sqlite"
+        for suffix in ("", "-wal", "-shm"):
+            Path(str(path) + suffix).unlink(missing_ok=True)
+        items.append((p, i, str(path), config.skills, config.seed, config.practice))
+    logs = _pool_map(_collect, items, jobs, "demonstrations (teachers)", progress)
+    seconds["collect"] = time.perf_counter() - t0
+    demos = []
+    for p in profiles:
+        with Store(out / "sessions" / f"{p.name}.sqlite", recover=False) as store:
+            demos.extend(d for d in store.to_demoset(teacher=p.name) if d.skill in config.skills)
+    demoset = DemoSet(demos)
+    t1 = time.perf_counter()
+    cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed, n_jobs=jobs,
+                        progress=progress)
+    calibrations = teacher_calibrations(demoset, "all", skills=config.skills, restarts=config.restarts,
+                                        seed=config.seed, n_jobs=jobs, progress=progress)
+    seconds["cross_validation"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    work = [(p.name, i, skill, demoset.filter(teacher=p.name, skill=skill), config.n_trials, config.seed,
+             config.restarts) for skill in config.skills for i, p in enumerate(profiles)]
+    batches = _pool_map(_trials, work, jobs, "robot trials (teacher x skill)", progress)
+    seconds["trials"] = time.perf_counter() - t2
+    executions = [e for b in batches for e in b.executions]
+    dropped = [d for lg in logs for d in lg.dropped]
+    results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
+                               config=config.as_dict())
+    seconds["total"] = time.perf_counter() - t0
+    return StudyRun(results, demoset, logs, batches, seconds)

@@ -1,0 +1,237 @@
+"""Robot trials (paper Sec. 6.2-6.3, Table 3): execute a teacher's learned skill, monitor it, judge by physics.
+
+Each trial builds a fresh world with the skill's scene at the trial's object
+pose (poses cycle 1, 2, 3, 1, 2, ... with seeded jitter), perceives the object
+(the action model's frame), plans Alg. 1's trajectory from the arm's current
+pose, and follows it.  At every action keyframe the camera is read and the
+teacher's goal model gets one observation (goal vector relative to the first
+keyframe's box, :class:`~keylfd.study.protocol.TrackingPerceiver`); a keyframe
+at which the object cannot be perceived gives no observation.  After the arm
+has held its last pose for the skill's settle time, the scene's physics
+predicate alone says whether the trial succeeded.  Nothing here sees the
+outcome before the execution is over.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from keylfd import poses
+from keylfd.demo import DemoSet
+from keylfd.errors import KeylfdError, ObjectNotFound
+from keylfd.perception import perceive
+from keylfd.perception.box import wrap_half_turn
+from keylfd.perception.features import CENTROID, YAW
+from keylfd.perception.percept import Percept, PerceptionParams
+from keylfd.sim.expert import SETTLE_SECONDS, prepare_hand, settle
+from keylfd.sim.scenes import make_scene
+from keylfd.sim.scenes.poses import placement
+from keylfd.sim.world import World
+from keylfd.skill import Skill
+from keylfd.study.monitoring import Execution
+
+#: Stable numbers of the skills in derived seeds.
+SKILL_CODES = {"touch": 0, "close_box": 1, "pour": 2}
+#: Footprint symmetry of each skill's object of attention (square box and bowl, oblong pair of blocks).
+SYMMETRY = {"touch": np.pi, "close_box": np.pi / 2, "pour": np.pi / 2}
+#: Fewest object points at a keyframe, as a fraction of the most seen before in the demonstration:
+#: below it the object counts as hidden (the arm or the teacher's hand over it) and the keyframe as unusable.
+MIN_VISIBLE = 0.05
+
+
+def derived_seed(*parts: int) -> int:
+    """A 32-bit seed from integers (root seed, teacher, skill, ...) via SeedSequence: order-free."""
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+class TrackingPerceiver:
+    """``perceive(cloud, near=None) -> Percept`` that tracks one object through a demonstration.
+
+    ``near=None`` starts a new demonstration: the object is the candidate nearest
+    the expected position (:meth:`expect`), its frame the symmetric frame
+    nearest the expected yaw.  Later calls track from the previous keyframe and
+    return features with centroid and yaw relative to the first keyframe's box.
+
+    Parameters
+    ----------
+    min_visible : float
+        Fewest points, as a fraction of the most seen so far in the demonstration.
+    max_jump : float
+        Farthest the box centre may be from the previous keyframe's (m): anything farther is
+        something else (the arm, a hand), the object itself is hidden.
+    params : PerceptionParams
+    """
+
+    def __init__(self, min_visible: float = MIN_VISIBLE, max_jump: float = 0.2,
+                 params: PerceptionParams = PerceptionParams()):
+        self.min_visible = float(min_visible)
+        self.max_jump = float(max_jump)
+        self.params = params
+        self.expected_xy = np.zeros(2)
+        self.expected_yaw = 0.0
+        self.period = np.pi
+        self._origin: np.ndarray | None = None
+        self._prev_yaw = 0.0
+        self._prev_xyz = np.zeros(3)
+        self._most = 0
+
+    def expect(self, xy, yaw: float, period: float = np.pi) -> None:
+        """Where (robot-frame x, y) and at which yaw (rad, full circle) the object was placed.
+
+        ``period`` is the object's footprint symmetry (pi/2 square, pi rectangle): its frame is the
+        one of the symmetric frames nearest the reference yaw (a partly hidden square can look oblong).
+        """
+        self.expected_xy = np.asarray(xy, dtype=float)[:2]
+        self.expected_yaw = float(yaw)
+        self.period = float(period)
+
+    def expect_placement(self, skill: str, pose: int) -> None:
+        """Expect ``skill``'s object at its nominal placement ``pose`` (what the experimenter set up)."""
+        nominal = placement(skill, pose)
+        self.expect(nominal.xy, nominal.yaw, SYMMETRY[skill])
+
+    def __call__(self, cloud, near=None) -> Percept:
+        first = near is None
+        if first:
+            self._origin, self._most = None, 0
+            target = np.array([*self.expected_xy, 0.05])
+            ref = self.expected_yaw
+        else:
+            target, ref = self._prev_xyz, self._prev_yaw
+        p = perceive(cloud, target, reference_yaw=float(wrap_half_turn(ref)),
+                     expected_points=self._most or None, params=self.params)
+        if not first and np.linalg.norm(p.box_pose[:3] - target) > self.max_jump:
+            raise ObjectNotFound(f"object not found where it was: the nearest candidate is "
+                                 f"{np.linalg.norm(p.box_pose[:3] - target):.2f} m away (at most {self.max_jump} m)")
+        if not first and p.visible_fraction < self.min_visible:
+            raise ObjectNotFound(f"object occluded: {p.n_points} points, {p.visible_fraction:.0%} of the "
+                                 f"{self._most} seen before (need {self.min_visible:.0%})")
+        period = self.period
+        yaw = float(p.yaw + period * np.round((ref - p.yaw) / period))
+        box = np.concatenate([p.box_pose[:3], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]])
+        if first:
+            self._origin = box
+        features = np.array(p.features, dtype=np.float64)
+        rel = poses.robot_to_object(self._origin, box)
+        features[CENTROID] = 0.0 if first else rel[:3]
+        features[YAW] = 0.0 if first else float(wrap_half_turn(yaw - _yaw(self._origin)))
+        self._prev_xyz, self._prev_yaw = box[:3].copy(), yaw
+        self._most = max(self._most, int(p.n_points))
+        return dataclasses.replace(p, features=features, box_pose=box, yaw=yaw)
+
+
+def _yaw(pose: np.ndarray) -> float:
+    w, z = float(pose[3]), float(pose[6])
+    return 2.0 * np.arctan2(z, w)
+
+
+
+#: Object pose of trial k: 1, 2, 3, 1, 2, ...
+TRIAL_POSES = (1, 2, 3)
+#: Execution speeds of the planned trajectory (m/s, rad/s).
+V_AVG = 0.12
+ANGULAR_SPEED = 0.8
+
+
+def trial_pose(k: int) -> int:
+    return TRIAL_POSES[k % len(TRIAL_POSES)]
+
+
+@dataclass
+class TrialBatch:
+    """One teacher's trials of one skill: the executions and per-trial notes and timings."""
+
+    teacher: str
+    skill: str
+    executions: list[Execution] = field(default_factory=list)
+    notes: list[dict] = field(default_factory=list)
+    learn_seconds: float = 0.0
+
+
+def learn_skill(demos: DemoSet, restarts: int, seed: int) -> Skill:
+    """The teacher's skill from their demonstrations (goal model from all of them, as the paper)."""
+    return Skill.learn(demos, goal_from="all", restarts=restarts, random_state=seed)
+
+
+def run_trial(skill_model: Skill, skill: str, pose: int, seed: int) -> tuple[bool, float, tuple[float, ...], dict]:
+    """Execute once from ``pose``; returns (physics success, log-likelihood, running, quantities)."""
+    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2))
+    try:
+        prepare_hand(world)
+        perceiver = TrackingPerceiver()
+        perceiver.expect_placement(skill, pose)
+        obs: list[np.ndarray | None] = []
+        try:
+            object_pose = perceiver(world.capture().cloud).box_pose
+        except ObjectNotFound:
+            object_pose = None
+        report = None
+        if object_pose is not None:
+            # Alg. 1 over every prior state: where the arm waits does not matter for these skills
+            # (the paper's optional nearest-prior-state rule picks a final state for some poses).
+            traj = skill_model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED)
+
+            def observe(k: int, w) -> None:
+                try:
+                    obs.append(np.asarray(perceiver(w.capture().cloud, near=None if k == 0 else object_pose[:3])
+                                          .features, dtype=np.float64))
+                except ObjectNotFound:
+                    obs.append(None)
+
+            report = world.follow(traj, on_keyframe=observe)
+            settle(world, SETTLE_SECONDS[skill])
+        outcome = world.outcome()
+        seen = [o for o in obs if o is not None]
+        if seen:
+            verdict = skill_model.monitor(np.stack(seen))
+            ll, running = float(verdict.log_likelihood), tuple(verdict.running)
+        else:
+            ll, running = -math.inf, ()
+        q = dict(outcome.quantities)
+        q.update(executed=float(bool(report is not None and report.executed)), n_keyframes=float(len(obs)),
+                 n_unobserved=float(len(obs) - len(seen)))
+        return bool(outcome.success), ll, running, q
+    finally:
+        world.close()
+
+
+def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
+               restarts: int = 10) -> TrialBatch:
+    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times.
+
+    Seeds depend on (seed, teacher_index, skill, trial) only, never on the order work is done in.
+    """
+    batch = TrialBatch(teacher, skill)
+    t0 = time.perf_counter()
+    code = SKILL_CODES[skill]
+    try:
+        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99))
+    except KeylfdError as err:
+        batch.notes.append({"trial": None, "pose": None, "success": None, "seconds": 0.0,
+                            "error": f"learning failed: {err}"})
+        model = None
+    batch.learn_seconds = time.perf_counter() - t0
+    for k in range(n_trials):
+        pose = trial_pose(k)
+        t1 = time.perf_counter()
+        if model is None:  # nothing learned: nothing moves, the physics judges the untouched scene
+            success, ll, running, q = _untouched(skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
+        else:
+            success, ll, running, q = run_trial(model, skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
+        batch.executions.append(Execution(teacher, skill, k, pose, success, ll, running, q))
+        batch.notes.append({"trial": k, "pose": pose, "success": success, "seconds": time.perf_counter() - t1})
+    return batch
+
+
+def _untouched(skill: str, pose: int, seed: int) -> tuple[bool, float, tuple[float, ...], dict]:
+    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2), camera=False)
+    try:
+        out = world.outcome()
+        return bool(out.success), -math.inf, (), {**out.quantities, "executed": 0.0}
+    finally:
+        world.close()
