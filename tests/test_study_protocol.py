@@ -92,7 +92,7 @@ def test_goal_only_hand_over_the_box_drops_the_demonstration(tmp_path):
     ok, why, _ = give_goal_only(session, world, profile, "close_box", sched)
     assert not ok and any(w in why for w in ("occluded", "no object", "not found")), why
     assert f"({sched.names[sched.lean_at]})" in why, "it is the keyframe at which the teacher leaned over"
-    abandon(session)
+    abandon(session, "test")
     assert session.state is State.READY
     assert [d["status"] for d in store.list_demos()] == ["abandoned"]
     assert world.outcome().quantities["lid_angle_deg"] > 5, "the teacher stopped at the hidden keyframe"

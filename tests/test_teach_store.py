@@ -18,6 +18,8 @@ from _teach_fakes import FakeWorld, box_pose
 from keylfd.cli import main
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, FormatError
+from keylfd.perception.features import CENTROID, YAW
+from keylfd.perception.sequence import relative_features
 from keylfd.teach.session import Session
 from keylfd.teach.store import SCHEMA_VERSION, Store
 
@@ -37,7 +39,7 @@ def teach(store, world, teacher="ann", skill="close_box", plan=(("kin", 4), ("go
         for i in range(n):
             world.box = box_pose(0.5 + 0.01 * i, 0.02 * j, 10.0 * i)
             world.ee = world.ee + np.array([0.01, 0.0, -0.01, 0, 0, 0, 0])
-            goals[-1].append(world.perceive(world.capture().cloud).features)
+            goals[-1].append((world.perceive(world.capture().cloud).features, world.box.copy()))
             cmd = "start here" if i == 0 else "end here" if i == n - 1 else "go here"
             assert s.handle(cmd).ok
     return goals
@@ -54,7 +56,12 @@ def test_round_trip_through_file_and_export(tmp_path, capsys):
         raw = store.keyframe_data(demos[1].meta["store_id"])
     assert [d.kind for d in demos] == ["kinesthetic", "goal_only", "kinesthetic"]
     for d, g in zip(demos, goals):
-        np.testing.assert_array_equal(d.goals(), np.array(g))
+        # Stored goal keyframes have centroid and yaw relative to the first keyframe's box (Sec. 5.1).
+        boxes = np.array([b for _, b in g])
+        expected = relative_features(np.array([f for f, _ in g]), boxes, boxes[0])
+        expected[0, CENTROID], expected[0, YAW] = 0.0, 0.0
+        np.testing.assert_allclose(d.goals(), expected, atol=1e-12)
+        assert np.abs(d.goals()[1:, CENTROID]).max() > 0.005  # the box moved between keyframes
     assert raw[0]["object_rgb"].dtype == np.uint8 and "action" not in raw[0]
     with pytest.raises(DataError, match="no complete demonstration"):
         Store(db).to_demoset(teacher="nobody")

@@ -7,6 +7,7 @@ from _teach_fakes import FakeWorld
 
 from keylfd import poses
 from keylfd.monitor import Verdict
+from keylfd.perception.features import CENTROID, YAW
 from keylfd.teach.trial import try_skill
 
 
@@ -37,7 +38,10 @@ def test_try_plans_from_perceived_object_and_monitors_keyframe_features():
     assert not world.compliant  # the arm is held for execution
     obs = skill.monitored[0]
     assert obs.shape == (3, 43)
-    np.testing.assert_allclose(obs[0], world.perceive(world.capture().cloud).features)
+    # Centroid and yaw are relative to the first observation's box (as in the demonstrations).
+    expected = np.array(world.perceive(world.capture().cloud).features, dtype=float)
+    expected[CENTROID], expected[YAW] = 0.0, 0.0
+    np.testing.assert_allclose(obs[0], expected, atol=1e-12)
     assert result.executed and result.success and result.n_missing == 0 and "success" in str(result)
 
 

@@ -72,6 +72,26 @@ class UsableSequences:
     excluded: dict[int, str] = field(default_factory=dict)
 
 
+def relative_features(features: np.ndarray, box_poses: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    """Features with the box centroid and yaw expressed relative to ``origin`` (paper Sec. 5.1).
+
+    Parameters
+    ----------
+    features : array, shape (43,) or (K, 43)
+        Feature vectors as :func:`perceive` gives them (centroid and yaw in the cloud's frame).
+    box_poses : array, shape (7,) or (K, 7)
+        The boxes they were computed from.
+    origin : array, shape (7,)
+        The reference box: the object's box at the demonstration's (or execution's) first keyframe.
+    """
+    out = np.array(features, dtype=np.float64, copy=True)
+    rel = robot_to_object(origin, np.asarray(box_poses, dtype=np.float64))
+    out[..., CENTROID] = rel[..., :3]
+    r = rotation(rel).as_matrix()
+    out[..., YAW] = wrap_half_turn(np.arctan2(r[..., 1, 0], r[..., 0, 0]))
+    return out
+
+
 def goal_sequence(
     clouds: Sequence[PointCloud],
     near: np.ndarray | None = None,
@@ -134,11 +154,8 @@ def goal_sequence(
         most = max(most, p.n_points)
         percepts.append(p)
     origin = percepts[0].box_pose
-    features = np.stack([p.features for p in percepts])
-    rel = robot_to_object(origin, np.stack([p.box_pose for p in percepts]))
-    features[:, CENTROID] = rel[:, :3]
-    r = rotation(rel).as_matrix()
-    features[:, YAW] = wrap_half_turn(np.arctan2(r[:, 1, 0], r[:, 0, 0]))
+    features = relative_features(np.stack([p.features for p in percepts]),
+                                 np.stack([p.box_pose for p in percepts]), origin)
     features[0, CENTROID], features[0, YAW] = 0.0, 0.0  # exactly, not up to round-off
     visible = np.array([p.visible_fraction for p in percepts])
     return GoalSequence(features, tuple(percepts), origin.copy(), visible)

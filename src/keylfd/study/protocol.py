@@ -39,8 +39,9 @@ from keylfd import poses
 from keylfd.sim.scenes import close_box, make_scene
 from keylfd.sim.world import World
 from keylfd.study.results import Dropped
-from keylfd.study.teachers import (BLOCK, PARKED, SPACING, GoalSchedule, TeacherPath, TeacherProfile,
-                                   WithTeacherHand, goal_schedule, kinesthetic_path)
+from keylfd.study.hand import WithTeacherHand
+from keylfd.study.teachers import (BLOCK, PARKED, SPACING, GoalSchedule, TeacherPath, TeacherProfile, goal_schedule,
+                                   kinesthetic_path)
 from keylfd.study.trials import SKILL_CODES, TrackingPerceiver, derived_seed
 from keylfd.teach.session import Mode, Session, State
 from keylfd.teach.store import Store
@@ -304,7 +305,7 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
                 if ok:
                     out.n_complete += 1
                 else:
-                    abandon(session)
+                    abandon(session, why)
                     if skill != PRACTICE:
                         out.dropped.append(Dropped(profile.name, skill, why, kind, n))
                     log.warning("%s %s pose %d %s demonstration dropped: %s", profile.name, skill, pose, kind, why)
@@ -321,15 +322,9 @@ def _say(session: Session, text: str) -> None:
         raise RuntimeError(f"protocol: {text!r} refused: {fb.message}")
 
 
-def abandon(session: Session) -> None:
-    """Give up the demonstration in progress (the Session has no command for it): mark it abandoned, back to READY."""
-    if session.demo_id is not None:
-        session.store.abandon_demo(session.demo_id)
-    session.demo_id = None
-    session.keyframes = []
-    if session.state is State.DEMONSTRATING:
-        session.state = State.READY
-    session.mode = Mode.KINESTHETIC
+def abandon(session: Session, reason: str) -> None:
+    """Give up the demonstration in progress (marked abandoned in the store) and hold the arm again."""
+    session.abandon(reason)
     if session.robot is not None and getattr(session.robot.controller, "compliant", False):
         session.robot.set_compliant(False)
 

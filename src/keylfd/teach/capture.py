@@ -17,6 +17,8 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.errors import DataError
+from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW
+from keylfd.perception.sequence import relative_features
 
 #: Margin around the perceived bounding box within which cloud points count as the object's.
 SEGMENT_MARGIN = 0.01
@@ -115,6 +117,11 @@ def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: st
     box_pose = poses.check_pose(percept.box_pose, f"box pose at {command!r}")
     box_size = np.asarray(percept.box_size, dtype=np.float64)
     ref = box_pose if object_pose is None else object_pose
+    if goal.shape == (len(FEATURE_NAMES),):
+        # Sec. 5.1: centroid and yaw relative to the box of the demonstration's first keyframe.
+        goal = relative_features(goal, box_pose, ref)
+        if object_pose is None:
+            goal[CENTROID], goal[YAW] = 0.0, 0.0  # exactly, not up to round-off
     action = ee = None
     if kinesthetic:
         ee = poses.check_pose(robot.ee_pose(), f"end-effector pose at {command!r}")

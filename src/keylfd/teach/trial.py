@@ -18,6 +18,8 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.errors import DataError, ObjectNotFound
+from keylfd.perception.features import FEATURE_NAMES
+from keylfd.perception.sequence import relative_features
 
 
 @dataclass(frozen=True)
@@ -65,11 +67,12 @@ def try_skill(skill: Any, robot: Any, camera: Any, perceive: Any, *, near: np.nd
     start = poses.robot_to_object(object_pose, robot.ee_pose())
     trajectory = skill.plan(object_pose, v_avg=v_avg, dt=dt, start_pose=start)
 
-    def observe(k: int, _robot: Any) -> np.ndarray | None:
+    def observe(k: int, _robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
         try:
-            return np.asarray(perceive(camera.capture().cloud, near=object_pose[:3]).features, dtype=np.float64)
+            p = perceive(camera.capture().cloud, near=object_pose[:3])
         except ObjectNotFound:
             return None
+        return np.asarray(p.features, dtype=np.float64), poses.check_pose(p.box_pose, f"box pose at keyframe {k}")
 
     robot.set_compliant(False)
     report = robot.follow(trajectory, on_keyframe=observe)
@@ -79,7 +82,10 @@ def try_skill(skill: Any, robot: Any, camera: Any, perceive: Any, *, near: np.nd
     seen = [o for o in report.observations if o is not None]
     if not seen:
         return TrialResult(True, None, None, None, n, n)
-    obs = np.stack(seen)
+    obs = np.stack([f for f, _ in seen])
+    if obs.shape[1] == len(FEATURE_NAMES):
+        # As in the demonstrations: centroid and yaw relative to the first observed keyframe's box.
+        obs = relative_features(obs, np.stack([b for _, b in seen]), seen[0][1])
     if not np.isfinite(obs).all():
         raise DataError("try it: perception gave non-finite features")
     verdict = skill.monitor(obs)
