@@ -31,7 +31,7 @@ import numpy as np
 
 from keylfd.sim.layout import TABLE_TOP_Z
 from keylfd.sim.scene import Outcome, body_pose, box_geom_corners, tilt_deg, upright_box_pose, yaw_quat
-from keylfd.sim.scenes.poses import TablePlacement, placement
+from keylfd.sim.scenes.poses import PlacedScene
 
 SIZE = np.array([0.25, 0.25, 0.15])  # outer x (depth), y (width), z (height)
 WALL = 0.006
@@ -76,7 +76,7 @@ def object_offset(angle_deg: float = REST_ANGLE_DEG) -> np.ndarray:
     return np.array([(min(xs) + max(xs)) / 2, 0.0, (min(zs) + max(zs)) / 2])
 
 
-class CloseBoxScene:
+class CloseBoxScene(PlacedScene):
     """The box-closing skill's scene.
 
     Parameters
@@ -93,11 +93,7 @@ class CloseBoxScene:
     name = "close_box"
 
     def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True):
-        self.pose = int(pose)
-        self.seed = seed
-        self.jitter = jitter
-        self.nominal: TablePlacement = placement(self.name, self.pose)
-        self.placement_: TablePlacement | None = None
+        super().__init__(pose, seed, jitter)
         self._ids: dict[str, int] = {}
         self._start_xy: np.ndarray | None = None
         self.max_tilt_deg_ = 0.0
@@ -105,9 +101,7 @@ class CloseBoxScene:
     # -- construction ---------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec, hand: mujoco.MjsBody, rng: np.random.Generator) -> None:
         del hand
-        if self.seed is not None:
-            rng = np.random.default_rng(self.seed)
-        self.placement_ = self.nominal.jittered(rng if self.jitter else None)
+        self._place(rng)
         for part, rgba in COLOURS.items():
             spec.add_material(name=f"box_{part}", rgba=list(rgba))
         p = self.placement_

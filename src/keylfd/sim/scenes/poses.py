@@ -70,3 +70,33 @@ def placement(skill: str, pose: int) -> TablePlacement:
     if not isinstance(pose, (int, np.integer)) or not 1 <= int(pose) <= len(POSES[skill]):
         raise InvalidChoiceError(f"pose of {skill}", pose, range(1, len(POSES[skill]) + 1))
     return POSES[skill][int(pose) - 1]
+
+
+class PlacedScene:
+    """Base of the task scenes: the object of attention stands at one of the skill's placements.
+
+    Parameters
+    ----------
+    pose : int
+        The placement number (1-based, see :func:`placement`).
+    seed : int or None
+        If given, the pose jitter comes from this seed instead of the World's generator.
+    jitter : bool
+        False places the object exactly at the nominal pose.
+    """
+
+    name: str
+
+    def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True):
+        self.pose = int(pose)
+        self.seed = seed
+        self.jitter = jitter
+        self.nominal: TablePlacement = placement(self.name, self.pose)
+        self.placement_: TablePlacement | None = None
+
+    def _place(self, rng: np.random.Generator) -> TablePlacement:
+        """Draw this episode's placement (at ``build``): the scene's own seed wins over the World's generator."""
+        if self.seed is not None:
+            rng = np.random.default_rng(self.seed)
+        self.placement_ = self.nominal.jittered(rng if self.jitter else None)
+        return self.placement_

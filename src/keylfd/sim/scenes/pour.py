@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 
 from keylfd.sim.layout import TABLE_CENTRE_XY, TABLE_HALF_XY, TABLE_TOP_Z
 from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE, Outcome, yaw_quat
-from keylfd.sim.scenes.poses import TablePlacement, placement
+from keylfd.sim.scenes.poses import PlacedScene
 
 BOWL_SIZE = np.array([0.22, 0.22, 0.07])
 BOWL_WALL = 0.006
@@ -84,7 +84,7 @@ COLOURS = {
 _LOOSE_AND_SOLID = CONTACT_DEFAULT | CONTACT_LOOSE
 
 
-class PourScene:
+class PourScene(PlacedScene):
     """The pouring skill's scene.
 
     Parameters
@@ -106,19 +106,13 @@ class PourScene:
             from keylfd.errors import DataError
 
             raise DataError(f"pour: n_beans must be in 1..64, got {n_beans}")
-        self.pose = int(pose)
-        self.seed = seed
-        self.jitter = jitter
+        super().__init__(pose, seed, jitter)
         self.n_beans = int(n_beans)
-        self.nominal: TablePlacement = placement(self.name, self.pose)
-        self.placement_: TablePlacement | None = None
         self._model_id: int | None = None
 
     # -- construction ---------------------------------------------------------------
     def build(self, spec: mujoco.MjSpec, hand: mujoco.MjsBody, rng: np.random.Generator) -> None:
-        if self.seed is not None:
-            rng = np.random.default_rng(self.seed)
-        self.placement_ = self.nominal.jittered(rng if self.jitter else None)
+        self._place(rng)
         # Nothing is gripped in this scene (the cup is part of the hand), so friction needs no
         # extra stiffness: impratio 1 instead of the arm's 10 makes the ~100 bean contacts
         # converge in a few Newton iterations (2-3x faster steps).

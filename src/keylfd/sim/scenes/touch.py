@@ -21,7 +21,7 @@ import numpy as np
 
 from keylfd.sim.layout import TABLE_TOP_Z
 from keylfd.sim.scene import Outcome, box_geom_corners, subtree_geoms, upright_box_pose, yaw_quat
-from keylfd.sim.scenes.poses import TablePlacement, placement
+from keylfd.sim.scenes.poses import PlacedScene, TablePlacement
 
 BLOCK = 0.04
 SPACING = 0.20
@@ -29,7 +29,7 @@ BLOCK_MASS = 0.1
 COLOURS = ((0.85, 0.15, 0.15, 1.0), (0.15, 0.3, 0.85, 1.0))
 
 
-class TouchScene:
+class TouchScene(PlacedScene):
     """The practice skill's scene.
 
     Parameters
@@ -45,11 +45,7 @@ class TouchScene:
     name = "touch"
 
     def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True):
-        self.pose = int(pose)
-        self.seed = seed
-        self.jitter = jitter
-        self.nominal: TablePlacement = placement(self.name, self.pose)
-        self.placement_: TablePlacement | None = None
+        super().__init__(pose, seed, jitter)
         self.hand_name_: str | None = None
         self.touched_: list[int] = []
         self._model_id: int | None = None
@@ -62,9 +58,7 @@ class TouchScene:
         return np.stack([c - d, c + d])
 
     def build(self, spec: mujoco.MjSpec, hand: mujoco.MjsBody, rng: np.random.Generator) -> None:
-        if self.seed is not None:
-            rng = np.random.default_rng(self.seed)
-        self.placement_ = self.nominal.jittered(rng if self.jitter else None)
+        self._place(rng)
         self.hand_name_ = hand.name
         for i, (centre, rgba) in enumerate(zip(self.block_positions(), COLOURS)):
             spec.add_material(name=f"touch_block{i}", rgba=list(rgba))
