@@ -18,7 +18,7 @@ import pytest
 
 pytest.importorskip("pocketsphinx", reason="speech extra (pocketsphinx) not installed")
 if not (shutil.which("espeak-ng") and shutil.which("sox")):
-    pytest.skip("espeak-ng and sox are needed to synthesise test speech", allow_module_level=True)
+    pytest.skip(reason="espeak-ng and sox are needed to synthesise test speech", allow_module_level=True)
 
 from keylfd.cli import main  # noqa: E402
 from keylfd.errors import FormatError  # noqa: E402

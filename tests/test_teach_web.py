@@ -35,7 +35,7 @@ PAGE = {"viewport": {"width": 960, "height": 720}, "device_scale_factor": 0.5}
 def browser():
     sync_api = pytest.importorskip("playwright.sync_api", reason="the browser tests need the playwright package")
     if not os.path.exists(CHROMIUM):
-        pytest.skip(f"the browser tests need Chromium at {CHROMIUM}")
+        pytest.skip(reason=f"the browser tests need Chromium at {CHROMIUM}")
     os.environ.setdefault("MUJOCO_GL", "egl")
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)

@@ -13,7 +13,7 @@ from keylfd.teach import web_speech
 
 def _spoken(tmp_path, text):
     if not (shutil.which("espeak-ng") and shutil.which("sox")):
-        pytest.skip("espeak-ng and sox make the test audio; install them (make test does)")
+        pytest.skip(reason="espeak-ng and sox make the test audio; install them (make test does)")
     raw, wav = tmp_path / "raw.wav", tmp_path / "cmd.wav"
     subprocess.run(["espeak-ng", "-v", "en-us", "-s", "150", "-w", str(raw), text], check=True)
     subprocess.run(["sox", str(raw), "-r", "16000", "-c", "1", "-b", "16", str(wav)], check=True)

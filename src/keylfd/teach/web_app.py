@@ -305,19 +305,16 @@ class WebTeacher:
 
     def spoken(self, content: bytes, name: str) -> Feedback | None:
         """Carry out the command spoken in an uploaded WAV file; None (and a notice) when none is recognised."""
-        phrase = self._in_session_thread(self.speech.recognize, content, name)
-        if phrase is not None:
-            return self.command(phrase)
-        self.notice = f"{name}: no command recognised"
-        self.refresh_panel()
-        return None
+        return self._heard(self._in_session_thread(self.speech.recognize, content, name), name)
 
     def talk(self) -> Feedback | None:
         """Push-to-talk: record from the server's microphone and carry out the command heard."""
-        phrase = self._in_session_thread(self.speech.record)
+        return self._heard(self._in_session_thread(self.speech.record), "microphone")
+
+    def _heard(self, phrase: str | None, source: str) -> Feedback | None:
         if phrase is not None:
             return self.command(phrase)
-        self.notice = "microphone: no command recognised"
+        self.notice = f"{source}: no command recognised"
         self.refresh_panel()
         return None
 
