@@ -100,3 +100,14 @@ def test_learn_from_a_session_store(tmp_path, capsys):
     assert info["info"]["n_goal_demonstrations"] == len(demos)
     assert main(["learn", str(db), "--teacher", "nobody", "-o", str(tmp_path / "x.npz")]) == 2
     assert "nobody" in capsys.readouterr().err
+
+
+def test_plan_without_output_prints_the_csv(skill_file, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert main(["plan", str(skill_file)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("# frame: object\n") and "t,x,y,z,qw,qx,qy,qz" in out
+    (tmp_path / "p.csv").write_text(out)
+    assert Trajectory.read_csv(tmp_path / "p.csv").n_samples == out.count("\n") - 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]  # nothing else written

@@ -141,12 +141,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(f"wrote {traj.n_samples} samples ({traj.duration:.2f} s, {len(traj.keyframe_index)} keyframes, "
               f"frame {traj.frame}) to {args.output}", file=sys.stderr)
     else:
-        tmp = Path(".keylfd-plan.csv")
-        try:
-            traj.write_csv(tmp)
-            sys.stdout.write(tmp.read_text())
-        finally:
-            tmp.unlink(missing_ok=True)
+        sys.stdout.write(traj.to_csv())
     return 0
 
 

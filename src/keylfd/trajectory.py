@@ -103,17 +103,21 @@ class Trajectory:
         q = poses.align_quaternion_signs(placed[:, 3:])
         return Trajectory(self.times, placed[:, :3], q, self.keyframe_index, "robot")
 
-    def write_csv(self, path: str | os.PathLike) -> Path:
-        """Write the CSV described in the module docstring, atomically."""
-        path = Path(path)
+    def to_csv(self) -> str:
+        """The CSV text described in the module docstring."""
         lines = [f"# frame: {self.frame}", "# keyframes: " + " ".join(str(int(i)) for i in self.keyframe_index),
                  CSV_HEADER]
         data = np.column_stack([self.times, self.positions, self.quaternions])
         lines += [",".join(f"{v:.9g}" for v in row) for row in data]
+        return "\n".join(lines) + "\n"
+
+    def write_csv(self, path: str | os.PathLike) -> Path:
+        """Write :meth:`to_csv` to ``path``, atomically."""
+        path = Path(path)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
         try:
             with os.fdopen(fd, "w") as fh:
-                fh.write("\n".join(lines) + "\n")
+                fh.write(self.to_csv())
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

@@ -63,32 +63,33 @@ def _by_skill(demoset: DemoSet, skills: Iterable[str] | None) -> dict[str, dict[
     return out
 
 
-def _tasks_aggregate(skill: str, teachers: dict[str, Items], seed: int, skipped: list) -> list[FoldTask]:
+def _tasks_between(analysis: str, skill: str, teachers: dict[str, Items], seed: int, skipped: list,
+                   own_trains: bool) -> list[FoldTask]:
+    """One fold per teacher and variant: the teacher's own demonstrations against everyone else's.
+
+    ``own_trains`` False is the aggregate analysis (train on the others, test the teacher),
+    True the 1-vs-rest one (train on the teacher, test the others).
+    """
     tasks = []
-    for variant in ANALYSIS_VARIANTS["aggregate"]:
+    for variant in ANALYSIS_VARIANTS[analysis]:
         for t, own in teachers.items():
-            train = sequences([x for u, items in teachers.items() if u != t for x in items], variant)
-            test = sequences(own, variant)
+            mine = sequences(own, variant)
+            others = sequences([x for u, items in teachers.items() if u != t for x in items], variant)
+            train, test = (mine, others) if own_trains else (others, mine)
             if len(train) < 2 or not test:
-                skipped.append({"analysis": "aggregate", "skill": skill, "variant": variant, "teacher": t,
+                skipped.append({"analysis": analysis, "skill": skill, "variant": variant, "teacher": t,
                                 "reason": f"{len(train)} training and {len(test)} test demonstrations"})
                 continue
-            tasks.append(make_task("aggregate", skill, variant, t, 0, train, test, seed))
+            tasks.append(make_task(analysis, skill, variant, t, 0, train, test, seed))
     return tasks
+
+
+def _tasks_aggregate(skill: str, teachers: dict[str, Items], seed: int, skipped: list) -> list[FoldTask]:
+    return _tasks_between("aggregate", skill, teachers, seed, skipped, own_trains=False)
 
 
 def _tasks_one_vs_rest(skill: str, teachers: dict[str, Items], seed: int, skipped: list) -> list[FoldTask]:
-    tasks = []
-    for variant in ANALYSIS_VARIANTS["table2a"]:
-        for t, own in teachers.items():
-            train = sequences(own, variant)
-            test = sequences([x for u, items in teachers.items() if u != t for x in items], variant)
-            if len(train) < 2 or not test:
-                skipped.append({"analysis": "table2a", "skill": skill, "variant": variant, "teacher": t,
-                                "reason": f"{len(train)} training and {len(test)} test demonstrations"})
-                continue
-            tasks.append(make_task("table2a", skill, variant, t, 0, train, test, seed))
-    return tasks
+    return _tasks_between("table2a", skill, teachers, seed, skipped, own_trains=True)
 
 
 def _tasks_within(skill: str, teachers: dict[str, Items], seed: int, skipped: list) -> list[FoldTask]:
