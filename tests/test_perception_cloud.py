@@ -84,3 +84,16 @@ def test_pointcloud_rejects_bad_shapes_and_viewpoints():
         PointCloud(np.zeros((0, 3, 3)), np.zeros((0, 3, 3), np.uint8))
     with pytest.raises(DataError, match="viewpoint"):
         PointCloud(np.zeros((2, 2, 3)), np.zeros((2, 2, 3), np.uint8), viewpoint=np.array([np.nan, 0, 0]))
+
+
+def test_self_mask_is_validated_and_kept_by_transforms():
+    xyz = np.zeros((4, 5, 3))
+    rgb = np.zeros((4, 5, 3), dtype=np.uint8)
+    mask = np.zeros((4, 5), dtype=bool)
+    mask[1, 2] = True
+    cloud = PointCloud(xyz, rgb, self_mask=mask)
+    np.testing.assert_array_equal(cloud.transformed(np.eye(4), "other").self_mask, mask)
+    with pytest.raises(DataError, match="self_mask"):
+        PointCloud(xyz, rgb, self_mask=np.zeros((5, 4), dtype=bool))
+    with pytest.raises(DataError, match="self_mask"):
+        PointCloud(xyz, rgb, self_mask=np.zeros((4, 5)))

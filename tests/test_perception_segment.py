@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from raycast import Box, beans, cloud_of, lid, open_box, render, solid_box
@@ -147,5 +149,8 @@ def test_ignored_pixels_are_never_the_object():
     robot = np.all(rgb < 40, axis=2)  # ... unless its pixels are known, as a simulator knows them
     p = perceive(cloud, ignore=robot)
     np.testing.assert_allclose(p.box_size, (0.1, 0.08, 0.06), atol=0.005)
+    # The same through the cloud's own self-filter mask, as a robot driver supplies it.
+    masked = dataclasses.replace(cloud, self_mask=robot)
+    np.testing.assert_allclose(perceive(masked).box_size, (0.1, 0.08, 0.06), atol=0.005)
     with pytest.raises(DataError, match="ignore"):
         perceive(cloud, ignore=robot[:-1])

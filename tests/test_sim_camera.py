@@ -133,3 +133,32 @@ def test_noise_model_statistics():
     q = DepthNoise(sigma_per_m2=0.0, dropout=0.0, quantize=True).apply(depth, 579.4, rng)
     step = 1.0**2 / (579.4 * 0.075) * 0.125
     assert abs(q[0, 150] - 1.0) <= step / 2 + 1e-9
+
+
+def test_self_mask_is_exactly_the_robots_pixels(box_world):
+    """The mask marks robot geoms only: where it is set the rendered point is not the box or the table."""
+    cap = box_world.capture()
+    mask = cap.cloud.self_mask
+    assert mask is not None and mask.dtype == bool and mask.shape == cap.cloud.shape
+    assert mask.any()
+    xyz = cap.cloud.xyz
+    on_box = (np.abs(xyz[..., 0] - BOX_CENTRE[0]) < BOX_HALF[0] - 0.005) & \
+        (np.abs(xyz[..., 1] - BOX_CENTRE[1]) < BOX_HALF[1] - 0.005) & \
+        (np.abs(xyz[..., 2] - (layout.TABLE_TOP_Z + 2 * BOX_HALF[2])) < 0.005)
+    assert on_box.any() and not (mask & on_box).any()
+    # Robot pixels stand above the table (the arm's links), never on it.
+    z = xyz[mask][:, 2]
+    z = z[np.isfinite(z)]
+    assert z.size and np.median(z) > layout.TABLE_TOP_Z + 0.05
+
+
+def test_pour_cup_is_part_of_the_hand_in_the_self_mask():
+    from keylfd.sim.scenes import make_scene
+
+    w = World(make_scene("pour", 1, seed=0), seed=0)
+    try:
+        names = {w.model.body(int(w.model.geom_bodyid[g])).name for g in w.robot_geoms}
+        assert {"hand", "cup", "link0"} <= names
+        assert "bowl" not in names and not any(n.startswith("bean") for n in names)
+    finally:
+        w.close()

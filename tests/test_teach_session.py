@@ -192,8 +192,10 @@ def test_learn_and_try_use_only_this_skills_complete_demos():
         learned.append(demos)
         return "model"
 
-    def trier(skill, robot, camera, perceive, near=None):
+    def trier(skill, robot, camera, perceive, near=None, **options):
         tried.append(skill)
+        # The learner gave no keylfd Skill: no progress thresholds, early stop off, the default 3 tries.
+        assert options["tries"] == 3 and options["progress"] is None and "early stop off" in options["early_stop_note"]
         return "success"
 
     _, store, s = make(skills=("touch", "pour"), learner=learner, trier=trier)

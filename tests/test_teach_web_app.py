@@ -216,3 +216,26 @@ def test_a_new_skill_brings_its_scene(tmp_path):
         assert [h.name for h, _s, _k in app.panel._sliders] == ["box_hinge"]
         assert app.mirror.n_geoms_ == int(np.sum(app.world.model.geom_type != G.mjGEOM_PLANE))
         assert app.panel.object_choice.options == ("box",)
+
+
+@pytest.mark.timeout(120)
+def test_try_it_options_and_the_reset_between_tries(tmp_path):
+    from keylfd.teach.web import WebTeacher
+
+    with WebTeacher(tmp_path / "t.sqlite", skills=["close_box"], port=0) as app:
+        assert app.session.tries == 3 and app.session.early_stop
+        app.panel.tries.value = 2  # the page's controls set how "try it" runs
+        app.panel.early.value = False
+        wait(lambda: app.session.tries == 2 and not app.session.early_stop, "the try-it options")
+        with pytest.raises(InvalidChoiceError, match="tries"):
+            app.panel.tries.value = 0
+            app.panel._try_options()
+        assert app.session.tries == 2
+        start_lid, start_ee = lid(app), ee(app)
+        assert app.command("let's begin the experiment").ok and app.command("close your hand").ok
+        app.set_joint("box_hinge", np.radians(40), hold=True)
+        # Between tries the scene goes back to its start (lid, arm) and the hand stays as the teacher left it.
+        assert app._in_session_thread(app._retry_reset) == "scene reset"
+        assert lid(app) == pytest.approx(start_lid, abs=1.0) and "box_hinge" not in app.held
+        np.testing.assert_allclose(ee(app)[:3], start_ee[:3], atol=2e-3)
+        assert app.world.hand_opening() < app.world.arm.hand_open

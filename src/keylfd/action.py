@@ -157,7 +157,7 @@ def trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose:
     v_avg, dt, angular_speed : see :func:`keylfd.trajectory.spline`
     """
     states = _checked_states(model, path)
-    return _splined(np.asarray(model.means_, dtype=np.float64)[states], object_pose, v_avg, dt, angular_speed)
+    return trajectory_through(np.asarray(model.means_, dtype=np.float64)[states], object_pose, v_avg, dt, angular_speed)
 
 
 def sampled_trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose: np.ndarray | None = None,
@@ -171,7 +171,7 @@ def sampled_trajectory(model: ActionModel, path: StatePath | Sequence[int], obje
     """
     states = _checked_states(model, path)
     drawn, _ = model.sample(random_state=random_state, path=np.asarray(states, dtype=np.intp))
-    return _splined(drawn, object_pose, v_avg, dt, angular_speed)
+    return trajectory_through(drawn, object_pose, v_avg, dt, angular_speed)
 
 
 def _checked_states(model: ActionModel, path: StatePath | Sequence[int]) -> list[int]:
@@ -184,10 +184,20 @@ def _checked_states(model: ActionModel, path: StatePath | Sequence[int]) -> list
     return states
 
 
-def _splined(points: np.ndarray, object_pose: np.ndarray | None, v_avg: float, dt: float,
-             angular_speed: float) -> Trajectory:
+def keyframe_poses(points: np.ndarray) -> np.ndarray:
+    """Keyframe poses from 7-D emission vectors: rotation part projected onto SO(3), consistent quaternion signs.
+
+    Returns an array, shape (K, 7): x, y, z, qw, qx, qy, qz, in the frame of ``points`` (the object frame).
+    """
     keyframes = poses.project_to_se3(points, "action model keyframes")
     keyframes[:, 3:] = poses.align_quaternion_signs(keyframes[:, 3:])
+    return keyframes
+
+
+def trajectory_through(points: np.ndarray, object_pose: np.ndarray | None = None, v_avg: float = 0.1,
+                       dt: float = 0.01, angular_speed: float = 0.5) -> Trajectory:
+    """The spline through keyframes ``points`` (K, 7) given in the object frame (robot frame with ``object_pose``)."""
+    keyframes = keyframe_poses(points)
     frame = "object"
     if object_pose is not None:
         keyframes = poses.object_to_robot(poses.check_pose(object_pose, "object_pose"), keyframes)

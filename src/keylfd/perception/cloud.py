@@ -29,12 +29,17 @@ class PointCloud:
     viewpoint : array, shape (3,), optional
         Position of the sensor in ``frame`` (PCL's sensor origin), used to
         orient normals towards the camera; ``None`` when unknown.
+    self_mask : array, shape (H, W), bool, optional
+        Pixels showing the robot itself, when the driver knows them (a real
+        robot's self-filter from its kinematic model, a simulator's segmentation):
+        perception never takes them for an object.  ``None`` when unknown.
     """
 
     xyz: np.ndarray
     rgb: np.ndarray
     frame: str = "world"
     viewpoint: np.ndarray | None = None
+    self_mask: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         xyz = np.asarray(self.xyz, dtype=np.float64)
@@ -56,6 +61,12 @@ class PointCloud:
             if vp.shape != (3,) or not np.isfinite(vp).all():
                 raise DataError(f"PointCloud.viewpoint: expected a finite position, shape (3,), got {vp.shape}")
             object.__setattr__(self, "viewpoint", vp)
+        if self.self_mask is not None:
+            mask = np.asarray(self.self_mask)
+            if mask.shape != xyz.shape[:2] or mask.dtype != bool:
+                raise DataError(f"PointCloud.self_mask: expected a bool array of shape {xyz.shape[:2]}, "
+                                f"got {mask.dtype} {mask.shape}")
+            object.__setattr__(self, "self_mask", mask)
         object.__setattr__(self, "xyz", xyz)
         object.__setattr__(self, "rgb", rgb)
 
@@ -92,7 +103,7 @@ class PointCloud:
         m = _check_matrix(matrix, "matrix")
         xyz = self.xyz @ m[:3, :3].T + m[:3, 3]
         vp = None if self.viewpoint is None else m[:3, :3] @ self.viewpoint + m[:3, 3]
-        return PointCloud(xyz, self.rgb, frame, vp)
+        return PointCloud(xyz, self.rgb, frame, vp, self.self_mask)
 
     @classmethod
     def from_rgbd(

@@ -131,8 +131,8 @@ def perceive(
     expected_points : int, optional
         Point count of the unoccluded object (e.g. from an earlier keyframe), for ``visible_fraction``.
     ignore : array, shape (H, W), bool, optional
-        Pixels never taken for an object: the robot's own pixels when known
-        (a simulator's segmentation image, a robot self-filter).
+        Pixels never taken for an object, in addition to the cloud's ``self_mask``
+        (the robot's own pixels, when the driver knows them).
     params : PerceptionParams
 
     Raises
@@ -160,6 +160,8 @@ def perceive(
         ignore = np.asarray(ignore)
         if ignore.shape != (h, w) or ignore.dtype != bool:
             raise DataError(f"perceive: ignore: expected a bool mask of shape {(h, w)}, got {ignore.dtype} {ignore.shape}")
+    if cloud.self_mask is not None:
+        ignore = cloud.self_mask if ignore is None else ignore | cloud.self_mask
     seg = segment_objects(cloud.xyz, cloud.rgb, table, params.segment, ignore)
     flat_xyz = cloud.xyz.reshape(-1, 3)
     candidates = [idx for idx in seg.objects if len(idx) >= params.min_object_points]

@@ -24,6 +24,10 @@
    the other's projected convex hull.  A lid on its box, beans in a bowl, a
    label on a can, the walls of an open box come out as one object; two objects
    merely standing side by side, or an object and a hand beside it, do not.
+   *Contents* join their container whatever their colour: a smaller component
+   with at least ``min_contained`` of its footprint inside a bigger one's and
+   no point higher than the bigger one's top (beans on a bowl's bottom, which
+   itself is too close to the table to be a candidate).
 
 Known limits: a hand of another colour than its sleeve, touching the object
 from above and inside its footprint, can be merged with it (keep hands out
@@ -50,6 +54,8 @@ from keylfd.perception.table import TablePlane
 _COARSE = 4
 #: Like-coloured pairs are looked for among at most this many components (in label order).
 _MAX_COLOUR_PAIRS = 24
+#: Contents are looked for inside at most this many of the largest components.
+_MAX_HOSTS = 4
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,7 @@ class SegmentParams:
     min_component: int = 30
     min_touch: int = 5
     min_overlap: float = 0.5
+    min_contained: float = 0.9
     max_object_height: float = 0.4
     border: int = 4
 
@@ -211,6 +218,9 @@ def _merge(
         if overlap >= params.min_overlap:
             merge_a.append(a)
             merge_b.append(b)
+    for host, k in _contents(kept, members, points, table, params, hulls):
+        merge_a.append(host)
+        merge_b.append(k)
     ids = np.flatnonzero(kept)
     graph = coo_matrix((np.ones(len(merge_a)), (merge_a, merge_b)), shape=(n_comp, n_comp))
     _, group = connected_components(graph, directed=False)
@@ -218,6 +228,28 @@ def _merge(
     for k in ids:
         out.setdefault(int(group[k]), []).append(int(k))
     return list(out.values())
+
+
+def _contents(kept: np.ndarray, members: dict[int, np.ndarray], points: np.ndarray, table: TablePlane,
+              params: SegmentParams, hulls: dict[int, np.ndarray | None]) -> list[tuple[int, int]]:
+    """(host, content) pairs: a smaller component lying within a bigger one's footprint, no higher than its top.
+
+    Beans on a bowl's bottom, a block in a box: separated from the walls by colour and by the
+    bottom being too close to the table to be a candidate, they are still part of what the
+    object looks like.  Anything above the host's top (a held cup, a hand) is not.
+    """
+    ids = sorted((int(k) for k in np.flatnonzero(kept)), key=lambda k: -len(members[k]))
+    if len(ids) < 2:
+        return []
+    top = {k: float(np.nanmax(table.height(points[members[k]]))) for k in ids}
+    pairs = []
+    for host in ids[:_MAX_HOSTS]:
+        equations = _hull(hulls, host, table.to_plane(points[members[host]]))
+        for k in ids:
+            if len(members[k]) < len(members[host]) and top[k] <= top[host] + params.join_distance and \
+                    _inside(table.to_plane(points[members[k]]), equations) >= params.min_contained:
+                pairs.append((host, k))
+    return pairs
 
 
 def _hull(cache: dict[int, np.ndarray | None], k: int, xy: np.ndarray) -> np.ndarray | None:

@@ -21,6 +21,7 @@ the same seed gives the same noisy frames.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -152,15 +153,29 @@ class OverheadCamera:
             r.disable_depth_rendering()
         return rgb, depth
 
+    def self_mask(self) -> np.ndarray:
+        """Pixels showing the robot's own links, bool (H, W): the simulator's stand-in for a self-filter."""
+        w, r = self.world, self.renderer
+        r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
+        r.enable_segmentation_rendering()
+        try:
+            seg = r.render()
+        finally:
+            r.disable_segmentation_rendering()
+        is_geom = seg[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
+        return is_geom & np.isin(seg[:, :, 0], w.robot_geoms)
+
     def capture(self) -> Capture:
-        """Render, add depth noise, back-project to a robot-frame :class:`PointCloud`."""
+        """Render, add depth noise, back-project to a robot-frame :class:`PointCloud` with its ``self_mask``."""
         rgb, depth = self.render()
+        mask = self.self_mask()
         if self.noise is not None:
             depth = self.noise.apply(depth, float(self.intrinsics[0, 0]), self.rng)
         else:
             depth = np.where(depth > 0, depth, np.nan)
         pose = self.pose()
-        cloud = PointCloud.from_rgbd(rgb, depth, self.intrinsics, pose, frame="world")
+        cloud = dataclasses.replace(PointCloud.from_rgbd(rgb, depth, self.intrinsics, pose, frame="world"),
+                                    self_mask=mask)
         return Capture(cloud=cloud, rgb=rgb, depth=depth, intrinsics=self.intrinsics.copy(), camera_pose=pose)
 
     def close(self) -> None:

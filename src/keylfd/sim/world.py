@@ -90,6 +90,10 @@ class World:
         except ValueError as err:
             raise SimulationError(f"scene {self.scene.name!r}: the model does not compile: {err}") from err
         self.data = mujoco.MjData(self.model)
+        # Geoms of the robot's links and of what is rigidly part of its hand (the pour cup): what a real
+        # robot's self-filter knows from its kinematic model and tool definition.
+        root = self.model.body_rootid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, self.arm_spec.hand_body)]
+        self.robot_geoms = np.flatnonzero(self.model.body_rootid[self.model.geom_bodyid] == root)
         self.arm = ArmBinding.bind(self.model, self.arm_spec)
         self._rng_after_build = rng.bit_generator.state
         self.rng = rng

@@ -88,7 +88,8 @@ def _teach(args: argparse.Namespace) -> int:
     near = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])
     session = Session(sim, sim, store, teacher=args.teacher, skills=(args.skill,), near=near,
                       learner=lambda demos: _learn(demos, args.seed),
-                      speaker=Speaker(enabled=args.speak))
+                      speaker=Speaker(enabled=args.speak), tries=args.tries, early_stop=args.early_stop,
+                      reset_scene=sim.reset_for_retry, random_state=args.seed)
     frontend = Frontend(session, sim)
     try:
         if script is not None:
@@ -112,6 +113,16 @@ def _learn(demos: Any, seed: int) -> Any:
     return Skill.learn(demos, random_state=seed)
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
 def register(subparsers: Any) -> None:
     """Add ``teach`` (with ``teach recognize``), ``sessions list`` and ``sessions export``."""
     t = subparsers.add_parser(
@@ -130,6 +141,11 @@ def register(subparsers: Any) -> None:
                    help="do not speak feedback (it is spoken with espeak-ng when installed)")
     t.add_argument("--listen", action="store_true",
                    help="take the commands from the microphone (speech extra) instead of typed lines")
+    t.add_argument("--tries", type=_positive_int, default=3, metavar="K",
+                   help="'try it' tries at most K plans, resetting the scene after each failure (default 3)")
+    t.add_argument("--no-early-stop", dest="early_stop", action="store_false",
+                   help="let 'try it' run every trajectory to its end instead of stopping it once the goal "
+                        "model's running score falls below its progress threshold")
     t.add_argument("--web", action="store_true", help="serve the teaching UI in a browser instead (viser)")
     from keylfd.teach import web
 

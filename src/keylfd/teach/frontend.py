@@ -37,8 +37,19 @@ ACTIONS = ("move", "lid", "reset", "wait", "help", "quit")
 HELP = """Say (type) the commands of the paper's Table 1:
   let's begin the experiment | release your arm | hold your arm | let's learn a new skill
   watch me do it | I will guide you | start here | go here | end here | close your hand | open your hand
-keylfd's additions: learn | try it
+keylfd's additions: learn | try it (up to --tries plans, resetting the scene after a failure;
+  early stop unless --no-early-stop)
 Simulator actions: move X Y Z QW QX QY QZ (object frame) | lid DEG | reset [POSE] | wait SECONDS | help | quit"""
+
+
+def reset_world_for_retry(world: Any) -> str:
+    """Reset a ``keylfd.sim.world.World`` to its episode's start, keeping the hand as the teacher left it."""
+    closed = world.hand_opening() < world.arm.hand_open  # both fingers together open less than one open finger
+    world.reset()
+    world.advance(0.3)  # the objects come to rest before the next look
+    if closed:
+        world.close_hand()
+    return "scene reset"
 
 
 class SimulatedWorld:
@@ -71,6 +82,10 @@ class SimulatedWorld:
         else:
             self.world.reset(self.seed)
 
+    def reset_for_retry(self) -> str:
+        """Put the scene back as the teacher would before "try it" retries (hand kept open or closed)."""
+        return reset_world_for_retry(self.world)
+
     def __getattr__(self, name: str) -> Any:
         # Robot and Camera methods go to the current World.
         return getattr(self.__dict__["world"], name)
@@ -81,6 +96,8 @@ class Frontend:
 
     def __init__(self, session: Session, sim: SimulatedWorld, out: TextIO = sys.stdout):
         self.session, self.sim, self.out = session, sim, out
+        if session.notify is None:
+            session.notify = lambda message: self.say(f"  {message}")
 
     def say(self, text: str) -> None:
         print(text, file=self.out, flush=True)

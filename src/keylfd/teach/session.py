@@ -14,7 +14,8 @@ States
     kinesthetic after every demonstration, so each goal-only demonstration is
     asked for explicitly); "start here" begins a demonstration; ``learn`` and
     ``try it`` (keylfd's additions) learn the skill from its complete
-    demonstrations and execute it.
+    demonstrations and execute it (stopping early and retrying other plans, see
+    :mod:`keylfd.teach.trial`).
 ``DEMONSTRATING``
     Between "start here" and "end here".  "go here" marks a keyframe; "close /
     open your hand" act on the gripper and mark a keyframe; "end here" marks
@@ -146,20 +147,40 @@ class Session:
     learner : callable, optional
         ``learner(demoset) -> skill``; default ``keylfd.skill.Skill.learn``.
     trier : callable, optional
-        ``trier(skill, robot, camera, perceive, near=...) -> str`` executes a learned skill and
-        returns the verdict; default :func:`keylfd.teach.trial.try_skill`.
+        ``trier(skill, robot, camera, perceive, near=..., tries=..., progress=..., early_stop_note=...,
+        reset=..., on_try=..., random_state=...)`` executes a learned skill (retrying after a
+        failure) and returns the outcome, whose ``str`` is said; default
+        :func:`keylfd.teach.trial.try_skill`.
     speaker : Speaker, optional
         Spoken feedback; default none (silent).
     near : array, shape (3,), optional
         Where the object of attention is expected (robot frame), for perception at a
         demonstration's first keyframe; later keyframes use the first keyframe's object.
+    tries : int
+        "try it" tries at most this many plans, retrying after a monitored failure.
+    early_stop : bool
+        Whether "try it" stops the arm as soon as the goal model's running score falls below
+        its progress threshold (learned with the skill from >= 3 goal demonstrations).
+    reset_scene : callable, optional
+        ``reset_scene() -> message`` puts the scene back before a retry (a simulator resets its
+        world); default: the arm returns to its start pose.
+    progress_learner : callable, optional
+        ``(demoset, skill) -> (ProgressThreshold or None, note)``; default ``trial.learn_progress``.
+    random_state : int, optional
+        Seeds the sampled plans of retries.
+
+    ``notify(message)``, when a front end sets it, shows each try of "try it" as it happens
+    (the message is spoken as well).
     """
 
     def __init__(self, robot: Any, camera: Any, store: Any, *, teacher: str = "teacher",
                  skills: tuple[str, ...] | list[str] = ("close_box",), perceive: Perceive | None = None,
                  learner: Callable[[Any], Any] | None = None,
                  trier: Callable[..., str] | None = None, speaker: Speaker | None = None,
-                 near: np.ndarray | None = None):
+                 near: np.ndarray | None = None, tries: int = 3, early_stop: bool = True,
+                 reset_scene: Callable[[], str | None] | None = None,
+                 progress_learner: Callable[[Any, Any], tuple[Any, str]] | None = None,
+                 random_state: int | None = 0):
         if not skills:
             raise InvalidChoiceError("skills", skills, ["a non-empty list of skill names"])
         self.robot, self.camera, self.store = robot, camera, store
@@ -170,6 +191,12 @@ class Session:
         self._trier = trier
         self.speaker = speaker or Speaker(enabled=False)
         self.near = None if near is None else np.asarray(near, dtype=np.float64)
+        self.tries, self.early_stop = tries, bool(early_stop)
+        self._reset_scene, self._progress_learner = reset_scene, progress_learner
+        self._rng = np.random.default_rng(random_state)
+        self.progress: dict[str, tuple[Any, str]] = {}
+        self._learned_from: dict[str, Any] = {}
+        self.notify: Callable[[str], None] | None = None
         self.state = State.NOT_STARTED
         self.mode = Mode.KINESTHETIC
         self.skill_index = -1
@@ -323,7 +350,21 @@ class Session:
 
             learner = Skill.learn
         self.learned[self.skill] = learner(demos)
-        return f"learned {self.skill} from {len(demos)} demonstrations"
+        self._learned_from[self.skill] = demos
+        self.progress.pop(self.skill, None)
+        early = f"; {self._early_stop()[1]}" if self.early_stop else ""
+        return f"learned {self.skill} from {len(demos)} demonstrations{early}"
+
+    def _early_stop(self) -> tuple[Any, str]:
+        """(progress thresholds or None, note) of the current skill; fitted once, when first needed."""
+        if self.skill not in self.progress:
+            fit = self._progress_learner
+            if fit is None:
+                from keylfd.teach.trial import learn_progress
+
+                fit = learn_progress
+            self.progress[self.skill] = fit(self._learned_from[self.skill], self.learned[self.skill])
+        return self.progress[self.skill]
 
     def _do_try(self) -> str:
         if self.skill not in self.learned:
@@ -333,8 +374,20 @@ class Session:
             from keylfd.teach.trial import try_skill
 
             trier = try_skill
-        verdict = trier(self.learned[self.skill], self.robot, self.camera, self._perceiver(), near=self.near)
-        return f"tried {self.skill}: {verdict}"
+        progress, note = self._early_stop() if self.early_stop else (None, "early stop off")
+        outcome = trier(self.learned[self.skill], self.robot, self.camera, self._perceiver(), near=self.near,
+                        tries=self.tries, progress=progress, early_stop_note=note, reset=self._reset_scene,
+                        on_try=self._tried, random_state=self._rng)
+        return f"tried {self.skill}: {outcome}"
+
+    def _tried(self, i: int, result: Any, retrying: bool) -> None:
+        """Feedback after each try of "try it", while the command is still running."""
+        message = f"try {i + 1} of {self.tries}: {result}" + ("; resetting the scene for another plan"
+                                                               if retrying else "")
+        log.info("%s", message)
+        if self.notify is not None:
+            self.notify(message)
+        self.speaker.say(message)
 
     def _perceiver(self) -> Perceive:
         if self._perceive is None:

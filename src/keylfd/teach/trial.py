@@ -1,25 +1,47 @@
-"""Trying a learned skill: plan from the perceived object, execute, monitor the goal keyframes.
+"""Trying a learned skill: plan from the perceived object, execute, monitor; stop early and retry.
 
-The object pose comes from perceiving the scene now; the trajectory is the
+The object pose comes from perceiving the scene now; the first plan is the
 action model's most likely state path from the state nearest the arm's
 current pose (``Skill.plan``); at every keyframe of the executed trajectory
 the camera is read and perception's feature vector becomes one observation
-for the goal model's verdict (``Skill.monitor``).  A keyframe where perception
-finds no object (e.g. the arm occludes it) gives no observation and is
-counted as missing rather than stopping the arm.
+for the goal model.  A keyframe where perception finds no object (e.g. the
+arm occludes it) gives no observation and is counted as missing rather than
+stopping the arm.
+
+*Early stop* (with a :class:`keylfd.monitor.ProgressThreshold`, see
+:func:`keylfd.early.fit_progress_threshold`): after each observation an
+:class:`keylfd.monitor.EarlyMonitor` compares the running log-likelihood with
+the threshold for that much progress; on an alarm the arm stops there
+(``keylfd.robot.STOP``).  Otherwise the goal model's verdict on all
+observations decides (``Skill.monitor``).
+
+*Retry*: after a monitored failure (an alarm, or a final verdict below the
+threshold) the scene is reset (``reset``: by default the arm returns to where
+it started) and the next plan is tried: the next plans of
+:func:`keylfd.early.retry_plans` that differ from those already tried, at
+most ``tries`` in all.  A success, or a try that cannot be judged (refused
+trajectory, nothing observed), ends the trying.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from keylfd import poses
-from keylfd.errors import DataError, ObjectNotFound
+from keylfd import action, poses
+from keylfd.early import fit_progress_threshold, retry_plans
+from keylfd.errors import DataError, KeylfdError, ObjectNotFound
+from keylfd.monitor import EarlyMonitor, ProgressThreshold
 from keylfd.perception.features import FEATURE_NAMES
 from keylfd.perception.sequence import relative_features
+from keylfd.robot import STOP
+from keylfd.skill import Skill
+
+#: Names of the plan kinds in messages.
+PLAN_NAMES = {"most_likely": "most likely plan", "next_best": "next-best plan", "sampled": "sampled plan"}
 
 
 @dataclass(frozen=True)
@@ -31,11 +53,18 @@ class TrialResult:
     executed : bool
         False when the robot refused the trajectory (a pose out of reach).
     success : bool or None
-        The goal model's verdict; None when nothing was executed or observed.
+        The goal model's verdict (False after an early stop); None when nothing was executed or observed.
     log_likelihood, threshold : float or None
-        The verdict's figures.
+        The verdict's figures; after an early stop the running log-likelihood and the
+        progress threshold it fell below.
     n_keyframes, n_missing : int
-        Keyframes of the trajectory, and those without an observation.
+        Keyframes of the trajectory, and those passed without an observation.
+    kind : str
+        The plan: "most_likely", "next_best" or "sampled" (see :func:`keylfd.early.retry_plans`).
+    stopped_at : int or None
+        0-based keyframe after which early stop halted the arm; None if it ran to the end.
+    trajectory : object or None
+        The robot-frame trajectory that was tried.
     """
 
     executed: bool
@@ -44,10 +73,21 @@ class TrialResult:
     threshold: float | None
     n_keyframes: int
     n_missing: int
+    kind: str = "most_likely"
+    stopped_at: int | None = None
+    trajectory: Any = field(default=None, compare=False, repr=False)
+
+    @property
+    def failed(self) -> bool:
+        """A monitored failure: an early-stop alarm or a verdict below the threshold."""
+        return self.success is False
 
     def __str__(self) -> str:
         if not self.executed:
             return "not executed (a keyframe is out of reach)"
+        if self.stopped_at is not None:
+            return (f"stopped early at keyframe {self.stopped_at + 1} of {self.n_keyframes} (running "
+                    f"log-likelihood {self.log_likelihood:.1f} below {self.threshold:.1f})")
         if self.success is None:
             return f"executed, but no keyframe could be observed (of {self.n_keyframes})"
         word = "success" if self.success else "failure"
@@ -56,38 +96,210 @@ class TrialResult:
                 f"{missing})")
 
 
-def try_skill(skill: Any, robot: Any, camera: Any, perceive: Any, *, near: np.ndarray | None = None,
-              v_avg: float = 0.1, dt: float = 0.01) -> TrialResult:
-    """Execute ``skill`` (a ``keylfd.skill.Skill``) on the robot and judge it with its goal model.
+@dataclass(frozen=True)
+class TryOutcome:
+    """All tries of one "try it" and the final outcome.
 
-    ``near`` (shape (3,), robot frame) is where to look for the object.
-    Raises ObjectNotFound when the object cannot be perceived before execution.
+    Attributes
+    ----------
+    tries : tuple of TrialResult
+        Every try, in order (at least one).
+    max_tries : int
+        How many tries were allowed.
+    early_stop : bool
+        Whether early stop watched the executions.
+    note : str
+        Why early stop was off, or why trying ended before a verdict (empty otherwise).
     """
-    object_pose = poses.check_pose(perceive(camera.capture().cloud, near=near).box_pose, "perceived object pose")
-    start = poses.robot_to_object(object_pose, robot.ee_pose())
-    trajectory = skill.plan(object_pose, v_avg=v_avg, dt=dt, start_pose=start)
 
-    def observe(k: int, _robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    tries: tuple[TrialResult, ...]
+    max_tries: int
+    early_stop: bool
+    note: str = ""
+
+    @property
+    def final(self) -> TrialResult:
+        return self.tries[-1]
+
+    @property
+    def success(self) -> bool | None:
+        return self.final.success
+
+    def __str__(self) -> str:
+        n = len(self.tries)
+        if self.max_tries == 1:
+            text = str(self.final)
+        else:
+            word = {True: "success", False: "failure", None: "no verdict"}[self.final.success]
+            each = "; ".join(f"try {i + 1} ({PLAN_NAMES.get(t.kind, t.kind)}): {t}" for i, t in enumerate(self.tries))
+            text = f"{word} after {n} of at most {self.max_tries} tries — {each}"
+        return text + (f" [{self.note}]" if self.note else "")
+
+
+def _perceive_object(perceive: Any, camera: Any, near: np.ndarray | None) -> np.ndarray:
+    return poses.check_pose(perceive(camera.capture().cloud, near=near).box_pose, "perceived object pose")
+
+
+def _plans(skill: Any, start: np.ndarray, tries: int, random_state: Any, v_avg: float,
+           dt: float) -> Iterator[tuple[str, Callable[[np.ndarray], Any]]]:
+    """(kind, object pose -> robot-frame trajectory) for each plan, best first, at most ``tries``."""
+    yield "most_likely", lambda obj: skill.plan(obj, v_avg=v_avg, dt=dt, start_pose=start)
+    if tries == 1:
+        return
+    first = skill.state_path(start).states
+    made = 1
+    # In the object frame: the object is perceived again before each try (the reset may have moved it).
+    for p in retry_plans(skill, None, tries=tries, random_state=random_state, v_avg=v_avg, dt=dt):
+        if made == tries:
+            return
+        if p.kind != "sampled" and p.path.states == first:
+            continue  # already tried as Alg. 1's plan from the arm's nearest prior state
+        made += 1
+        # The overall most likely path, from another prior state than the arm's nearest: a next-best plan here.
+        yield ("next_best" if p.kind == "most_likely" else p.kind), lambda obj, kf=p.keyframes: action.trajectory_through(kf, obj, v_avg=v_avg, dt=dt)
+
+
+def _execute(skill: Any, robot: Any, camera: Any, perceive: Any, kind: str, trajectory: Any,
+             object_pose: np.ndarray, progress: ProgressThreshold | None) -> TrialResult:
+    """One execution, watched by an EarlyMonitor when ``progress`` is given."""
+    early = None if progress is None else EarlyMonitor(skill.goal_model, progress, threshold=skill.goal_threshold)
+    seen: list[tuple[np.ndarray, np.ndarray]] = []
+    state: dict[str, Any] = {"passed": 0, "alarm": None, "stop_at": None, "error": None}
+
+    def observe(k: int, _robot: Any) -> Any:
+        state["passed"] = k + 1
         try:
             p = perceive(camera.capture().cloud, near=object_pose[:3])
         except ObjectNotFound:
             return None
-        return np.asarray(p.features, dtype=np.float64), poses.check_pose(p.box_pose, f"box pose at keyframe {k}")
+        f = np.asarray(p.features, dtype=np.float64)
+        seen.append((f, poses.check_pose(p.box_pose, f"box pose at keyframe {k}")))
+        if early is None:
+            return None
+        q = _relative(f, seen[-1][1], seen[0][1])
+        try:
+            if not np.isfinite(q).all():
+                raise DataError(f"try it: perception gave non-finite features at keyframe {k}")
+            alarm = early.check(q)
+        except KeylfdError as err:
+            state["error"] = err
+            return STOP  # hold the arm; the error is raised once it has stopped
+        if alarm.failed:
+            state["alarm"], state["stop_at"] = alarm, k
+            return STOP
+        return None
 
     robot.set_compliant(False)
     report = robot.follow(trajectory, on_keyframe=observe)
+    if state["error"] is not None:
+        raise state["error"]
     n = len(trajectory.keyframe_index)
     if not report.executed:
-        return TrialResult(False, None, None, None, n, n)
-    seen = [o for o in report.observations if o is not None]
+        return TrialResult(False, None, None, None, n, n, kind, trajectory=trajectory)
+    alarm = state["alarm"]
+    if alarm is not None:
+        return TrialResult(True, False, float(alarm.running), float(alarm.threshold), n,
+                           state["passed"] - len(seen), kind, state["stop_at"], trajectory)
     if not seen:
-        return TrialResult(True, None, None, None, n, n)
-    obs = np.stack([f for f, _ in seen])
-    if obs.shape[1] == len(FEATURE_NAMES):
-        # As in the demonstrations: centroid and yaw relative to the first observed keyframe's box.
-        obs = relative_features(obs, np.stack([b for _, b in seen]), seen[0][1])
+        return TrialResult(True, None, None, None, n, n, kind, trajectory=trajectory)
+    obs = np.stack([_relative(f, b, seen[0][1]) for f, b in seen])
     if not np.isfinite(obs).all():
         raise DataError("try it: perception gave non-finite features")
     verdict = skill.monitor(obs)
     return TrialResult(True, bool(verdict.success), float(verdict.log_likelihood), float(verdict.threshold),
-                       n, n - len(seen))
+                       n, n - len(seen), kind, trajectory=trajectory)
+
+
+def _relative(features: np.ndarray, box: np.ndarray, origin: np.ndarray) -> np.ndarray:
+    if features.shape == (len(FEATURE_NAMES),):
+        # As in the demonstrations: centroid and yaw relative to the first observed keyframe's box.
+        return relative_features(features, box, origin)
+    return features
+
+
+#: Fewest goal demonstrations early stop learns its thresholds from (2 to fit, 1 held out).
+MIN_EARLY_STOP_DEMOS = 3
+
+
+def learn_progress(demoset: Any, skill: Any) -> tuple[ProgressThreshold | None, str]:
+    """Early stop's progress thresholds for ``skill`` learned from ``demoset``, or None and why not.
+
+    The goal sequences are those :meth:`keylfd.skill.Skill.learn` used (all demonstrations,
+    or the kinesthetic ones for ``goal_from="kinesthetic"``); the held-out fits use the
+    skill's own settings (restarts, covariance, seed).  Needs a ``keylfd.skill.Skill`` and
+    at least :data:`MIN_EARLY_STOP_DEMOS` goal demonstrations.
+    """
+    if not isinstance(skill, Skill):
+        return None, "early stop off: the learned skill has no goal model settings"
+    info = skill.info
+    goals = demoset.goal_sequences(include_goal_only=info.get("goal_from", "all") == "all")
+    if len(goals) < MIN_EARLY_STOP_DEMOS:
+        return None, (f"early stop off: it needs at least {MIN_EARLY_STOP_DEMOS} goal demonstrations, "
+                      f"have {len(goals)}")
+    seed = info.get("random_state")
+    try:
+        progress = fit_progress_threshold(goals, restarts=int(info.get("restarts", 10)),
+                                          random_state=0 if seed is None else int(seed),
+                                          covariance=str(info.get("covariance", "full")))
+    except KeylfdError as err:
+        return None, f"early stop off: no progress thresholds could be learned ({err})"
+    return progress, f"early stop on (thresholds from held-out scores of {len(goals)} goal demonstrations)"
+
+
+def return_to_start(robot: Any, start_pose: np.ndarray) -> str:
+    """The default reset between tries: the held arm moves back to ``start_pose`` (shape (7,), robot frame)."""
+    robot.set_compliant(False)
+    report = robot.move_to(start_pose)
+    if not getattr(report, "executed", True):
+        raise DataError("try it: the arm cannot return to its start pose (out of reach)")
+    return "the arm returned to its start pose"
+
+
+def try_skill(skill: Any, robot: Any, camera: Any, perceive: Any, *, near: np.ndarray | None = None,
+              v_avg: float = 0.1, dt: float = 0.01, tries: int = 1, progress: ProgressThreshold | None = None,
+              early_stop_note: str = "", reset: Callable[[], str | None] | None = None,
+              on_try: Callable[[int, TrialResult, bool], None] | None = None,
+              random_state: int | np.random.Generator | None = 0) -> TryOutcome:
+    """Execute ``skill`` (a ``keylfd.skill.Skill``) on the robot, judge it, and retry after a failure.
+
+    Parameters
+    ----------
+    near : array, shape (3,), optional
+        Robot frame: where to look for the object.
+    tries : int
+        At most this many tries (each with another plan).
+    progress : ProgressThreshold, optional
+        Early stop's thresholds; None turns early stop off (``early_stop_note`` says why).
+    reset : callable, optional
+        ``reset() -> message`` puts the scene back before a retry; default: the arm returns
+        to its pose at the start (:func:`return_to_start`).
+    on_try : callable, optional
+        ``on_try(i, result, retrying)`` after try i (0-based), for feedback to the teacher.
+    random_state
+        Seeds the sampled plans.
+
+    Raises ObjectNotFound when the object cannot be perceived before the first try.
+    """
+    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
+        raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    home = poses.check_pose(robot.ee_pose(), "end-effector pose")
+    object_pose = _perceive_object(perceive, camera, near)
+    start = poses.robot_to_object(object_pose, home)
+    results: list[TrialResult] = []
+    note = early_stop_note if progress is None else ""
+    for i, (kind, make) in enumerate(_plans(skill, start, int(tries), random_state, v_avg, dt)):
+        if i > 0:
+            try:
+                (reset or (lambda: return_to_start(robot, home)))()
+                object_pose = _perceive_object(perceive, camera, near)
+            except KeylfdError as err:
+                note = "; ".join(s for s in (note, f"retry stopped: {err}") if s)
+                break
+        result = _execute(skill, robot, camera, perceive, kind, make(object_pose), object_pose, progress)
+        results.append(result)
+        retrying = result.failed and i + 1 < tries
+        if on_try is not None:
+            on_try(i, result, retrying)
+        if not retrying:
+            break
+    return TryOutcome(tuple(results), int(tries), progress is not None, note)

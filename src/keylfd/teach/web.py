@@ -45,7 +45,8 @@ def serve(args: argparse.Namespace) -> int:
 
     Reads ``args.db`` (session store), and if present ``teacher``, ``skills``,
     ``pose``, ``seed`` (also the learning seed), ``speak`` (spoken feedback with
-    espeak-ng), ``host``, ``port``, ``allow_remote``, ``token``.
+    espeak-ng), ``tries`` and ``early_stop`` (for "try it"), ``host``, ``port``,
+    ``allow_remote``, ``token``.
     """
     try:
         import viser  # noqa: F401
@@ -57,7 +58,9 @@ def serve(args: argparse.Namespace) -> int:
     if isinstance(skills, str):
         skills = [s for s in skills.replace(",", " ").split() if s]
     seed = int(getattr(args, "seed", None) or 0)
-    options: dict[str, Any] = {"learner": lambda demos: _learn(demos, seed)}
+    options: dict[str, Any] = {"learner": lambda demos: _learn(demos, seed), "random_state": seed,
+                               "tries": int(getattr(args, "tries", 3)),
+                               "early_stop": bool(getattr(args, "early_stop", True))}
     if getattr(args, "speak", False):
         from keylfd.teach.voice import Speaker
 

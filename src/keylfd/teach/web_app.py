@@ -34,6 +34,7 @@ from keylfd import poses
 from keylfd.errors import InvalidChoiceError, KeylfdError, SimulationError
 from keylfd.sim import layout
 from keylfd.teach import web_objects as objects
+from keylfd.teach.frontend import reset_world_for_retry
 from keylfd.teach.phrases import Command
 from keylfd.teach.session import Feedback, Session, State
 from keylfd.teach.web import DEFAULT_PORT
@@ -99,7 +100,7 @@ class WebTeacher:
         self.rate_hz = float(rate_hz)
         # Where perception looks for the object at a demonstration's start: the scenes' table spot.
         self.session_options = {"near": np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z]),
-                                **(session_options or {})}
+                                "reset_scene": self._retry_reset, **(session_options or {})}
         self.lock = threading.RLock()
         self.world = self.server = self.gate = self.panel = None
         self.session: Session | None = None
@@ -190,6 +191,7 @@ class WebTeacher:
         try:
             self.session = Session(_Current(self), _Current(self), self.store, teacher=self.teacher,
                                    skills=self.skills, **self.session_options)
+            self.session.notify = self._notify
         except BaseException:
             self.store.close()
             raise
@@ -247,6 +249,16 @@ class WebTeacher:
         self.mirror.clear("cloud")
         if self.panel is not None:
             self.panel.rebuild_objects()
+
+    def _retry_reset(self) -> str:
+        """Between the tries of "try it" (session thread, lock held): the scene back to its start."""
+        with self.lock:
+            self.held, self._hand_target = objects.Held(), None
+            return reset_world_for_retry(self.world)
+
+    def _notify(self, message: str) -> None:
+        self.notice = message
+        self.refresh_panel()
 
     def _wake(self) -> None:
         self._active_until = time.monotonic() + SETTLE_S

@@ -2,8 +2,8 @@
 
 Panel, top to bottom: the state, the skill, the next demonstration's mode, the
 arm (released / held) and the valid commands; the last feedback; a button per
-command of Table 1 plus ``learn`` and ``try it``, and a text box for typed
-commands; the hand target (numeric twin of the hand gizmo); the object
+command of Table 1 plus ``learn`` and ``try it`` (with how many tries and
+whether to stop early), and a text box for typed commands; the hand target (numeric twin of the hand gizmo); the object
 controls for goal-only demonstrations; the scene (object pose, reset, point
 cloud); the keyframes so far; the learned action states and the last verdict.
 Spoken commands come as uploaded WAV files (:mod:`keylfd.teach.web_speech`).
@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from keylfd import poses
-from keylfd.errors import KeylfdError
+from keylfd.errors import InvalidChoiceError, KeylfdError
 from keylfd.teach import web_objects as objects
 from keylfd.teach.phrases import Command
 from keylfd.teach.session import Mode
@@ -60,6 +60,12 @@ class TeachingPanel:
         with gui.add_folder("Commands"):
             for cmd in Command:
                 gui.add_button(cmd.phrase).on_click(lambda _e, c=cmd.phrase: self._safe(self.app.command, c))
+            self.tries = gui.add_number("tries of try it", app.session.tries, min=1, max=10, step=1,
+                                        hint="after a failure the scene is reset and another plan tried")
+            self.early = gui.add_checkbox("early stop", app.session.early_stop,
+                                          hint="stop the arm as soon as the goal model's score is too low")
+            for w in (self.tries, self.early):
+                w.on_update(lambda _e: self._safe(self._try_options))
             self.typed = gui.add_text("typed command", "")
             gui.add_button("send").on_click(lambda _e: self._send())
             upload = gui.add_upload_button("spoken command (WAV file)", mime_type="audio/*",
@@ -124,6 +130,13 @@ class TeachingPanel:
         self.hand_rot.value = _euler(target[3:])
         if event.phase != "start":  # grabbing the gizmo moves nothing yet
             self._safe(self.app.set_hand_target, target)
+
+    def _try_options(self) -> None:
+        tries = self.tries.value
+        if isinstance(tries, bool) or not float(tries).is_integer() or tries < 1:
+            raise InvalidChoiceError("tries", tries, ["a whole number >= 1"])
+        with self.app.lock:  # read by the session thread when "try it" starts
+            self.app.session.tries, self.app.session.early_stop = int(tries), bool(self.early.value)
 
     def _reset(self) -> None:
         self.app.notice = self.app.reset_scene(int(self.pose_choice.value))

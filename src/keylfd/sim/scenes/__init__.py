@@ -42,7 +42,8 @@ def make_scene(name: str, pose: int = 1, seed: int | None = None, **options) -> 
     seed : int or None
         Seed of the pose jitter; None lets the World's generator jitter the pose.
     **options
-        Passed to the scene class (e.g. ``jitter=False``, ``n_beans=`` for pour).
+        Passed to the scene class (e.g. ``jitter=False``, ``n_beans=`` for pour; ``closed=True`` for
+        close_box / ``filled=True`` for pour start the scene already in its goal state).
     """
     if name == "empty":
         return EmptyScene()

@@ -88,12 +88,16 @@ class CloseBoxScene(PlacedScene):
         If given, the pose jitter comes from this seed instead of the World's generator.
     jitter : bool
         False places the box exactly at the nominal pose.
+    closed : bool
+        True starts with the lid already shut (hinge angle 0, resting on the walls): the
+        skill's goal already holds (the pre-condition check's "nothing to do" scene).
     """
 
     name = "close_box"
 
-    def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True):
+    def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True, closed: bool = False):
         super().__init__(pose, seed, jitter)
+        self.closed = bool(closed)
         self._ids: dict[str, int] = {}
         self._start_xy: np.ndarray | None = None
         self.max_tilt_deg_ = 0.0
@@ -170,7 +174,7 @@ class CloseBoxScene(PlacedScene):
         adr = model.jnt_qposadr[self._ids["free"]]
         data.qpos[adr : adr + 3] = [p.xy[0], p.xy[1], TABLE_TOP_Z]
         data.qpos[adr + 3 : adr + 7] = yaw_quat(p.yaw)
-        data.qpos[model.jnt_qposadr[self._ids["hinge"]]] = np.radians(REST_ANGLE_DEG)
+        data.qpos[model.jnt_qposadr[self._ids["hinge"]]] = 0.0 if self.closed else np.radians(REST_ANGLE_DEG)
         dadr = model.jnt_dofadr[self._ids["free"]]
         data.qvel[dadr : dadr + 6] = 0.0
         data.qvel[model.jnt_dofadr[self._ids["hinge"]]] = 0.0

@@ -74,6 +74,8 @@ BEAN_RADIUS = 0.007
 BEAN_MASS = 0.0015
 N_BEANS = 48
 SUCCESS_FRACTION = 0.9
+#: Spacing of the beans of a bowl that starts filled (``filled=True``), m.
+BOWL_BEAN_STEP = 0.022
 POUR_IMPRATIO = 1.0
 
 COLOURS = {
@@ -97,17 +99,23 @@ class PourScene(PlacedScene):
         False places the bowl exactly at the nominal pose.
     n_beans : int
         Number of beans in the cup (at most 64; 48 fill it to about half its height).
+    filled : bool
+        True starts with the beans already in the bowl (one layer on its bottom,
+        :meth:`bowl_grid`) and the cup empty: the skill's goal already holds (the
+        pre-condition check's "nothing to do" scene).
     """
 
     name = "pour"
 
-    def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True, n_beans: int = N_BEANS):
+    def __init__(self, pose: int = 1, seed: int | None = None, jitter: bool = True, n_beans: int = N_BEANS,
+                 filled: bool = False):
         if not 1 <= int(n_beans) <= 64:
             from keylfd.errors import DataError
 
             raise DataError(f"pour: n_beans must be in 1..64, got {n_beans}")
         super().__init__(pose, seed, jitter)
         self.n_beans = int(n_beans)
+        self.filled = bool(filled)
         self._model_id: int | None = None
 
     # -- construction ---------------------------------------------------------------
@@ -216,12 +224,24 @@ class PourScene(PlacedScene):
             layer += 1
         return np.array(out)
 
+    def bowl_grid(self) -> np.ndarray:
+        """Bean centres of a filled bowl in bowl coordinates, shape (n_beans, 3): one square layer on its bottom.
+
+        Bowl coordinates: origin at the centre of the bowl's bottom face on the table, z up.  At most
+        8 x 8 beans, 2.2 cm apart (0.8 cm gaps): every centre lies well inside the interior.
+        """
+        per_row = int(np.ceil(np.sqrt(self.n_beans)))
+        offsets = (np.arange(per_row) - (per_row - 1) / 2) * BOWL_BEAN_STEP
+        z = BOWL_WALL + BEAN_RADIUS + 0.0005
+        return np.array([[a, b, z] for a in offsets for b in offsets][: self.n_beans])
+
     def reset(self, world) -> None:
         model, data = world.model, world.data
         self._resolve(model)
         mujoco.mj_kinematics(model, data)
-        rot = data.xmat[self._cup].reshape(3, 3)
-        centres = self.bean_grid() @ rot.T + data.xpos[self._cup]
+        holder, grid = (self._bowl, self.bowl_grid()) if self.filled else (self._cup, self.bean_grid())
+        rot = data.xmat[holder].reshape(3, 3)
+        centres = grid @ rot.T + data.xpos[holder]
         for i, c in enumerate(centres):
             a = self._bean_qpos[i]
             data.qpos[a : a + 3] = c

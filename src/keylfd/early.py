@@ -1,0 +1,142 @@
+"""Beyond the paper (its Sec. 4.7 and 7.2): early failure detection and retrying with another plan.
+
+*Early stop.*  During an execution the goal model's running log-likelihood
+after keyframe k (forward variables summed, no terminal term) is compared with
+a progress-dependent threshold (:class:`keylfd.monitor.ProgressThreshold`).
+Those thresholds are learned here from **held-out** running scores of the
+demonstrations: an inner K-fold cross-validation (K = min(n, ``max_folds``))
+fits the goal model on the other folds exactly as :meth:`keylfd.skill.Skill.learn`
+does (BIC selection, same hyperparameters) and scores the held-out
+demonstrations keyframe by keyframe.  In-sample scores would be optimistic and
+raise false alarms on every new execution.
+
+*Retry.*  :func:`retry_plans` yields different plans of one skill, best first:
+the most likely state path of Alg. 1, then the next-best state paths, then
+trajectories whose keyframes are drawn from the states' emission Gaussians
+along the most likely path.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from keylfd import action
+from keylfd.errors import DataError
+from keylfd.hmm import select_bic
+from keylfd.monitor import ProgressThreshold, running_scores
+from keylfd.trajectory import Trajectory
+
+
+def heldout_running(sequences: Sequence[np.ndarray], restarts: int = 10, random_state: int = 0,
+                    max_folds: int = 10, covariance: str = "full", **hmm_kwargs: Any) -> list[np.ndarray]:
+    """Held-out running log-likelihoods of each sequence, shape (T_k,) each.
+
+    Parameters
+    ----------
+    sequences : list of array, shape (T_k, D)
+        Goal keyframes of the demonstrations.
+    restarts, covariance, **hmm_kwargs
+        As for :func:`keylfd.hmm.select_bic` (use the settings of the model being monitored).
+    random_state : int
+        Seeds the fold assignment and the inner fits.
+    max_folds : int
+        At most this many folds (leave-one-out when there are fewer sequences).
+
+    A sequence whose fold could not be fitted gets ``-inf`` scores (it is unexplained).
+    """
+    seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
+    n = len(seqs)
+    if n < 3:
+        raise DataError(f"heldout_running: needs at least 3 demonstrations (2 to fit, 1 to hold out), got {n}")
+    if isinstance(max_folds, bool) or not isinstance(max_folds, (int, np.integer)) or max_folds < 2:
+        raise DataError(f"max_folds: expected an integer >= 2, got {max_folds!r}")
+    k = min(n, int(max_folds))
+    children = np.random.SeedSequence(int(random_state)).spawn(k + 1)
+    order = np.random.default_rng(children[0]).permutation(n) if k < n else np.arange(n)
+    out: list[np.ndarray] = [np.full(len(s), -np.inf) for s in seqs]
+    for held, child in zip(np.array_split(order, k), children[1:]):
+        held_set = set(held.tolist())
+        train = [s for i, s in enumerate(seqs) if i not in held_set]
+        try:
+            model, _ = select_bic(train, restarts=restarts, covariance=covariance,
+                                  random_state=int(child.generate_state(1)[0]), **hmm_kwargs)
+        except DataError:
+            continue
+        for i in held:
+            out[i] = running_scores(model, seqs[i])
+    return out
+
+
+def fit_progress_threshold(sequences: Sequence[np.ndarray], restarts: int = 10, random_state: int = 0,
+                           max_folds: int = 10, rel_margin: float = 0.5, abs_margin: float = 1.0,
+                           min_support: int = 2, covariance: str = "full", **hmm_kwargs: Any) -> ProgressThreshold:
+    """A progress-dependent threshold from held-out running scores (see the module docstring).
+
+    tau_k = min(r_k) - max(abs_margin, rel_margin * (median(r_k) - min(r_k))) over the
+    held-out running scores r_k after keyframe k (:meth:`ProgressThreshold.from_running`).
+    """
+    runs = heldout_running(sequences, restarts, random_state, max_folds, covariance, **hmm_kwargs)
+    return ProgressThreshold.from_running(runs, rel_margin=rel_margin, abs_margin=abs_margin,
+                                          min_support=min_support)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One plan of a skill: how it was made, its state path and its trajectory.
+
+    Attributes
+    ----------
+    kind : {"most_likely", "next_best", "sampled"}
+    path : StatePath
+    trajectory : Trajectory
+    keyframes : array, shape (K, 7)
+        The plan's keyframes in the object frame: x, y, z, qw, qx, qy, qz.
+    """
+
+    kind: str
+    path: action.StatePath
+    trajectory: Trajectory
+    keyframes: np.ndarray
+
+
+def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 3,
+                random_state: int | np.random.Generator | None = None, v_avg: float = 0.1, dt: float = 0.01,
+                angular_speed: float = 0.5) -> Iterator[Plan]:
+    """Up to ``tries`` different plans of ``skill`` (a :class:`keylfd.skill.Skill`), best first.
+
+    The most likely state path (Alg. 1); then the next-best state paths over
+    other states; then, when those run out, keyframes sampled from the emission
+    Gaussians along the most likely path (``random_state`` seeds them).
+    ``object_pose`` (shape (7,), robot frame) puts the trajectories in the robot frame.
+    """
+    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
+        raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    model = skill.action_model
+    paths = action.state_paths(model)
+    if not paths:
+        raise DataError("retry_plans: no prior state connects to a terminal state in the action model")
+    kw = dict(v_avg=v_avg, dt=dt, angular_speed=angular_speed)
+    rng = np.random.default_rng(random_state)
+    means = np.asarray(model.means_, dtype=np.float64)
+    seen: set[tuple[int, ...]] = set()
+    made = 0
+    for i, path in enumerate(paths):
+        if made == tries:
+            return
+        if path.states in seen:
+            continue
+        seen.add(path.states)
+        traj = action.trajectory(model, path, object_pose, **kw)
+        made += 1
+        yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(means[list(path.states)]))
+    best = paths[0]
+    while made < tries:
+        drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
+        traj = action.trajectory_through(drawn, object_pose, **kw)
+        made += 1
+        yield Plan("sampled", best, traj, action.keyframe_poses(drawn))
+
