@@ -20,7 +20,7 @@ apt:
 
 run: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_RUN)]"
-	$(BIN)/keylfd demo
+	$(BIN)/keylfd study --out report
 
 test: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST)]"

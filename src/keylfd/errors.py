@@ -48,3 +48,7 @@ class SimulationError(KeylfdError):
 
 class CommandError(KeylfdError):
     """A teaching command that is not valid in the current state."""
+
+
+class BackendError(KeylfdError):
+    """A parallel backend (Ray) that is not installed, not reachable or failed to start."""

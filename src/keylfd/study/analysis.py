@@ -35,6 +35,7 @@ import numpy as np
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.study.folds import CVConfig, FoldResult, FoldTask, make_task, run_folds, sequences
+from keylfd.study.parallel import Backend
 from keylfd.study.thresholds import RULES, Calibration, CalibrationRule
 
 ANALYSES: tuple[str, ...] = ("aggregate", "table2a", "table2b")
@@ -149,8 +150,9 @@ def _only(fold: FoldResult, teacher: str) -> FoldResult:
 
 def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skills: Iterable[str] | None = None,
                    restarts: int = 10, seed: int = 0, n_jobs: int | None = None, progress: bool = False,
-                   covariance: str = "full", rule: CalibrationRule | None = None) -> dict[str, dict[str, object]]:
-    """Run the named analyses for every skill, all folds in one process pool.
+                   covariance: str = "full", rule: CalibrationRule | None = None,
+                   backend: Backend | None = None) -> dict[str, dict[str, object]]:
+    """Run the named analyses for every skill, all folds in one parallel map.
 
     Parameters
     ----------
@@ -165,6 +167,8 @@ def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skil
         Worker processes (default ``os.cpu_count()``); results do not depend on it.
     progress : bool
         A rich progress bar over the folds.
+    backend : keylfd.study.parallel.Backend or None
+        Where the folds run (default worker processes, or a RayBackend); results do not depend on it.
 
     Returns
     -------
@@ -183,7 +187,7 @@ def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skil
             raise DataError(f"skill {skill!r}: between-teacher analyses need at least 2 teachers, got {len(teachers)}")
         for a in analyses:
             tasks.extend(_BUILDERS[a](skill, teachers, seed, skipped))
-    results = run_folds(tasks, config, n_jobs=n_jobs, progress=progress)
+    results = run_folds(tasks, config, n_jobs=n_jobs, progress=progress, backend=backend)
     return {skill: {a: _summarise(a, [r for r in results if r.skill == skill and r.analysis == a],
                                   [s for s in skipped if s["skill"] == skill])
                     for a in analyses}
@@ -207,8 +211,8 @@ def within_teacher_loo(demoset: DemoSet, **kwargs) -> dict[str, dict[str, object
 
 def teacher_calibrations(demoset: DemoSet, variant: str = "all", *, skills: Iterable[str] | None = None,
                          restarts: int = 10, seed: int = 0, n_jobs: int | None = None, progress: bool = False,
-                         covariance: str = "full", rule: CalibrationRule | None = None
-                         ) -> dict[str, dict[str, Calibration]]:
+                         covariance: str = "full", rule: CalibrationRule | None = None,
+                         backend: Backend | None = None) -> dict[str, dict[str, Calibration]]:
     """The calibrated goal threshold of each teacher's own model (the one monitoring the robot trials).
 
     ``variant`` "all" (goal-only + kinesthetic, like ``Skill.learn(goal_from="all")``) or
@@ -220,6 +224,6 @@ def teacher_calibrations(demoset: DemoSet, variant: str = "all", *, skills: Iter
     tasks = [make_task("teacher", skill, variant, t, 0, sequences(own, variant), [], seed)
              for skill, teachers in _by_skill(demoset, skills).items() for t, own in teachers.items()]
     out: dict[str, dict[str, Calibration]] = {}
-    for r in run_folds(tasks, config, n_jobs=n_jobs, progress=progress, description="calibration"):
+    for r in run_folds(tasks, config, n_jobs=n_jobs, progress=progress, description="calibration", backend=backend):
         out.setdefault(r.skill, {})[r.teacher] = r.calibration
     return out

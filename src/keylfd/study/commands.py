@@ -1,6 +1,7 @@
 """``keylfd study``: the whole simulated user study, printed beside the paper's Tables 2 and 3.
 
-``keylfd study [--teachers 8] [--trials 5] [--seed S] [--restarts 10] [--quick] [--out report/] [--jobs N]``
+``keylfd study [--teachers 8] [--trials 5] [--seed S] [--restarts 10] [--quick] [--out report/] [--jobs N]
+[--ray auto|ADDRESS]``
 
 Writes ``OUT/results.json`` (same seed -> same bytes), the CSV tables, figures,
 ``report.md`` / ``report.html``, the teachers' session stores under
@@ -26,21 +27,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quick", action="store_true",
                    help="reduced study: 2 teachers, close_box, 2 trials, 2 restarts, no practice")
     p.add_argument("--out", default="report", help="output directory (default report/)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes, or Ray tasks in flight (default: all cores / the cluster's CPUs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--ray", metavar="auto|ADDRESS", default=None,
+                   help="run the same tasks on Ray (needs keylfd[ray]): 'auto' = the cluster in RAY_ADDRESS, else a "
+                        "private local instance on 127.0.0.1; ADDRESS = a running cluster (HOST:PORT or ray://...) "
+                        "whose nodes share the --out directory. Same seed, same results as worker processes")
     p.set_defaults(func=cmd_study)
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from keylfd.study.parallel import open_backend
     from keylfd.study.report import write_report
     from keylfd.study.run import StudyConfig, quick_config, run_study
 
     config = quick_config(args.seed) if args.quick else StudyConfig(
         n_teachers=args.teachers, n_trials=args.trials, seed=args.seed, restarts=args.restarts)
     console = Console()
-    run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress)
+    with open_backend(args.ray) as backend:
+        run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, backend=backend)
     write_report(run.results, args.out, show=True, console=console)
     timings = {"seconds": run.seconds,
                "demonstrations": [{"teacher": lg.teacher, **t} for lg in run.logs for t in lg.timings],

@@ -8,17 +8,16 @@ fold is derived from ``(seed, analysis, skill, teacher, variant, fold)`` through
 
 from __future__ import annotations
 
+import functools
 import hashlib
-import multiprocessing
-import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.study import thresholds
+from keylfd.study.parallel import Backend, map_tasks
 from keylfd.study.thresholds import PAPER_THRESHOLDS, Calibration, CalibrationRule, json_float
 
 #: Variant -> (model kind, include goal-only demonstrations).
@@ -143,49 +142,8 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
 
 
 def run_folds(tasks: Sequence[FoldTask], config: CVConfig, n_jobs: int | None = None,
-              progress: bool = False, description: str = "cross-validation") -> list[FoldResult]:
-    """Run every fold, in parallel over ``n_jobs`` processes; results in the order of ``tasks``."""
-    n_jobs = (os.cpu_count() or 1) if n_jobs is None else int(n_jobs)
-    if n_jobs < 1:
-        raise DataError(f"n_jobs: expected an integer >= 1, got {n_jobs}")
-    results: list[FoldResult | None] = [None] * len(tasks)
-    if n_jobs == 1 or len(tasks) <= 1:
-        with _progress(progress) as bar:
-            tid = bar.add_task(description, total=len(tasks))
-            for i, task in enumerate(tasks):
-                results[i] = run_fold(task, config)
-                bar.advance(tid)
-    else:
-        # fork (no re-import of the caller's __main__); every worker is forked at the first
-        # submit, before the progress bar starts its refresh thread.
-        ctx = multiprocessing.get_context("fork")
-        with ProcessPoolExecutor(max_workers=min(n_jobs, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(run_fold, task, config): i for i, task in enumerate(tasks)}
-            with _progress(progress) as bar:
-                tid = bar.add_task(description, total=len(tasks))
-                for future in as_completed(futures):
-                    results[futures[future]] = future.result()
-                    bar.advance(tid)
-    return [r for r in results if r is not None]
-
-
-class _NoProgress:
-    def __enter__(self) -> _NoProgress:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        return None
-
-    def add_task(self, description: str, total: int) -> int:
-        return 0
-
-    def advance(self, task_id: int) -> None:
-        return None
-
-
-def _progress(enabled: bool):
-    if not enabled:
-        return _NoProgress()
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+              progress: bool = False, description: str = "cross-validation",
+              backend: Backend | None = None) -> list[FoldResult]:
+    """Run every fold over ``n_jobs`` workers of ``backend`` (default processes); results in the order of ``tasks``."""
+    return map_tasks(functools.partial(run_fold, config=config), tasks, jobs=n_jobs, label=description,
+                     progress=progress, backend=backend)

@@ -11,19 +11,20 @@ results do not depend on the number of workers or the order they finish in.
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import time
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.study.analysis import cross_validate, teacher_calibrations
+from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
 from keylfd.study.protocol import TeacherLog, collect_teacher
 from keylfd.study.results import assemble_results
 from keylfd.study.teachers import PROFILES, TeacherProfile, teachers
@@ -96,38 +97,26 @@ def _trials(args: tuple) -> TrialBatch:
     return run_trials(teacher, skill, demos, n_trials, seed, index, restarts)
 
 
-def _pool_map(fn, items: list, jobs: int, label: str, progress: bool) -> list:
-    """Map in worker processes (in-process for jobs == 1), results in input order, with a progress bar."""
-    from rich.progress import Progress
-
-    out: list = [None] * len(items)
-    with Progress(disable=not progress, transient=False) as bar:
-        task = bar.add_task(label, total=len(items))
-        if jobs <= 1:
-            for i, item in enumerate(items):
-                out[i] = fn(item)
-                bar.advance(task)
-            return out
-        # spawn, not fork: a parent that has rendered holds an EGL context a forked child must not inherit.
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
-            from concurrent.futures import as_completed
-
-            for f in as_completed(futures):
-                out[futures[f]] = f.result()
-                bar.advance(task)
-    return out
+def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
+    """The goal vectors every trial's monitor saw, keyed ``teacher/skill/trial`` (re-scoring without re-running)."""
+    arrays = {f"{b.teacher}/{b.skill}/{e.trial}": np.asarray(o, dtype=np.float64)
+              for b in batches for e, o in zip(b.executions, b.observations)}
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
 
 
 def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None = None,
-              progress: bool = True, profiles: Sequence[TeacherProfile] | None = None) -> StudyRun:
+              progress: bool = True, profiles: Sequence[TeacherProfile] | None = None,
+              backend: Backend | None = None) -> StudyRun:
     """Run the study; session stores go to ``out_dir/sessions/<teacher>.sqlite``.
 
     ``profiles`` replaces the first ``config.n_teachers`` standard teachers (e.g. a test's own).
     The report itself is written by the caller (:func:`keylfd.study.report.write_report`).
     """
     _quiet()
-    jobs = max(1, int(jobs or os.cpu_count() or 1))
+    backend = backend or ProcessBackend()
+    jobs = backend.workers(jobs or None)
     out = Path(out_dir)
     (out / "sessions").mkdir(parents=True, exist_ok=True)
     profiles = tuple(profiles) if profiles is not None else teachers(config.n_teachers)
@@ -141,7 +130,7 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
         for suffix in ("", "-wal", "-shm"):
             Path(str(path) + suffix).unlink(missing_ok=True)
         items.append((p, i, str(path), config.skills, config.seed, config.practice))
-    logs = _pool_map(_collect, items, jobs, "demonstrations (teachers)", progress)
+    logs = map_tasks(_collect, items, jobs, "demonstrations (teachers)", progress, backend)
     seconds["collect"] = time.perf_counter() - t0
     demos = []
     for p in profiles:
@@ -150,16 +139,17 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     demoset = DemoSet(demos)
     t1 = time.perf_counter()
     cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed, n_jobs=jobs,
-                        progress=progress)
+                        progress=progress, backend=backend)
     calibrations = teacher_calibrations(demoset, "all", skills=config.skills, restarts=config.restarts,
-                                        seed=config.seed, n_jobs=jobs, progress=progress)
+                                        seed=config.seed, n_jobs=jobs, progress=progress, backend=backend)
     seconds["cross_validation"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     work = [(p.name, i, skill, demoset.filter(teacher=p.name, skill=skill), config.n_trials, config.seed,
              config.restarts) for skill in config.skills for i, p in enumerate(profiles)]
-    batches = _pool_map(_trials, work, jobs, "robot trials (teacher x skill)", progress)
+    batches = map_tasks(_trials, work, jobs, "robot trials (teacher x skill)", progress, backend)
     seconds["trials"] = time.perf_counter() - t2
     executions = [e for b in batches for e in b.executions]
+    save_observations(out / "observations.npz", batches)
     dropped = [d for lg in logs for d in lg.dropped]
     results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
                                config=config.as_dict())

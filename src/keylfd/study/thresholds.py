@@ -33,7 +33,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -116,13 +116,13 @@ def check_kind(kind: str) -> str:
 
 
 def fit_model(sequences: Sequence[np.ndarray], kind: ModelKind, restarts: int, random_state: int,
-              covariance: str = "full") -> GaussianHMM:
+              covariance: str = "full", **hmm_kwargs: Any) -> GaussianHMM:
     """A BIC-selected HMM over goal sequences (T_k, D) or action sequences (T_k, 7), object frame."""
     check_kind(kind)
     seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
     if kind == "action":
         seqs = prepare_actions([s.copy() for s in seqs])
-    model, _ = select_bic(seqs, restarts=restarts, covariance=covariance, random_state=random_state)
+    model, _ = select_bic(seqs, restarts=restarts, covariance=covariance, random_state=random_state, **hmm_kwargs)
     return model
 
 
@@ -144,7 +144,7 @@ def score(model: GaussianHMM, sequence: np.ndarray, kind: ModelKind) -> float:
 
 def calibrate_threshold(sequences: Sequence[np.ndarray], kind: ModelKind = "goal", restarts: int = 10,
                         random_state: int = 0, rule: CalibrationRule = CalibrationRule(),
-                        covariance: str = "full") -> Calibration:
+                        covariance: str = "full", **hmm_kwargs: Any) -> Calibration:
     """The calibrated log tau of a model trained on ``sequences`` (training data only).
 
     Parameters
@@ -172,7 +172,7 @@ def calibrate_threshold(sequences: Sequence[np.ndarray], kind: ModelKind = "goal
     for held, seed in zip(folds, fit_seeds):
         train = [sequences[i] for i in range(n) if i not in set(held.tolist())]
         try:
-            model = fit_model(train, kind, restarts, seed, covariance)
+            model = fit_model(train, kind, restarts, seed, covariance, **hmm_kwargs)
         except DataError:
             continue  # every inner fit failed: its held-out demonstrations count as unexplained (-inf)
         for i in held:

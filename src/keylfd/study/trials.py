@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,14 +27,16 @@ from keylfd.demo import DemoSet
 from keylfd.errors import KeylfdError, ObjectNotFound
 from keylfd.perception import perceive
 from keylfd.perception.box import wrap_half_turn
-from keylfd.perception.features import CENTROID, YAW
+from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW
 from keylfd.perception.percept import Percept, PerceptionParams
 from keylfd.sim.expert import SETTLE_SECONDS, prepare_hand, settle
 from keylfd.sim.scenes import make_scene
 from keylfd.sim.scenes.poses import placement
 from keylfd.sim.world import World
+from keylfd.robot import STOP
 from keylfd.skill import Skill
 from keylfd.study.monitoring import Execution
+from keylfd.trajectory import Trajectory
 
 #: Stable numbers of the skills in derived seeds.
 SKILL_CODES = {"touch": 0, "close_box": 1, "pour": 2}
@@ -42,6 +45,7 @@ SYMMETRY = {"touch": np.pi, "close_box": np.pi / 2, "pour": np.pi / 2}
 #: Fewest object points at a keyframe, as a fraction of the most seen before in the demonstration:
 #: below it the object counts as hidden (the arm or the teacher's hand over it) and the keyframe as unusable.
 MIN_VISIBLE = 0.05
+N_FEATURES = len(FEATURE_NAMES)
 
 
 def derived_seed(*parts: int) -> int:
@@ -95,6 +99,15 @@ class TrackingPerceiver:
         nominal = placement(skill, pose)
         self.expect(nominal.xy, nominal.yaw, SYMMETRY[skill])
 
+    def new_origin(self) -> None:
+        """Keep tracking the object, but make the next call's box the origin of the relative features.
+
+        For an execution: the object was found before the arm moved (unoccluded); the
+        first action keyframe then starts the goal sequence, as a demonstration's first
+        keyframe does, without choosing the object afresh next to the arm and what it holds.
+        """
+        self._origin = None
+
     def __call__(self, cloud, near=None) -> Percept:
         first = near is None
         if first:
@@ -103,6 +116,7 @@ class TrackingPerceiver:
             ref = self.expected_yaw
         else:
             target, ref = self._prev_xyz, self._prev_yaw
+        origin = first or self._origin is None
         p = perceive(cloud, target, reference_yaw=float(wrap_half_turn(ref)),
                      expected_points=self._most or None, params=self.params)
         if not first and np.linalg.norm(p.box_pose[:3] - target) > self.max_jump:
@@ -114,12 +128,12 @@ class TrackingPerceiver:
         period = self.period
         yaw = float(p.yaw + period * np.round((ref - p.yaw) / period))
         box = np.concatenate([p.box_pose[:3], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]])
-        if first:
+        if origin:
             self._origin = box
         features = np.array(p.features, dtype=np.float64)
         rel = poses.robot_to_object(self._origin, box)
-        features[CENTROID] = 0.0 if first else rel[:3]
-        features[YAW] = 0.0 if first else float(wrap_half_turn(yaw - _yaw(self._origin)))
+        features[CENTROID] = 0.0 if origin else rel[:3]
+        features[YAW] = 0.0 if origin else float(wrap_half_turn(yaw - _yaw(self._origin)))
         self._prev_xyz, self._prev_yaw = box[:3].copy(), yaw
         self._most = max(self._most, int(p.n_points))
         return dataclasses.replace(p, features=features, box_pose=box, yaw=yaw)
@@ -151,6 +165,8 @@ class TrialBatch:
     executions: list[Execution] = field(default_factory=list)
     notes: list[dict] = field(default_factory=list)
     learn_seconds: float = 0.0
+    #: Per execution, array shape (n, 43): what the goal model was given (for re-analysis, not in results.json).
+    observations: list[np.ndarray] = field(default_factory=list)
 
 
 def learn_skill(demos: DemoSet, restarts: int, seed: int) -> Skill:
@@ -158,8 +174,62 @@ def learn_skill(demos: DemoSet, restarts: int, seed: int) -> Skill:
     return Skill.learn(demos, goal_from="all", restarts=restarts, random_state=seed)
 
 
-def run_trial(skill_model: Skill, skill: str, pose: int, seed: int) -> tuple[bool, float, tuple[float, ...], dict]:
-    """Execute once from ``pose``; returns (physics success, log-likelihood, running, quantities)."""
+#: ``plan(model, object_pose) -> Trajectory``: the robot-frame trajectory to execute for a perceived object.
+Planner = Callable[[Skill, np.ndarray], Trajectory]
+#: ``watch(k, features) -> stop?``: sees each keyframe's goal vector (None when unobservable) as it comes.
+Watcher = Callable[[int, "np.ndarray | None"], bool]
+
+
+def plan_most_likely(model: Skill, object_pose: np.ndarray) -> Trajectory:
+    """Alg. 1 over every prior state: where the arm waits does not matter for these skills
+    (the paper's optional nearest-prior-state rule picks a final state for some poses)."""
+    return model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED)
+
+
+@dataclass(frozen=True)
+class TrialOutcome:
+    """One execution: the physics' verdict and everything the robot saw and did.
+
+    Attributes
+    ----------
+    success : bool or None
+        The scene's physics predicate after the arm has held its last pose for the settle time
+        (None when the trial was run with ``judge=False``).
+    log_likelihood : float
+        Goal-model log-likelihood of ``observations`` (``-inf`` when there are none).
+    running : tuple of float
+        Running log-likelihood after each observation.
+    quantities : dict of str -> float
+        The predicate's measured quantities and ``executed``, ``n_keyframes``, ``n_unobserved``.
+    observations : array, shape (n, 43)
+        The goal vectors the monitor saw (unobservable keyframes left out).
+    object_pose : array, shape (7,) or None
+        The perceived object pose (robot frame) the plan was made for; None if not found.
+    trajectory : Trajectory or None
+        What was planned (robot frame).
+    stopped_at : int or None
+        The keyframe after which ``watch`` stopped the execution.
+    """
+
+    success: bool | None
+    log_likelihood: float
+    running: tuple[float, ...]
+    quantities: dict
+    observations: np.ndarray
+    object_pose: np.ndarray | None = None
+    trajectory: Trajectory | None = None
+    stopped_at: int | None = None
+
+
+def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
+              watch: Watcher | None = None, judge: bool = True) -> TrialOutcome:
+    """Execute once from ``pose`` in a fresh world; the physics alone judges the result.
+
+    ``plan`` makes the trajectory for the perceived object; ``watch`` may stop the
+    execution after any keyframe (online monitoring).  The predicate is read once, at
+    the end, and not at all with ``judge=False`` (``success`` is then None and
+    ``quantities`` holds only what the robot knows): for a learner that must not see it.
+    """
     world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2))
     try:
         prepare_hand(world)
@@ -170,32 +240,39 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int) -> tuple[boo
             object_pose = perceiver(world.capture().cloud).box_pose
         except ObjectNotFound:
             object_pose = None
-        report = None
+        report = traj = None
+        stopped: int | None = None
         if object_pose is not None:
-            # Alg. 1 over every prior state: where the arm waits does not matter for these skills
-            # (the paper's optional nearest-prior-state rule picks a final state for some poses).
-            traj = skill_model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED)
+            traj = plan(skill_model, object_pose)
 
-            def observe(k: int, w) -> None:
+            def observe(k: int, w):  # noqa: ANN202 - None or robot.STOP
+                nonlocal stopped
+                if k == 0:
+                    perceiver.new_origin()
                 try:
-                    obs.append(np.asarray(perceiver(w.capture().cloud, near=None if k == 0 else object_pose[:3])
-                                          .features, dtype=np.float64))
+                    obs.append(np.asarray(perceiver(w.capture().cloud, near=object_pose[:3]).features,
+                                          dtype=np.float64))
                 except ObjectNotFound:
                     obs.append(None)
+                if watch is not None and watch(k, obs[-1]):
+                    stopped = k
+                    return STOP
+                return None
 
             report = world.follow(traj, on_keyframe=observe)
             settle(world, SETTLE_SECONDS[skill])
-        outcome = world.outcome()
+        outcome = world.outcome() if judge else None
         seen = [o for o in obs if o is not None]
         if seen:
             verdict = skill_model.monitor(np.stack(seen))
             ll, running = float(verdict.log_likelihood), tuple(verdict.running)
         else:
             ll, running = -math.inf, ()
-        q = dict(outcome.quantities)
+        q = dict(outcome.quantities) if outcome is not None else {}
         q.update(executed=float(bool(report is not None and report.executed)), n_keyframes=float(len(obs)),
                  n_unobserved=float(len(obs) - len(seen)))
-        return bool(outcome.success), ll, running, q
+        return TrialOutcome(None if outcome is None else bool(outcome.success), ll, running, q,
+                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped)
     finally:
         world.close()
 
@@ -221,8 +298,11 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
         t1 = time.perf_counter()
         if model is None:  # nothing learned: nothing moves, the physics judges the untouched scene
             success, ll, running, q = _untouched(skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
+            seen = np.zeros((0, N_FEATURES))
         else:
-            success, ll, running, q = run_trial(model, skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
+            t = run_trial(model, skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
+            success, ll, running, q, seen = t.success, t.log_likelihood, t.running, t.quantities, t.observations
+        batch.observations.append(seen)
         batch.executions.append(Execution(teacher, skill, k, pose, success, ll, running, q))
         batch.notes.append({"trial": k, "pose": pose, "success": success, "seconds": time.perf_counter() - t1})
     return batch
