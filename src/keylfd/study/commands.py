@@ -33,26 +33,34 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run the same tasks on Ray (needs keylfd[ray]): 'auto' = the cluster in RAY_ADDRESS, else a "
                         "private local instance on 127.0.0.1; ADDRESS = a running cluster (HOST:PORT or ray://...) "
                         "whose nodes share the --out directory. Same seed, same results as worker processes")
+    p.add_argument("--improve", action="store_true",
+                   help="also run what goes beyond the paper on the same teachers and scenes: early stop, retry, "
+                        "self-improvement with the goal model as the objective, pre-condition check")
+    p.add_argument("--rounds", type=int, default=3, help="self-improvement rounds with --improve (default 3)")
+    p.add_argument("--tries", type=int, default=3, help="plans per retry episode with --improve (default 3)")
     p.set_defaults(func=cmd_study)
 
 
 def cmd_study(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from keylfd.study.beyond import BeyondConfig
     from keylfd.study.parallel import open_backend
     from keylfd.study.report import write_report
     from keylfd.study.run import StudyConfig, quick_config, run_study
 
     config = quick_config(args.seed) if args.quick else StudyConfig(
         n_teachers=args.teachers, n_trials=args.trials, seed=args.seed, restarts=args.restarts)
+    beyond = BeyondConfig(rounds=args.rounds, tries=args.tries) if args.improve else None
     console = Console()
     with open_backend(args.ray) as backend:
-        run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, backend=backend)
+        run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, backend=backend,
+                        beyond=beyond)
     write_report(run.results, args.out, show=True, console=console)
     timings = {"seconds": run.seconds,
                "demonstrations": [{"teacher": lg.teacher, **t} for lg in run.logs for t in lg.timings],
                "trials": [{"teacher": b.teacher, "skill": b.skill, "learn_seconds": b.learn_seconds, **n}
-                          for b in run.batches for n in b.notes]}
+                          for b in run.batches for n in b.notes], "beyond": run.beyond_timings}
     Path(args.out, "timings.json").write_text(json.dumps(timings, indent=1) + "\n")
     n_drop = sum(len(e["dropped"]) for e in run.results["skills"].values())
     console.print(f"{len(run.demoset)} demonstrations kept, {n_drop} dropped; "

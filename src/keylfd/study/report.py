@@ -9,7 +9,10 @@
   ``cross_validation.png`` and,
   when scene overlays are given, ``scene_<k>.png``;
 - ``report.md`` and ``report.html``: the tables beside the paper's, the figures
-  and a short reading generated from the numbers.
+  and a short reading generated from the numbers;
+- with ``results["beyond"]`` (``keylfd study --improve``) also its sections and
+  ``early_stop.png``, ``retry.png``, ``improvement.png``
+  (:mod:`keylfd.study.beyond_report`).
 
 The same results dict gives the same bytes (no timestamps).
 """
@@ -230,10 +233,18 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
             files[name] = report_plots.plot_scene(scene, out / name)
             captions.append((name, scene.title))
     blocks = _blocks(results, captions)
+    md, page = _md(blocks), _html(blocks)
+    if "beyond" in results:  # keylfd study --improve
+        from keylfd.study.beyond_report import md_to_html, write_beyond
+
+        text, extra = write_beyond(results["beyond"], out)
+        files.update(extra)
+        md += "\n\n" + text
+        page = page.replace("</body></html>", md_to_html(text) + "\n</body></html>")
     files["report.md"] = out / "report.md"
-    files["report.md"].write_text(_md(blocks))
+    files["report.md"].write_text(md)
     files["report.html"] = out / "report.html"
-    files["report.html"].write_text(_html(blocks))
+    files["report.html"].write_text(page)
     if show:
         print_tables(results, console)
     return files

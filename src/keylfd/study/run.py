@@ -23,6 +23,8 @@ import numpy as np
 
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.study.beyond import BeyondConfig, run_beyond
+from keylfd.study.beyond_report import split_timings
 from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
 from keylfd.study.protocol import TeacherLog, collect_teacher
@@ -78,6 +80,7 @@ class StudyRun:
     logs: list[TeacherLog] = field(default_factory=list)
     batches: list[TrialBatch] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
+    beyond_timings: dict[str, Any] = field(default_factory=dict)
 
 
 def _quiet() -> None:
@@ -108,10 +111,11 @@ def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
 
 def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None = None,
               progress: bool = True, profiles: Sequence[TeacherProfile] | None = None,
-              backend: Backend | None = None) -> StudyRun:
+              backend: Backend | None = None, beyond: BeyondConfig | None = None) -> StudyRun:
     """Run the study; session stores go to ``out_dir/sessions/<teacher>.sqlite``.
 
     ``profiles`` replaces the first ``config.n_teachers`` standard teachers (e.g. a test's own).
+    ``beyond`` also runs :func:`keylfd.study.beyond.run_beyond` (``results["beyond"]``).
     The report itself is written by the caller (:func:`keylfd.study.report.write_report`).
     """
     _quiet()
@@ -153,5 +157,11 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     dropped = [d for lg in logs for d in lg.dropped]
     results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
                                config=config.as_dict())
+    beyond_timings: dict[str, Any] = {}
+    if beyond is not None:
+        t3 = time.perf_counter()
+        extra = run_beyond(results, demoset, [p.name for p in profiles], beyond, jobs, progress, backend)
+        results["beyond"], beyond_timings = split_timings(extra)
+        seconds["beyond"] = time.perf_counter() - t3
     seconds["total"] = time.perf_counter() - t0
-    return StudyRun(results, demoset, logs, batches, seconds)
+    return StudyRun(results, demoset, logs, batches, seconds, beyond_timings)

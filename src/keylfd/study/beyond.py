@@ -1,0 +1,155 @@
+"""Beyond the paper (its Sec. 4.7 and 7.2) on a finished study: early stop, retry, self-improvement, pre-condition.
+
+``keylfd study --improve`` runs these after the paper's study, on the same
+teachers, demonstrations and scenes; every gain comes from the learner:
+
+- *early stop* (:mod:`keylfd.study.online`): progress thresholds from held-out
+  running scores of each teacher's demonstrations, replayed on the Table-3
+  executions (the decision after keyframe k needs only observations up to k);
+- *retry* (:mod:`keylfd.study.online`): each Table-3 scene again, with online
+  early stop and up to ``tries`` plans, the robot deciding from its own monitor;
+- *self-improvement* (:mod:`keylfd.study.improve`): practice executions judged
+  by the goal model refit the action model; evaluated on the Table-3 scenes;
+- *pre-condition check* (:mod:`keylfd.study.precondition`): valid scenes and
+  scenes already in their goal state or without the object.
+
+Work units are (teacher, skill) pairs mapped over the study's backend; every
+seed derives from (seed, teacher, skill, ...), as in the rest of the study.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from keylfd.demo import DemoSet
+from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.monitor import GOAL_THRESHOLD
+from keylfd.study import improve, improve_report, online, precondition
+from keylfd.study.parallel import Backend, map_tasks
+
+
+@dataclass(frozen=True)
+class BeyondConfig:
+    """Settings of the beyond-the-paper experiments (recorded in results.json).
+
+    Parameters
+    ----------
+    rounds, per_round : int
+        Self-improvement rounds and practice executions per round.
+    tries : int
+        At most this many plans per retry episode.
+    retry_rule : {"paper", "calibrated"}
+        Which end-of-execution log tau tells the retrying robot it is done.
+    judge : {"calibrated", "paper", "strict", "median"}
+        Self-improvement's log tau rule (see :mod:`keylfd.study.improve`).
+    """
+
+    rounds: int = 3
+    per_round: int = 6
+    tries: int = 3
+    retry_rule: str = "calibrated"
+    judge: str = "paper"
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "per_round", "tries"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise DataError(f"study --improve: {name} must be an integer >= 1, got {value!r}")
+        if self.retry_rule not in online.THRESHOLD_RULES:
+            raise InvalidChoiceError("retry threshold rule", self.retry_rule, online.THRESHOLD_RULES)
+        if self.judge not in improve.THRESHOLD_RULES:
+            raise InvalidChoiceError("self-improvement judge rule", self.judge, improve.THRESHOLD_RULES)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _quiet() -> None:
+    # Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not useful.
+    warnings.simplefilter("ignore", RuntimeWarning)
+
+
+def _retry(args: tuple) -> dict:
+    _quiet()
+    teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress = args
+    return online.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress)
+
+
+def _improve(args: tuple) -> dict:
+    _quiet()
+    teacher, index, skill, demos, n_trials, seed, restarts, cfg, before = args
+    return improve.improvement_batch(teacher, index, skill, demos, n_trials, seed, restarts, rounds=cfg.rounds,
+                                     per_round=cfg.per_round, threshold=cfg.judge, before=before)
+
+
+def _precondition(args: tuple) -> dict:
+    _quiet()
+    teacher, index, skill, demos, seed, restarts = args
+    return precondition.precondition_trials(teacher, index, skill, demos, seed, restarts)
+
+
+def _progress(args: tuple):
+    demos, restarts, seed, index, skill = args
+    return online.progress_threshold(demos, restarts, seed, index, skill)
+
+
+def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[str], cfg: BeyondConfig,
+               jobs: int | None = None, progress: bool = False, backend: Backend | None = None) -> dict[str, Any]:
+    """All four experiments on a finished study; a JSON-serialisable dict (``results["beyond"]``).
+
+    Parameters
+    ----------
+    results : dict
+        The study's results (its Table-3 executions, calibrations and config).
+    demoset : DemoSet
+        The demonstrations the study kept.
+    teachers : sequence of str
+        Teacher names in the study's order (a teacher's index seeds its work).
+    """
+    conf = results["meta"]["config"]
+    seed, restarts, n_trials = int(conf["seed"]), int(conf["restarts"]), int(conf["n_trials"])
+    skills = list(results["skills"])
+    executions, calibrated = online.executions_from_results(results)
+    pairs = [(t, i, s, demoset.filter(teacher=t, skill=s)) for s in skills for i, t in enumerate(teachers)]
+    seconds: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    fitted = map_tasks(_progress, [(d, restarts, seed, i, s) for t, i, s, d in pairs], jobs,
+                       "progress thresholds (teacher x skill)", progress, backend)
+    thresholds = {(t, s): p for (t, _, s, _), p in zip(pairs, fitted)}
+    early = online.early_stop_stats(executions, thresholds, {"paper": GOAL_THRESHOLD, "calibrated": calibrated})
+    seconds["early_stop"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    final = {key: (GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in thresholds}
+    episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule, final[(t, s)],
+                                   thresholds[(t, s)]) for t, i, s, d in pairs], jobs,
+                         "retry episodes (teacher x skill)", progress, backend)
+    retry = online.retry_stats(episodes, executions)
+    seconds["retry"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    table3 = {(e.teacher, e.skill): [] for e in executions}
+    for e in executions:
+        table3[(e.teacher, e.skill)].append({"trial": e.trial, "pose": e.pose, "success": e.success,
+                                             "log_likelihood": None if e.log_likelihood == float("-inf")
+                                             else e.log_likelihood})
+    batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
+                                   for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
+                        progress, backend)
+    improvement = improve_report.improvement_stats(batches)
+    seconds["improvement"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    records = map_tasks(_precondition, [(t, i, s, d, seed, restarts) for t, i, s, d in pairs], jobs,
+                        "pre-condition scenes (teacher x skill)", progress, backend)
+    pre = precondition.precondition_stats(records)
+    seconds["precondition"] = time.perf_counter() - t0
+
+    return {"settings": cfg.as_dict(), "early_stop": early, "retry": retry, "retry_episodes": episodes,
+            "improvement": improvement, "improvement_batches": batches, "precondition": pre,
+            "precondition_records": records, "_seconds": seconds}

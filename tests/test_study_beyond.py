@@ -1,0 +1,80 @@
+"""``keylfd study --improve``: the four beyond-the-paper sections on a reduced study, end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from keylfd.errors import DataError, InvalidChoiceError  # noqa: E402
+from keylfd.study.beyond import BeyondConfig  # noqa: E402
+from keylfd.study.beyond_report import md_to_html, split_timings  # noqa: E402
+from keylfd.study.report import write_report  # noqa: E402
+from keylfd.study.results import read_results  # noqa: E402
+from keylfd.study.run import StudyConfig, run_study  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+@pytest.fixture(scope="module")
+def improved(tmp_path_factory):
+    out = tmp_path_factory.mktemp("beyond")
+    config = StudyConfig(n_teachers=2, n_trials=2, seed=1, restarts=2, skills=("close_box",), practice=False)
+    run = run_study(config, out, jobs=2, progress=False, beyond=BeyondConfig(rounds=1, per_round=2, tries=2))
+    files = write_report(run.results, out)
+    return out, run, files
+
+
+def test_every_section_is_in_results_and_report(improved):
+    out, run, files = improved
+    beyond = read_results(out / "results.json")["beyond"]
+    assert set(beyond) >= {"settings", "early_stop", "retry", "improvement", "precondition"}
+    assert beyond["settings"]["rounds"] == 1 and beyond["settings"]["tries"] == 2
+    early = beyond["early_stop"]["close_box"]
+    assert set(early["per_teacher"]) == {"T1", "T2"}
+    # Every Table-3 execution is replayed through the progress thresholds.
+    assert len(early["executions"]) == 4
+    retry = beyond["retry"]["close_box"]
+    assert set(retry["per_teacher"]) == {"T1", "T2"}
+    for episode in (e for b in beyond["retry_episodes"] for e in b["episodes"]):
+        assert 1 <= len(episode["tries"]) <= 2
+    for batch in beyond["improvement_batches"]:
+        assert batch["spent"] == 2 and len(batch["after"]) == 2
+    pre = beyond["precondition"]["skills"]["close_box"]
+    assert pre["rules"]
+    md = (out / "report.md").read_text()
+    for title in ("# Beyond the paper", "early stop", "Self-improvement", "Pre-condition check"):
+        assert title.lower() in md.lower()
+    page = (out / "report.html").read_text()
+    assert "<h1>Beyond the paper</h1>" in page and page.rstrip().endswith("</body></html>")
+    for name in ("early_stop.png", "retry.png", "improvement.png"):
+        assert files[name].is_file() and files[name].stat().st_size > 1000
+
+
+def test_no_wall_clock_figure_reaches_results_json(improved):
+    out, run, _ = improved
+    text = (out / "results.json").read_text()
+    assert "seconds" not in text
+    assert run.beyond_timings and all("seconds" in k for k in run.beyond_timings)
+
+
+def test_split_timings_and_markdown_subset():
+    value, timings = split_timings({"a": 1, "b_seconds": 2.0, "c": [{"seconds": 3, "d": 4}]})
+    assert value == {"a": 1, "c": [{"d": 4}]}
+    assert timings == {"b_seconds": 2.0, "c.0.seconds": 3}
+    page = md_to_html("## Title\n\nSome **bold** and `code`.\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n- x\n- y\n\n"
+                      "![cap](f.png)\n")
+    assert "<h2>Title</h2>" in page and "<b>bold</b>" in page and "<code>code</code>" in page
+    assert "<tr><th>a</th><th>b</th></tr><tr><td>1</td><td>2</td></tr>" in page
+    assert "<ul><li>x</li><li>y</li></ul>" in page and '<img src="f.png" alt="cap">' in page
+    assert "---" not in page
+
+
+def test_bad_settings_are_one_clear_error():
+    with pytest.raises(DataError, match="rounds"):
+        BeyondConfig(rounds=0)
+    with pytest.raises(InvalidChoiceError, match="calibrated"):
+        BeyondConfig(retry_rule="never")

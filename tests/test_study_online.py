@@ -1,0 +1,205 @@
+"""Online monitoring with early stop and retry (keylfd.study.online): in the simulator and on hand-made executions.
+
+The simulated tests learn a goal model and a progress threshold from demonstrations given by the scripted
+expert (``keylfd.sim.expert``, which closes the box), perceived exactly as the robot trials perceive.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from keylfd import poses  # noqa: E402
+from keylfd.demo import DemoSet, Demonstration  # noqa: E402
+from keylfd.early import fit_progress_threshold  # noqa: E402
+from keylfd.errors import DataError  # noqa: E402
+from keylfd.monitor import EarlyMonitor, ProgressThreshold  # noqa: E402
+from keylfd.sim.expert import SETTLE_SECONDS, expert_keyframes, facing, prepare_hand, settle  # noqa: E402
+from keylfd.sim.scenes import make_scene  # noqa: E402
+from keylfd.sim.world import World  # noqa: E402
+from keylfd.skill import Skill  # noqa: E402
+from keylfd.study.monitoring import Execution  # noqa: E402
+from keylfd.study.online import (early_decision, early_stop_stats, executions_from_results, retry_batch,  # noqa: E402
+                                 retry_stats)
+from keylfd.study.online_report import markdown, plot_early, plot_retry  # noqa: E402
+from keylfd.study.trials import ANGULAR_SPEED, V_AVG, TrackingPerceiver, derived_seed, run_trial  # noqa: E402
+from keylfd.trajectory import spline  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+SKILL = "close_box"
+
+
+def _home() -> np.ndarray:
+    world = World(make_scene(SKILL, 1, seed=0), seed=0, camera=False)
+    try:
+        return world.ee_pose()
+    finally:
+        world.close()
+
+
+def expert_planner(home: np.ndarray, **options):
+    """``plan(model, object_pose)``: the scripted expert's keyframes (options as ``close_box_keyframes``)."""
+    def plan(model, object_pose):
+        kf = facing(expert_keyframes(SKILL, **options), object_pose, home)
+        return spline(poses.object_to_robot(object_pose, kf), v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED,
+                      frame="robot")
+    return plan
+
+
+def expert_demo(home: np.ndarray, pose: int, seed: int) -> Demonstration:
+    """One kinesthetic demonstration by the expert, goal vectors perceived as in the robot trials."""
+    world = World(make_scene(SKILL, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2))
+    try:
+        prepare_hand(world)
+        perceiver = TrackingPerceiver()
+        perceiver.expect_placement(SKILL, pose)
+        obj = perceiver(world.capture().cloud).box_pose
+        traj = expert_planner(home)(None, obj)
+        goals = []
+        world.follow(traj, on_keyframe=lambda k, w: goals.append(
+            perceiver(w.capture().cloud, near=None if k == 0 else obj[:3]).features))
+        settle(world, SETTLE_SECONDS[SKILL])
+        assert world.outcome().success, "the scripted expert must close the box"
+        return Demonstration.from_arrays(np.array(goals), poses.robot_to_object(obj, traj.keyframe_poses()),
+                                         teacher="expert", skill=SKILL)
+    finally:
+        world.close()
+
+
+@pytest.fixture(scope="module")
+def learned():
+    warnings.simplefilter("ignore", RuntimeWarning)
+    home = _home()
+    demos = DemoSet([expert_demo(home, pose, 1000 + i) for i, pose in enumerate((1, 2, 3, 1, 2, 3))])
+    model = Skill.learn(demos, restarts=2, random_state=0)
+    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=2, random_state=0)
+    return home, demos, model, progress
+
+
+def _watched(model, progress, plan, pose, seed):
+    monitor = EarlyMonitor(model.goal_model, progress)
+    alarms = []
+
+    def watch(k, features):
+        if features is None:
+            return False
+        alarms.append(monitor.check(features))
+        return alarms[-1].failed
+
+    return run_trial(model, SKILL, pose, seed, plan=plan, watch=watch), alarms
+
+
+def test_early_stop_triggers_on_an_early_failure_and_not_on_the_expert(learned):
+    home, _, model, progress = learned
+    ok, ok_alarms = _watched(model, progress, expert_planner(home), 2, 2002)
+    assert ok.success and ok.stopped_at is None and ok.quantities["executed"] == 1.0
+    assert len(ok_alarms) == 6 and not any(a.failed for a in ok_alarms)
+    # The paper's failure (no clearance under the lid): the hand catches the box and the lid early.
+    bad, bad_alarms = _watched(model, progress, expert_planner(home, clearance=False), 2, 2002)
+    n_planned = len(expert_keyframes(SKILL, clearance=False))
+    assert bad.stopped_at is not None and bad.stopped_at < n_planned - 1
+    assert bad_alarms[-1].failed and not any(a.failed for a in bad_alarms[:-1])
+    assert bad.quantities["n_keyframes"] == bad.stopped_at + 1  # the arm did not go on
+    assert bad.success is False
+    # Replaying the run's recorded running scores offline gives the same alarm (decisions use the past only).
+    d = early_decision(bad.running, bad.log_likelihood, progress, -500.0)
+    assert d.alarm_at == len(bad_alarms) - 1 and not d.success
+    d_ok = early_decision(ok.running, ok.log_likelihood, progress, -math.inf)
+    assert d_ok.alarm_at is None and d_ok.success
+
+
+def test_retry_uses_a_different_plan_each_time(learned):
+    _, demos, _, progress = learned
+    # A final threshold no execution can pass: the robot's own monitoring asks for every try.
+    b = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=3, final_threshold=math.inf,
+                    progress=progress)
+    json.dumps(b)
+    (ep,) = b["episodes"]
+    assert ep["n_tries"] == 3 and [t["try"] for t in ep["tries"]] == [1, 2, 3]
+    assert ep["tries"][0]["kind"] == "most_likely"
+    assert ep["tries"][0]["seed"] == derived_seed(5, 0, 1, 100)
+    assert len({t["seed"] for t in ep["tries"]}) == 3  # the scene is reset (new jitter) between tries
+    keyframes = [np.array(t["keyframes"]) for t in ep["tries"]]
+    for i in range(3):
+        for j in range(i + 1, 3):
+            assert keyframes[i].shape != keyframes[j].shape or not np.allclose(keyframes[i], keyframes[j], atol=1e-4)
+    assert ep["success"] == ep["tries"][-1]["success"]
+    assert ep["any_success"] == any(t["success"] for t in ep["tries"])
+    # Accepting every end verdict and never alarming: one try, whatever the physics says.
+    low = ProgressThreshold((-1e300,))
+    one = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=3,
+                      final_threshold=-math.inf, progress=low)
+    assert one["episodes"][0]["n_tries"] == 1 and one["episodes"][0]["tries"][0]["judged_success"]
+    # The same scene and plan as try 1 above: the same execution up to the early stop.
+    assert one["episodes"][0]["tries"][0]["keyframes"] == ep["tries"][0]["keyframes"]
+
+
+def _ex(teacher, trial, success, running, ll, skill="pour"):
+    return Execution(teacher, skill, trial, 1, success, ll, running)
+
+
+def test_early_stop_stats_known_answers(tmp_path):
+    progress = {("A", "pour"): ProgressThreshold((-10.0, -20.0, -30.0)),
+                ("B", "pour"): ProgressThreshold((-5.0,))}
+    execs = [
+        _ex("A", 0, False, [-1.0, -25.0, -26.0, -40.0], -45.0),  # alarm at 1: 2 keyframes before the end
+        _ex("A", 1, False, [-1.0, -2.0, -3.0], -600.0),  # no alarm; only the end verdict catches it
+        _ex("A", 2, True, [-1.0, -2.0, -3.0], -4.0),  # fine
+        _ex("A", 3, True, [-11.0, -12.0], -13.0),  # false alarm at 0
+        _ex("B", 0, False, [-1.0, -6.0], -7.0),  # alarm at the last keyframe: not early
+        _ex("B", 1, False, [], -math.inf),  # never observed
+    ]
+    st = early_stop_stats(execs, progress, {"paper": -500.0, "loose": {("A", "pour"): -1e9, ("B", "pour"): -1e9}})
+    a = st["pour"]["per_teacher"]["A"]
+    assert (a["failures"], a["successes"], a["failures_detected_early"], a["failures_alarmed"]) == (2, 2, 1, 1)
+    assert a["keyframes_before_end"] == {"mean": 2.0, "median": 2.0, "distribution": {"2": 1}}
+    assert a["false_alarms"] == 1 and a["false_alarm_rate"] == 0.5
+    # paper -500: the end verdict misses trial 0 (-45), the alarm catches it but wrongly stops trial 3.
+    assert a["accuracy"]["paper"] == {"end": 0.75, "online": 0.75}
+    assert a["accuracy"]["loose"] == {"end": 0.5, "online": 0.5}
+    b = st["pour"]["per_teacher"]["B"]
+    assert (b["failures_alarmed"], b["failures_detected_early"]) == (1, 0)
+    assert b["accuracy"]["loose"] == {"end": 0.5, "online": 1.0}
+    o = st["pour"]["overall"]
+    assert o["n"] == 6 and o["failures_detected_early"] == 1 and o["false_alarm_rate"] == 0.5
+    json.dumps(st)
+    with pytest.raises(DataError, match="progress"):
+        early_stop_stats([_ex("C", 0, True, [-1.0], -1.0)], progress)
+    # The report renders both sections and the figures are written.
+    batches = [{"teacher": "A", "skill": "pour", "episodes": [
+        {"trial": 0, "success": True, "any_success": True, "n_tries": 2,
+         "tries": [{"success": False, "stopped_at": 1}, {"success": True, "stopped_at": None}]},
+        {"trial": 1, "success": False, "any_success": True, "n_tries": 3,
+         "tries": [{"success": True, "stopped_at": None}, {"success": False, "stopped_at": 0},
+                   {"success": False, "stopped_at": None}]}]}]
+    rs = retry_stats(batches, [_ex("A", 0, False, [], -1.0), _ex("A", 1, True, [], -1.0)])
+    g = rs["pour"]["per_teacher"]["A"]
+    assert g["success_within_k"] == 0.5 and g["any_try_succeeded"] == 1.0 and g["one_try_table3"] == 0.5
+    assert g["first_try_online"] == 0.5 and g["first_try_run_to_end"] == 1.0
+    assert g["mean_tries"] == 2.5 and g["stopped_early"] == 1
+    assert g["physics_success_by_plan_kind"] == {"None": {"successes": 2, "tries": 5}}
+    text = markdown(st, rs, tries=3)
+    assert "## Online monitoring with early stop" in text and "## Retry on failure" in text and "| A |" in text
+    assert plot_early(st, tmp_path / "e.png").stat().st_size > 0
+    assert plot_retry(rs, tmp_path / "r.png").stat().st_size > 0
+
+
+def test_executions_from_results_reads_null_as_minus_infinity():
+    results = {"skills": {"pour": {
+        "calibrations": {"A": {"threshold": -1234.5}},
+        "executions": [{"teacher": "A", "trial": 0, "pose": 1, "success": False, "log_likelihood": None,
+                        "running": [], "quantities": {"executed": 0.0}},
+                       {"teacher": "A", "trial": 1, "pose": 2, "success": True, "log_likelihood": -3.0,
+                        "running": [-1.0, None], "quantities": {}}]}}}
+    execs, calibrated = executions_from_results(results)
+    assert calibrated == {("A", "pour"): -1234.5}
+    assert execs[0].log_likelihood == -math.inf and execs[1].running == (-1.0, -math.inf)
+    d = early_decision(execs[1].running, execs[1].log_likelihood, ProgressThreshold((-5.0,)), -500.0)
+    assert d.alarm_at == 1 and not d.early and d.lead == 0
