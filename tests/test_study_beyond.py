@@ -78,3 +78,18 @@ def test_bad_settings_are_one_clear_error():
         BeyondConfig(rounds=0)
     with pytest.raises(InvalidChoiceError, match="calibrated"):
         BeyondConfig(retry_rule="never")
+
+
+def test_scene_overlay_draws_each_teachers_states_inside_the_image(improved):
+    from keylfd.study.overlays import scene_overlays
+
+    _, run, _ = improved
+    overlays = scene_overlays(run.demoset, ["T1", "T2"], ("close_box",), seed=1, restarts=2)
+    assert len(overlays) == 1
+    o = overlays[0]
+    h, w = o.image.shape[:2]
+    assert set(o.states) == {"T1", "T2"}
+    for points in o.states.values():
+        uv = o.pixels(points)
+        assert points.shape[1] == 3 and len(points) >= 2
+        assert ((uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)).all()

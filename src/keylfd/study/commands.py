@@ -45,6 +45,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from keylfd.study.beyond import BeyondConfig
+    from keylfd.study.overlays import scene_overlays
     from keylfd.study.parallel import open_backend
     from keylfd.study.report import write_report
     from keylfd.study.run import StudyConfig, quick_config, run_study
@@ -56,7 +57,9 @@ def cmd_study(args: argparse.Namespace) -> int:
     with open_backend(args.ray) as backend:
         run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, backend=backend,
                         beyond=beyond)
-    write_report(run.results, args.out, show=True, console=console)
+    overlays = scene_overlays(run.demoset, [lg.teacher for lg in run.logs], config.skills, config.seed,
+                              config.restarts)
+    write_report(run.results, args.out, scenes=overlays, show=True, console=console)
     timings = {"seconds": run.seconds,
                "demonstrations": [{"teacher": lg.teacher, **t} for lg in run.logs for t in lg.timings],
                "trials": [{"teacher": b.teacher, "skill": b.skill, "learn_seconds": b.learn_seconds, **n}
