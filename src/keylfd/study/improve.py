@@ -1,0 +1,395 @@
+"""Self-improvement with the goal model as the objective (issue #7 part 3).
+
+The robot practises a skill on its own: it samples executions from its action
+model, executes them in the simulated world, and keeps those its goal model
+judges successful; the action model is refit on the teacher's demonstrations
+plus the kept executions, and the next round samples from the refit model.
+The physics predicate never enters the loop: executions run with
+``run_trial(..., judge=False)``, which does not read it.  It is read only
+afterwards, to score fresh evaluation trials and to audit what the judge kept.
+
+Exploration (:class:`SampledPlanner`)
+    A state path is drawn among Alg. 1's candidate paths
+    (:func:`keylfd.action.state_paths`, one per prior/terminal pair) with
+    probability proportional to exp(log pi + sum log T + log zeta) -- so every
+    path starts in a prior state and ends in a terminal one, unlike a free
+    :meth:`~keylfd.hmm.GaussianHMM.sample_path` walk that may loop or stop early.
+    Keyframes are drawn from the states' emission Gaussians along it (the
+    deviation from the mean scaled by ``scale``), projected onto SE(3) and
+    splined at the study's trial speeds.  The planner records the object-frame
+    keyframes it drew; they are what the arm was commanded to pass through.
+
+Judge
+    An execution is eligible when it ran (reachable, not stopped), the object
+    was perceived at one keyframe at least, and its goal-model log-likelihood
+    (over the perceived keyframes, as the Table-3 monitor scores it) is at
+    least log tau.  log tau is learned from the training demonstrations only:
+    ``"calibrated"`` (the inner-CV rule of
+    :func:`keylfd.study.thresholds.calibrate_threshold` on the teacher's goal
+    demonstrations), ``"paper"`` (-500), ``"strict"`` (the larger of the two),
+    ``"median"`` (the median of that rule's held-out demonstration scores: half
+    of the teacher's own unseen demonstrations would pass) or a number.  Of a
+    round's eligible executions at most ``keep_best`` are kept, those with the
+    highest log-likelihood: the study's goal models are over-confident (held-out
+    successful demonstrations score anywhere from -1e2 to -1e7), so their scores
+    rank executions better than any fixed log tau separates them, and one kept
+    failure costs more than one missed success.  The default rule is
+    ``"paper"``: on the default study's close_box executions of the initial
+    models the calibrated log tau (-4e5 to -4e8 there) lets almost everything
+    through, so its precision is the base rate, while -500 kept few but mostly
+    successful ones.  The goal model itself stays fixed: it must not learn from
+    its own judgements.
+
+Refit
+    :func:`keylfd.hmm.select_bic` (same restarts as the skill) on the teacher's
+    kinesthetic action sequences plus every execution kept so far, each kept
+    one repeated ``weight`` times (an integer weight in the likelihood: an
+    execution the robot itself got right counts more than a teacher's
+    demonstration, which the robot's arm may not reproduce), with quaternions on one hemisphere
+    (:func:`keylfd.skill.prepare_actions`).  The new skill is the old one with
+    the new action model (``dataclasses.replace``), same goal model and thresholds.
+    A round that keeps nothing leaves the model as it was.
+
+Seeds (all :func:`~keylfd.study.trials.derived_seed` of the study seed,
+teacher index and skill code): improvement execution j (over all rounds) at
+pose ``trial_pose(j)`` with scene seed ``500 + j`` and planner seed ``600 + j``;
+refit of round r ``700 + r``; threshold calibration ``800``; evaluation trial k
+at ``trial_pose(k)`` with the Table-3 seed ``100 + k`` (so "before" are the
+Table-3 trials, paired scene by scene) and optional fresh trials ``900 + k``.
+
+Audit: after the last round each kept execution is replayed -- same scene
+seed, same robot-frame trajectory, which gives the same physics (tests check
+this) -- with ``judge=True``; precision = kept executions the physics calls
+successful / kept.  "Executions spent" counts the improvement executions only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from keylfd import action, poses
+from keylfd.demo import Demonstration, DemoSet
+from keylfd.errors import DataError, InvalidChoiceError, KeylfdError
+from keylfd.hmm import select_bic
+from keylfd.monitor import GOAL_THRESHOLD
+from keylfd.skill import Skill, prepare_actions
+from keylfd.study.thresholds import calibrate_threshold, json_float
+from keylfd.study.trials import (ANGULAR_SPEED, SKILL_CODES, V_AVG, TrialOutcome, derived_seed, learn_skill,
+                                 plan_most_likely, run_trial, trial_pose)
+from keylfd.trajectory import Trajectory, spline
+
+#: Threshold rules of the judge (or pass a number).
+THRESHOLD_RULES = ("calibrated", "paper", "strict", "median")
+#: Seed offsets (see the module docstring).
+EXEC_SEED, PLAN_SEED, REFIT_SEED, CALIBRATION_SEED, TRIAL_SEED, FRESH_SEED = 500, 600, 700, 800, 100, 900
+
+
+class SampledPlanner:
+    """``plan(model, object_pose) -> Trajectory`` drawing a path and keyframes from the action model.
+
+    Parameters
+    ----------
+    random_state : int or numpy Generator
+    scale : float
+        Factor on the emission deviations (1 = the states' Gaussians, 0 = their means).
+
+    Attributes
+    ----------
+    keyframes_ : array, shape (K, 7) or None
+        The last plan's keyframes in the object frame (x, y, z, qw, qx, qy, qz).
+    states_ : tuple of int
+        The last plan's state path.
+    """
+
+    def __init__(self, random_state: int | np.random.Generator, scale: float = 1.0):
+        if not (np.isfinite(scale) and scale >= 0):
+            raise DataError(f"scale: expected a finite number >= 0, got {scale!r}")
+        self.rng = np.random.default_rng(random_state)
+        self.scale = float(scale)
+        self.keyframes_: np.ndarray | None = None
+        self.states_: tuple[int, ...] = ()
+
+    def __call__(self, model: Skill, object_pose: np.ndarray) -> Trajectory:
+        am = model.action_model
+        paths = action.state_paths(am)
+        if not paths:
+            raise DataError("SampledPlanner: no prior state connects to a terminal state in the action model")
+        logp = np.array([p.log_prob for p in paths])
+        prob = np.exp(logp - logp.max())
+        path = paths[int(self.rng.choice(len(paths), p=prob / prob.sum()))]
+        states = np.asarray(path.states, dtype=np.intp)
+        drawn, _ = am.sample(random_state=self.rng, path=states)
+        means = np.asarray(am.means_)[states]
+        keyframes = poses.project_to_se3(means + self.scale * (drawn - means), "sampled keyframes")
+        keyframes[:, 3:] = poses.align_quaternion_signs(keyframes[:, 3:])
+        self.keyframes_, self.states_ = keyframes, tuple(int(s) for s in states)
+        placed = poses.object_to_robot(poses.check_pose(object_pose, "object_pose"), keyframes)
+        placed[:, 3:] = poses.align_quaternion_signs(placed[:, 3:])
+        return spline(placed, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, frame="robot")
+
+
+class ReplayPlanner:
+    """``plan`` that returns one recorded robot-frame trajectory (the audit replays)."""
+
+    def __init__(self, trajectory: Trajectory):
+        self.trajectory = trajectory
+
+    def __call__(self, model: Skill, object_pose: np.ndarray) -> Trajectory:
+        return self.trajectory
+
+
+@dataclass(frozen=True)
+class Practice:
+    """One improvement execution: what was executed, what the judge saw, and whether it was kept."""
+
+    round: int
+    index: int
+    pose: int
+    seed: int
+    log_likelihood: float
+    kept: bool
+    why: str
+    outcome: TrialOutcome = field(repr=False)
+    keyframes: np.ndarray | None = field(default=None, repr=False)
+    goals: np.ndarray | None = field(default=None, repr=False)
+
+    def demonstration(self, teacher: str | None, skill: str) -> Demonstration:
+        """The execution as a kinesthetic demonstration: action = the commanded object-frame keyframes,
+        goal = what the camera saw there (an unobservable keyframe repeats its nearest observation,
+        counted in ``meta["n_unobserved"]``; the goal model never learns from these)."""
+        if self.keyframes is None or self.goals is None or len(self.goals) != len(self.keyframes):
+            raise DataError(f"practice execution {self.index}: no observation for each of its keyframes")
+        missing = int(self.outcome.quantities.get("n_unobserved", 0))
+        return Demonstration.from_arrays(self.goals, self.keyframes, teacher=teacher, skill=skill,
+                                         object_pose=self.outcome.object_pose,
+                                         meta={"source": "self-improvement", "round": self.round,
+                                               "execution": self.index, "seed": self.seed,
+                                               "n_unobserved": missing})
+
+
+@dataclass
+class ImprovementResult:
+    """The improved skill and the record of how it got there."""
+
+    skill: Skill
+    threshold: float
+    practice: list[Practice] = field(default_factory=list)
+    kept: list[Demonstration] = field(default_factory=list)
+    n_states: list[int] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def spent(self) -> int:
+        return len(self.practice)
+
+
+def judge_threshold(rule: str | float, demos: DemoSet, restarts: int, seed: int) -> float:
+    """log tau of the judge from the training demonstrations only (see the module docstring)."""
+    if not isinstance(rule, str):
+        value = float(rule)
+        if not np.isfinite(value):
+            raise DataError(f"threshold: expected a finite log tau, got {rule!r}")
+        return value
+    if rule not in THRESHOLD_RULES:
+        raise InvalidChoiceError("threshold rule", rule, THRESHOLD_RULES)
+    if rule == "paper":
+        return GOAL_THRESHOLD
+    cal = calibrate_threshold(demos.goal_sequences(include_goal_only=True), "goal", restarts, seed)
+    if rule == "median":
+        finite = [s for s in cal.scores if np.isfinite(s)]
+        return float(np.median(finite)) if finite else GOAL_THRESHOLD
+    return cal.threshold if rule == "calibrated" else max(cal.threshold, GOAL_THRESHOLD)
+
+
+def _eligible(t: TrialOutcome, keyframes: np.ndarray | None, threshold: float) -> tuple[bool, str]:
+    if keyframes is None or not t.quantities.get("executed"):
+        return False, "not executed"
+    if t.stopped_at is not None:
+        return False, "stopped"
+    if not np.isfinite(t.log_likelihood):
+        return False, "nothing observed"
+    if not t.log_likelihood >= threshold:
+        return False, "below log tau"
+    return True, "kept"
+
+
+class _Observed:
+    """``watch`` that records every keyframe's goal vector (None when unobservable) and never stops."""
+
+    def __init__(self) -> None:
+        self.seen: list[np.ndarray | None] = []
+
+    def __call__(self, k: int, features: np.ndarray | None) -> bool:
+        self.seen.append(None if features is None else np.array(features, dtype=np.float64))
+        return False
+
+    def goals(self) -> np.ndarray | None:
+        """Per keyframe, shape (K, D); an unobservable keyframe repeats the previous (or next) observation."""
+        idx = [i for i, f in enumerate(self.seen) if f is not None]
+        if not idx:
+            return None
+        return np.stack([self.seen[min(idx, key=lambda i: (abs(i - k), i > k))] for k in range(len(self.seen))])
+
+
+def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts: int, seed: int,
+          weight: int = 1) -> Skill:
+    """``skill`` with its action model refit on the demonstrations plus ``kept`` (each ``weight`` times)."""
+    if isinstance(weight, bool) or not isinstance(weight, (int, np.integer)) or weight < 1:
+        raise DataError(f"weight: expected an integer >= 1, got {weight!r}")
+    seqs = demos.action_sequences() + [d.actions() for d in kept for _ in range(int(weight))]
+    model, table = select_bic(prepare_actions([np.array(s) for s in seqs]), restarts=restarts,
+                              covariance=skill.info.get("covariance", "full"), random_state=seed)
+    info = {**skill.info, "n_action_demonstrations": len(demos.action_sequences()),
+            "n_self_demonstrations": len(kept), "self_weight": int(weight)}
+    return dataclasses.replace(skill, action_model=model, action_bic=tuple(table), info=info)
+
+
+def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, seed: int, rounds: int = 3,
+                  per_round: int = 6, threshold: str | float = "paper", restarts: int = 10,
+                  scale: float = 1.0, weight: int = 2, keep_best: int = 2) -> ImprovementResult:
+    """Improve ``model``'s action model by practice judged by its own goal model (never the predicate).
+
+    Parameters
+    ----------
+    model : Skill
+        The skill learned from ``demos``.
+    skill : str
+        The scene to practise in.
+    demos : DemoSet
+        The teacher's demonstrations of ``skill`` (the kinesthetic ones are kept in every refit).
+    teacher_index, seed : int
+        Seed the practice scenes and plans (module docstring).
+    rounds, per_round : int
+        Practice rounds and executions per round.
+    threshold : {"calibrated", "paper", "strict", "median"} or float
+        The judge's log tau rule.
+    restarts : int
+        Baum-Welch restarts per N in the refits (and the calibration).
+    scale : float
+        Exploration: factor on the emission deviations.
+    weight : int
+        Repetitions of each kept execution in the refit.
+    keep_best : int
+        Of a round's executions that pass log tau, keep at most this many: those with the
+        highest goal log-likelihood (the goal model ranks better than it separates).
+    """
+    for name, value in (("rounds", rounds), ("per_round", per_round)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise DataError(f"{name}: expected an integer >= 1, got {value!r}")
+    if isinstance(keep_best, bool) or not isinstance(keep_best, (int, np.integer)) or keep_best < 1:
+        raise DataError(f"keep_best: expected an integer >= 1, got {keep_best!r}")
+    t0 = time.perf_counter()
+    code = SKILL_CODES[skill]
+    tau = judge_threshold(threshold, demos, restarts, derived_seed(seed, teacher_index, code, CALIBRATION_SEED))
+    teacher = demos.teachers[0] if demos.teachers else None
+    result = ImprovementResult(model, tau, n_states=[model.action_model.n_states])
+    current = model
+    for r in range(rounds):
+        batch = [_practise(current, skill, r, r * per_round + i, teacher_index, seed, scale, tau)
+                 for i in range(per_round)]
+        passed = sorted((p for p in batch if p.kept), key=lambda p: -p.log_likelihood)
+        ranked_out = {p.index for p in passed[int(keep_best):]}
+        batch = [dataclasses.replace(p, kept=False, why="not among the round's best") if p.index in ranked_out
+                 else p for p in batch]
+        result.practice.extend(batch)
+        new = [p.demonstration(teacher, skill) for p in batch if p.kept]
+        result.kept.extend(new)
+        if new:
+            current = refit(current, demos, result.kept, restarts,
+                            derived_seed(seed, teacher_index, code, REFIT_SEED + r), weight)
+        result.n_states.append(current.action_model.n_states)
+    result.skill = current
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _practise(model: Skill, skill: str, r: int, j: int, teacher_index: int, seed: int, scale: float,
+              tau: float) -> Practice:
+    """Improvement execution j (round r), without the predicate."""
+    code = SKILL_CODES[skill]
+    pose, s = trial_pose(j), derived_seed(seed, teacher_index, code, EXEC_SEED + j)
+    planner = SampledPlanner(derived_seed(seed, teacher_index, code, PLAN_SEED + j), scale)
+    seen = _Observed()
+    try:
+        t = run_trial(model, skill, pose, s, plan=planner, watch=seen, judge=False)
+    except KeylfdError as err:  # an unplannable sample is a failed practice, not a crash
+        t = TrialOutcome(None, -np.inf, (), {"executed": 0.0}, np.zeros((0, 0)))
+        return Practice(r, j, pose, s, -np.inf, False, f"error: {err}", t)
+    ok, why = _eligible(t, planner.keyframes_, tau)
+    return Practice(r, j, pose, s, t.log_likelihood, ok, why, t, planner.keyframes_, seen.goals())
+
+
+def audit(result: ImprovementResult, model: Skill, skill: str) -> list[bool]:
+    """Physics verdict on every kept execution, by a deterministic replay (after improvement only)."""
+    out = []
+    for p in result.practice:
+        if p.kept:
+            t = run_trial(model, skill, p.pose, p.seed, plan=ReplayPlanner(p.outcome.trajectory), judge=True)
+            out.append(bool(t.success))
+    return out
+
+
+def _trials(model: Skill, skill: str, teacher_index: int, seed: int, n: int, offset: int) -> list[dict]:
+    code = SKILL_CODES[skill]
+    rows = []
+    for k in range(n):
+        t = run_trial(model, skill, trial_pose(k), derived_seed(seed, teacher_index, code, offset + k),
+                      plan=plan_most_likely, judge=True)
+        rows.append({"trial": k, "pose": trial_pose(k), "success": bool(t.success),
+                     "log_likelihood": json_float(t.log_likelihood)})
+    return rows
+
+
+def improvement_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_trials: int, seed: int,
+                      restarts: int = 10, rounds: int = 3, per_round: int = 6, threshold: str | float = "paper",
+                      n_fresh: int = 0, scale: float = 1.0, weight: int = 2, keep_best: int = 2,
+                      before: Sequence[dict] | None = None) -> dict:
+    """Learn as the Table-3 trials do, improve, audit, evaluate; a JSON-serialisable record.
+
+    ``before``: the Table-3 trials' rows (trial, pose, success, log_likelihood) when the caller has
+    them already; otherwise they are executed again (same model, same scenes: the same outcomes).
+
+    Keys: teacher, skill, threshold (log tau), rounds (per round: spent, kept, precision, n_states),
+    spent, kept, precision (None when nothing was kept), before / after (per Table-3 trial: trial, pose,
+    success, log_likelihood), fresh_before / fresh_after (the same on ``n_fresh`` new scenes), seconds.
+    """
+    t0 = time.perf_counter()
+    code = SKILL_CODES[skill]
+    model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99))
+    res = improve_skill(model, skill, demos, teacher_index, seed, rounds, per_round, threshold, restarts, scale, weight,
+                        keep_best)
+    # Everything below reads the predicate: the improvement is over.
+    truth = iter(audit(res, model, skill))
+    verdicts = {p.index: next(truth) for p in res.practice if p.kept}
+    per_round_rows = []
+    for r in range(rounds):
+        ps = [p for p in res.practice if p.round == r]
+        good = [verdicts[p.index] for p in ps if p.kept]
+        per_round_rows.append({"round": r, "spent": len(ps), "kept": len(good), "kept_successful": int(sum(good)),
+                               "precision": sum(good) / len(good) if good else None,
+                               "n_states": res.n_states[r + 1]})
+    good = list(verdicts.values())
+    out = {
+        "teacher": teacher, "skill": skill, "threshold": json_float(res.threshold),
+        "settings": {"rounds": rounds, "per_round": per_round, "threshold_rule": threshold if isinstance(threshold, str)
+                     else "fixed", "scale": scale, "weight": weight, "keep_best": keep_best, "restarts": restarts},
+        "rounds": per_round_rows, "spent": res.spent, "kept": len(good), "kept_successful": int(sum(good)),
+        "precision": sum(good) / len(good) if good else None,
+        "practice": [{"round": p.round, "index": p.index, "pose": p.pose, "kept": p.kept, "why": p.why,
+                      "log_likelihood": json_float(p.log_likelihood),
+                      "success": verdicts.get(p.index)} for p in res.practice],
+        "n_states": res.n_states, "improve_seconds": res.seconds,
+        "before": [dict(r) for r in before] if before is not None else
+        _trials(model, skill, teacher_index, seed, n_trials, TRIAL_SEED),
+        "after": _trials(res.skill, skill, teacher_index, seed, n_trials, TRIAL_SEED),
+    }
+    if n_fresh:
+        out["fresh_before"] = _trials(model, skill, teacher_index, seed, n_fresh, FRESH_SEED)
+        out["fresh_after"] = _trials(res.skill, skill, teacher_index, seed, n_fresh, FRESH_SEED)
+    out["seconds"] = time.perf_counter() - t0
+    return out

@@ -1,0 +1,121 @@
+"""Self-improvement results: statistics over batches, the report section and the before/after plot.
+
+Input: the JSON records of :func:`keylfd.study.improve.improvement_batch`, one per teacher x skill.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from keylfd.errors import DataError
+
+#: Trial sets of a batch: Table-3 scenes, and the fresh ones when the batch has them.
+TRIAL_SETS = (("before", "after"), ("fresh_before", "fresh_after"))
+
+
+def _rate(rows: Sequence[dict]) -> tuple[int, int]:
+    return int(sum(bool(r["success"]) for r in rows)), len(rows)
+
+
+def _summary(batches: Sequence[dict]) -> dict:
+    out: dict = {"n_batches": len(batches)}
+    for b_key, a_key in TRIAL_SETS:
+        if all(b_key in b for b in batches) and batches:
+            sb, nb = map(sum, zip(*(_rate(b[b_key]) for b in batches)))
+            sa, na = map(sum, zip(*(_rate(b[a_key]) for b in batches)))
+            out[b_key] = {"successes": sb, "trials": nb, "rate": sb / nb if nb else None}
+            out[a_key] = {"successes": sa, "trials": na, "rate": sa / na if na else None}
+    kept = sum(b["kept"] for b in batches)
+    good = sum(b["kept_successful"] for b in batches)
+    out.update(spent=int(sum(b["spent"] for b in batches)), kept=int(kept), kept_successful=int(good),
+               precision=good / kept if kept else None)
+    return out
+
+
+def improvement_stats(batches: Sequence[dict]) -> dict:
+    """Per skill, per teacher (within skill) and overall: success before/after, executions spent, precision.
+
+    Returns a JSON-serialisable dict: ``{"overall": {...}, "skills": {skill: {"overall": {...},
+    "teachers": {teacher: {...}}}}, "teachers": {teacher: {...} over their skills}, "settings": ...}``;
+    each block has before/after (and fresh_before/fresh_after) {successes, trials, rate}, spent, kept,
+    kept_successful, precision; rates are fractions (None for no trials).
+    """
+    if not batches:
+        raise DataError("improvement_stats: no batches")
+    skills: dict = {}
+    for skill in sorted({b["skill"] for b in batches}):
+        mine = [b for b in batches if b["skill"] == skill]
+        skills[skill] = {"overall": _summary(mine),
+                         "teachers": {b["teacher"]: {**_summary([b]), "threshold": b["threshold"],
+                                                     "rounds": b["rounds"]} for b in mine}}
+    per_teacher = {t: _summary([b for b in batches if b["teacher"] == t])
+                   for t in dict.fromkeys(b["teacher"] for b in batches)}
+    return {"overall": _summary(batches), "skills": skills, "teachers": per_teacher,
+            "settings": batches[0].get("settings", {})}
+
+
+def _pct(block: dict | None) -> str:
+    if not block or block.get("rate") is None:
+        return "-"
+    return f"{100 * block['rate']:.1f}% ({block['successes']}/{block['trials']})"
+
+
+def _prec(s: dict) -> str:
+    return "-" if s["precision"] is None else f"{100 * s['precision']:.0f}% ({s['kept_successful']}/{s['kept']})"
+
+
+def markdown(stats: dict) -> str:
+    """The report section: per skill and teacher, success before/after, spent and kept executions, precision."""
+    st = stats.get("settings", {})
+    lines = ["## Self-improvement (goal model as the objective)", "",
+             f"Settings: {st.get('rounds', '?')} rounds x {st.get('per_round', '?')} practice executions, "
+             f"judge log tau rule `{st.get('threshold_rule', '?')}`, at most {st.get('keep_best', '?')} per round "
+             f"kept (the highest goal log-likelihoods above log tau), each kept execution weighted x{st.get('weight', '?')} in the refit. "
+             "The physics predicate is read only after improvement: for the evaluation trials and to audit the "
+             "kept executions (precision = kept executions the physics calls successful).", ""]
+    fresh = "fresh_before" in stats["overall"]
+    head = "| skill | teacher | before | after |" + (" fresh before | fresh after |" if fresh else "") + \
+        " spent | kept | precision |"
+    lines += [head, "|" + "---|" * (head.count("|") - 1)]
+    for skill, block in stats["skills"].items():
+        for name, s in [*block["teachers"].items(), ("all", block["overall"])]:
+            row = f"| {skill} | {name} | {_pct(s.get('before'))} | {_pct(s.get('after'))} |"
+            if fresh:
+                row += f" {_pct(s.get('fresh_before'))} | {_pct(s.get('fresh_after'))} |"
+            lines.append(row + f" {s['spent']} | {s['kept']} | {_prec(s)} |")
+    o = stats["overall"]
+    lines += ["", f"Average execution success: {_pct(o.get('before'))} before, {_pct(o.get('after'))} after "
+              f"self-improvement (paper's action models: 66.25% without it); {o['spent']} practice executions, "
+              f"goal-model precision on the kept ones {_prec(o)}.", ""]
+    return "\n".join(lines)
+
+
+def plot_before_after(stats: dict, path: str | os.PathLike) -> Path:
+    """Per skill, per teacher bars of execution success before and after self-improvement (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    skills = list(stats["skills"])
+    fig, axes = plt.subplots(1, len(skills), figsize=(5 * len(skills), 3.5), squeeze=False)
+    for ax, skill in zip(axes[0], skills):
+        teachers = stats["skills"][skill]["teachers"]
+        names = list(teachers)
+        x = np.arange(len(names))
+        for off, key, label in ((-0.2, "before", "before"), (0.2, "after", "after")):
+            ax.bar(x + off, [100 * (teachers[n][key]["rate"] or 0.0) for n in names], 0.4, label=label)
+        ax.set_xticks(x, names)
+        ax.set_ylim(0, 120)
+        ax.set_ylabel("execution success (%)")
+        ax.set_title(skill)
+        ax.legend(loc="upper center", ncols=2, frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

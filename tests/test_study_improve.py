@@ -1,0 +1,147 @@
+"""Self-improvement on a reduced study: the loop never reads the predicate, replays are deterministic, records."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from keylfd import poses  # noqa: E402
+from keylfd.errors import DataError, InvalidChoiceError  # noqa: E402
+from keylfd.monitor import GOAL_THRESHOLD  # noqa: E402
+from keylfd.sim.scenes.close_box import CloseBoxScene  # noqa: E402
+from keylfd.sim.world import World  # noqa: E402
+from keylfd.study import improve  # noqa: E402
+from keylfd.study.improve import (ReplayPlanner, SampledPlanner, audit, improve_skill, improvement_batch,  # noqa: E402
+                                  judge_threshold, refit)
+from keylfd.study.improve_report import improvement_stats, markdown, plot_before_after  # noqa: E402
+from keylfd.study.protocol import collect_teacher  # noqa: E402
+from keylfd.study.teachers import teacher  # noqa: E402
+from keylfd.study.trials import learn_skill, run_trial  # noqa: E402
+from keylfd.teach.store import Store  # noqa: E402
+
+pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+SEED, INDEX, RESTARTS = 0, 1, 2
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    """Teacher T2's close_box demonstrations, collected here (no study on disk in CI)."""
+    path = tmp_path_factory.mktemp("improve") / "T2.sqlite"
+    collect_teacher(teacher("T2"), INDEX, path, ("close_box",), seed=SEED, practice=False)
+    with Store(path, recover=False) as store:
+        return store.to_demoset(teacher="T2").filter(skill="close_box")
+
+
+@pytest.fixture(scope="module")
+def model(demos):
+    return learn_skill(demos, RESTARTS, seed=5)
+
+
+@pytest.fixture
+def predicate_calls(monkeypatch):
+    """Counts every read of the physics predicate (World.outcome and the scene's own method)."""
+    calls = {"world": 0, "scene": 0}
+
+    def counting(cls, name, key):
+        original = getattr(cls, name)
+
+        def wrapper(self, *args, **kwargs):
+            calls[key] += 1
+            return original(self, *args, **kwargs)
+
+        monkeypatch.setattr(cls, name, wrapper)
+
+    counting(World, "outcome", "world")
+    counting(CloseBoxScene, "outcome", "scene")
+    return calls
+
+
+def test_improvement_never_reads_the_predicate(model, demos, predicate_calls):
+    res = improve_skill(model, "close_box", demos, INDEX, SEED, rounds=1, per_round=2, threshold="calibrated",
+                        restarts=RESTARTS)
+    assert predicate_calls == {"world": 0, "scene": 0}
+    assert res.spent == 2 and [p.index for p in res.practice] == [0, 1] and [p.pose for p in res.practice] == [1, 2]
+    assert len(res.kept) == sum(p.kept for p in res.practice) <= 2  # keep_best=2 per round
+    assert res.skill.goal_model is model.goal_model  # the judge never learns from its own judgements
+    assert len(res.n_states) == 2
+    # The audit does read it, once per kept execution, as does any judged trial: the counter sees reads.
+    truth = audit(res, model, "close_box")
+    assert len(truth) == len(res.kept) and predicate_calls["world"] == predicate_calls["scene"] == len(res.kept)
+    run_trial(model, "close_box", 1, seed=7, judge=True)
+    assert predicate_calls["world"] == predicate_calls["scene"] == len(res.kept) + 1
+
+
+def test_replay_is_deterministic_and_matches_the_practice(model, demos):
+    planner = SampledPlanner(random_state=11)
+    first = run_trial(model, "close_box", 2, seed=123, plan=planner, judge=False)
+    assert first.trajectory is not None and first.quantities["executed"] == 1.0
+    # The planner's keyframes are the commanded ones, in the perceived object's frame.
+    placed = poses.object_to_robot(first.object_pose, planner.keyframes_)
+    np.testing.assert_allclose(first.trajectory.keyframe_poses()[:, :3], placed[:, :3], atol=1e-9)
+    replays = [run_trial(model, "close_box", 2, seed=123, plan=ReplayPlanner(first.trajectory), judge=j)
+               for j in (False, True, True)]
+    for r in replays:
+        np.testing.assert_array_equal(r.observations, first.observations)
+        assert r.log_likelihood == first.log_likelihood
+    assert replays[1].success == replays[2].success
+    assert replays[1].quantities == replays[2].quantities
+
+
+def test_sampled_planner_without_noise_follows_a_candidate_path_of_means(model):
+    planner = SampledPlanner(random_state=3, scale=0.0)
+    obj = np.array([0.5, 0.1, 0.0, np.cos(0.3), 0.0, 0.0, np.sin(0.3)])
+    traj = planner(model, obj)
+    means = poses.project_to_se3(np.asarray(model.action_model.means_)[list(planner.states_)], "means")
+    np.testing.assert_allclose(planner.keyframes_[:, :3], means[:, :3], atol=1e-12)
+    assert planner.states_ in [p.states for p in improve.action.state_paths(model.action_model)]
+    np.testing.assert_allclose(traj.keyframe_poses()[:, :3], poses.object_to_robot(obj, means)[:, :3], atol=1e-9)
+    with pytest.raises(DataError, match="scale"):
+        SampledPlanner(0, scale=-1.0)
+
+
+def test_refit_adds_kept_executions_with_their_weight(model, demos):
+    kept = demos.filter(kind="kinesthetic")[:1]  # any kinesthetic demonstration stands in for a kept execution
+    new = refit(model, demos, list(kept), restarts=RESTARTS, seed=1, weight=3)
+    assert new.goal_model is model.goal_model and new.goal_threshold == model.goal_threshold
+    assert new.info["n_self_demonstrations"] == 1 and new.info["self_weight"] == 3
+    n_frames = sum(len(a) for a in demos.action_sequences()) + 3 * kept[0].n_keyframes
+    assert new.action_bic[0].bic == pytest.approx(-2 * new.action_bic[0].log_likelihood
+                                                  + new.action_bic[0].n_params * np.log(n_frames))
+    with pytest.raises(DataError, match="weight"):
+        refit(model, demos, [], restarts=1, seed=1, weight=0)
+
+
+def test_judge_threshold_rules(demos):
+    assert judge_threshold("paper", demos, RESTARTS, 0) == GOAL_THRESHOLD
+    assert judge_threshold(-42, demos, RESTARTS, 0) == -42.0
+    cal = judge_threshold("calibrated", demos, RESTARTS, 0)
+    assert judge_threshold("strict", demos, RESTARTS, 0) == max(cal, GOAL_THRESHOLD)
+    assert judge_threshold("median", demos, RESTARTS, 0) >= cal  # the calibrated rule is below every held-out score
+    with pytest.raises(InvalidChoiceError):
+        judge_threshold("oracle", demos, RESTARTS, 0)
+
+
+def test_improvement_batch_record_and_report(demos, tmp_path):
+    batch = improvement_batch("T2", INDEX, "close_box", demos, n_trials=1, seed=SEED, restarts=RESTARTS, rounds=1,
+                              per_round=2)
+    assert json.loads(json.dumps(batch)) == batch
+    assert batch["spent"] == 2 and len(batch["practice"]) == 2 and len(batch["rounds"]) == 1
+    assert batch["kept"] == sum(p["kept"] for p in batch["practice"])
+    assert all((p["success"] is None) != p["kept"] for p in batch["practice"])  # audited: exactly the kept ones
+    assert batch["precision"] == (None if not batch["kept"] else batch["kept_successful"] / batch["kept"])
+    assert [r["trial"] for r in batch["before"]] == [r["trial"] for r in batch["after"]] == [0]
+    assert all(isinstance(r["success"], bool) for r in batch["before"] + batch["after"])
+    stats = improvement_stats([batch])
+    t2 = stats["skills"]["close_box"]["teachers"]["T2"]
+    assert t2["before"]["trials"] == 1 and t2["spent"] == 2
+    assert stats["overall"]["after"] == t2["after"] == stats["teachers"]["T2"]["after"]
+    text = markdown(stats)
+    assert "| close_box | T2 |" in text and "Self-improvement" in text
+    png = plot_before_after(stats, tmp_path / "improve.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
