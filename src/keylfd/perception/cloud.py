@@ -52,10 +52,15 @@ class PointCloud:
             if not np.issubdtype(rgb.dtype, np.integer) or rgb.min() < 0 or rgb.max() > 255:
                 raise DataError(f"PointCloud.rgb: expected uint8 colours 0..255, got dtype {rgb.dtype}")
             rgb = rgb.astype(np.uint8)
-        if np.isinf(xyz).any():
+        finite = np.isfinite(xyz)
+        nan = np.isnan(xyz)
+        if not (finite | nan).all():
             raise DataError("PointCloud.xyz: infinite coordinates (missing points must be NaN)")
-        # A point is either whole or missing: a partly-NaN point is made fully missing.
-        xyz = np.where(np.isnan(xyz).any(axis=2, keepdims=True), np.nan, xyz)
+        # A point is either whole or missing: a partly-NaN point is made fully missing (copied only then).
+        n0, n1, n2 = nan[..., 0], nan[..., 1], nan[..., 2]  # elementwise: reductions over a length-3 axis are slow
+        missing = n0 | n1 | n2
+        if (missing & ~(n0 & n1 & n2)).any():
+            xyz = np.where(missing[..., None], np.nan, xyz)
         if self.viewpoint is not None:
             vp = np.asarray(self.viewpoint, dtype=np.float64)
             if vp.shape != (3,) or not np.isfinite(vp).all():
@@ -113,6 +118,7 @@ class PointCloud:
         intrinsics: np.ndarray,
         camera_pose: np.ndarray,
         frame: str = "world",
+        self_mask: np.ndarray | None = None,
     ) -> PointCloud:
         """Back-project an RGB-D image pair through a pinhole camera.
 
@@ -126,6 +132,8 @@ class PointCloud:
         camera_pose : array, shape (4, 4)
             Camera-to-``frame`` transform in the OpenCV camera convention
             (x right, y down, z forward).
+        self_mask : array, shape (H, W), bool, optional
+            The robot's own pixels (see the class).
         """
         depth = np.asarray(depth, dtype=np.float64)
         rgb = np.asarray(rgb)
@@ -146,12 +154,13 @@ class PointCloud:
         z = np.where(depth > 0, depth, np.nan)
         u = np.arange(w, dtype=np.float64)[None, :]
         v = np.arange(h, dtype=np.float64)[:, None]
-        cam = np.empty((h, w, 3))
-        cam[..., 0] = (u - cx) / fx * z
-        cam[..., 1] = (v - cy) / fy * z
-        cam[..., 2] = z
-        xyz = cam @ pose[:3, :3].T + pose[:3, 3]
-        return cls(xyz, rgb, frame, pose[:3, 3].copy())
+        r, t = pose[:3, :3], pose[:3, 3]
+        xu, yv = (u - cx) / fx, (v - cy) / fy
+        # x_world = z * (R @ [xu, yv, 1]) + t, one axis at a time (no (H, W, 3) @ (3, 3) temporary)
+        xyz = np.empty((h, w, 3))
+        for i in range(3):
+            xyz[..., i] = z * (r[i, 0] * xu + r[i, 1] * yv + r[i, 2]) + t[i]
+        return cls(xyz, rgb, frame, pose[:3, 3].copy(), self_mask)
 
 
 def _check_matrix(matrix: np.ndarray, name: str) -> np.ndarray:

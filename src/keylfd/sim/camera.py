@@ -21,7 +21,6 @@ the same seed gives the same noisy frames.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -174,8 +173,7 @@ class OverheadCamera:
         else:
             depth = np.where(depth > 0, depth, np.nan)
         pose = self.pose()
-        cloud = dataclasses.replace(PointCloud.from_rgbd(rgb, depth, self.intrinsics, pose, frame="world"),
-                                    self_mask=mask)
+        cloud = PointCloud.from_rgbd(rgb, depth, self.intrinsics, pose, frame="world", self_mask=mask)
         return Capture(cloud=cloud, rgb=rgb, depth=depth, intrinsics=self.intrinsics.copy(), camera_pose=pose)
 
     def close(self) -> None:
