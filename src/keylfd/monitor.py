@@ -270,8 +270,9 @@ class EarlyMonitor(Monitor):
 def start_score(model: ScoringModel, observation: np.ndarray) -> float:
     """log sum_i pi_i N(q; mu_i, Sigma_i): how well one observation fits the model's start states.
 
-    The pre-condition check (paper Sec. 7.2): before executing, is the scene one
-    the skill starts from?  (E.g. a box that is already closed is not.)
+    The score behind the pre-condition check (paper Sec. 7.2): before executing, is the
+    scene one the skill starts from?  On its own, over all 43 features, it does not tell an
+    already-closed box from an open one in the study; :mod:`keylfd.precondition` has rules that do.
     """
     q = _observations(model, observation)
     if q.shape[0] != 1:
