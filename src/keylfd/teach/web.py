@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import faulthandler
 import time
 from typing import Any
 
@@ -78,7 +79,12 @@ def serve(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         pass
     finally:
-        app.stop()
+        # A shutdown that hangs should say where: every thread's stack goes to stderr after 20 s.
+        faulthandler.dump_traceback_later(20, exit=False)
+        try:
+            app.stop()
+        finally:
+            faulthandler.cancel_dump_traceback_later()
     return 0
 
 
