@@ -9,8 +9,8 @@ the printed URL carries as ``?token=...`` (see :mod:`keylfd.teach.web_gate`).
 from __future__ import annotations
 
 import argparse
-import sys
 import faulthandler
+import sys
 import time
 from typing import Any
 
