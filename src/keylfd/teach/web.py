@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import signal
 import sys
+import threading
 import time
 from typing import Any
 
@@ -71,6 +73,10 @@ def serve(args: argparse.Namespace) -> int:
                      host=getattr(args, "host", "127.0.0.1"), port=getattr(args, "port", DEFAULT_PORT),
                      allow_remote=bool(getattr(args, "allow_remote", False)), token=getattr(args, "token", None),
                      session_options=options)
+    # Ctrl-C stops the server even when it was started as a background job, which a
+    # non-interactive shell starts with SIGINT ignored (Python then raises no KeyboardInterrupt).
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     app.start()
     try:
         print(f"keylfd teaching UI: {app.url}", flush=True)
