@@ -96,7 +96,8 @@ class Execution:
                 "quantities": {k: json_float(v) for k, v in self.quantities.items()}}
 
 
-def _threshold(thresholds: Thresholds, rule: str, teacher: str, skill: str) -> float:
+def threshold_for(thresholds: Thresholds, rule: str, teacher: str, skill: str) -> float:
+    """The log tau of ``rule`` for (teacher, skill): one value for everyone, or that pair's own."""
     value = thresholds[rule]
     if isinstance(value, Mapping):
         if (teacher, skill) not in value:
@@ -159,7 +160,7 @@ def monitoring_stats(executions: Iterable[Execution], thresholds: Thresholds | N
         monitoring = {}
         for rule in thresholds:
             def tau(e: Execution, rule: str = rule) -> float:
-                return _threshold(thresholds, rule, e.teacher, e.skill)
+                return threshold_for(thresholds, rule, e.teacher, e.skill)
             per_teacher = {}
             for t, es in by_teacher.items():
                 per_teacher[t] = confusion(es, tau)
@@ -169,7 +170,7 @@ def monitoring_stats(executions: Iterable[Execution], thresholds: Thresholds | N
             "execution": {"per_teacher": {t: _execution(es) for t, es in by_teacher.items()},
                           "overall": _execution(mine)},
             "monitoring": monitoring,
-            "executions": [{**e.as_dict(), "judged": {r: e.judged(_threshold(thresholds, r, e.teacher, e.skill))
+            "executions": [{**e.as_dict(), "judged": {r: e.judged(threshold_for(thresholds, r, e.teacher, e.skill))
                                                       for r in thresholds}} for e in mine],
         }
     return out

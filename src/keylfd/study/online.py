@@ -39,7 +39,7 @@ from keylfd.early import Plan, fit_progress_threshold, retry_plans
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD, EarlyMonitor, ProgressThreshold
 from keylfd.skill import Skill
-from keylfd.study.monitoring import Execution, Thresholds, _threshold
+from keylfd.study.monitoring import Execution, Thresholds, threshold_for
 from keylfd.study.thresholds import json_float
 from keylfd.study.trials import ANGULAR_SPEED, SKILL_CODES, V_AVG, derived_seed, learn_skill, run_trial, trial_pose
 
@@ -195,7 +195,7 @@ def early_stop_stats(executions: Iterable[Execution], progress: Mapping[tuple[st
         if (e.teacher, e.skill) not in progress:
             raise DataError(f"progress: no progress threshold for teacher {e.teacher!r}, skill {e.skill!r}")
         p = progress[(e.teacher, e.skill)]
-        by_rule = {r: early_decision(e.running, e.log_likelihood, p, _threshold(rules, r, e.teacher, e.skill))
+        by_rule = {r: early_decision(e.running, e.log_likelihood, p, threshold_for(rules, r, e.teacher, e.skill))
                    for r in rules}
         first = next(iter(by_rule.values()))
         rows.setdefault(e.skill, {}).setdefault(e.teacher, []).append((e, first, by_rule))
