@@ -1,11 +1,12 @@
 """The whole study end to end: collect -> cross-validation -> robot trials -> results -> report.
 
-Work is split into independent units run in worker processes (each builds
-its own worlds): one teaching session per teacher, then one batch of robot
-trials per (teacher, skill); the cross-validation folds run in
-:func:`keylfd.study.analysis.cross_validate`'s own pool.  Every seed derives
-from (seed, teacher, skill, pose, demonstration / trial) via SeedSequence, so
-results do not depend on the number of workers or the order they finish in.
+Work is split into independent units mapped over one backend (worker
+processes or Ray, :mod:`keylfd.study.parallel`; each unit builds its own
+worlds): one teaching session per teacher, the cross-validation folds, one
+batch of robot trials per (teacher, skill) and, with ``beyond``, the
+experiments of :mod:`keylfd.study.beyond`.  Every seed derives from (seed,
+teacher, skill, pose, demonstration / trial) via SeedSequence, so results do
+not depend on the backend, the number of workers or the order they finish in.
 """
 
 from __future__ import annotations
@@ -23,9 +24,9 @@ import numpy as np
 
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.beyond import BeyondConfig, run_beyond
 from keylfd.study.beyond_report import split_timings
-from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
 from keylfd.study.protocol import TeacherLog, collect_teacher
 from keylfd.study.results import assemble_results
