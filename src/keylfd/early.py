@@ -26,6 +26,7 @@ import numpy as np
 
 from keylfd import action
 from keylfd.errors import DataError
+from keylfd.bic import inner_folds
 from keylfd.hmm import select_bic
 from keylfd.monitor import ProgressThreshold, running_scores
 from keylfd.trajectory import Trajectory
@@ -52,18 +53,11 @@ def heldout_running(sequences: Sequence[np.ndarray], restarts: int = 10, random_
     n = len(seqs)
     if n < 3:
         raise DataError(f"heldout_running: needs at least 3 demonstrations (2 to fit, 1 to hold out), got {n}")
-    if isinstance(max_folds, bool) or not isinstance(max_folds, (int, np.integer)) or max_folds < 2:
-        raise DataError(f"max_folds: expected an integer >= 2, got {max_folds!r}")
-    k = min(n, int(max_folds))
-    children = np.random.SeedSequence(int(random_state)).spawn(k + 1)
-    order = np.random.default_rng(children[0]).permutation(n) if k < n else np.arange(n)
     out: list[np.ndarray] = [np.full(len(s), -np.inf) for s in seqs]
-    for held, child in zip(np.array_split(order, k), children[1:]):
-        held_set = set(held.tolist())
-        train = [s for i, s in enumerate(seqs) if i not in held_set]
+    for train, held, fit_seed in inner_folds(n, max_folds, random_state):
         try:
-            model, _ = select_bic(train, restarts=restarts, covariance=covariance,
-                                  random_state=int(child.generate_state(1)[0]), **hmm_kwargs)
+            model, _ = select_bic([seqs[i] for i in train], restarts=restarts, covariance=covariance,
+                                  random_state=fit_seed, **hmm_kwargs)
         except DataError:
             continue
         for i in held:

@@ -71,6 +71,7 @@ from scipy.special import logsumexp
 
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError
+from keylfd.bic import inner_folds
 from keylfd.hmm import select_bic
 from keylfd.monitor import ScoringModel, start_score
 
@@ -256,14 +257,11 @@ class PreconditionCheck:
         ends = np.full(n, np.nan)  # NaN: no last keyframe, or its fold failed
         k = 0
         if n >= MIN_HELD_OUT:
-            k = min(n, int(max_folds))
-            children = np.random.SeedSequence(int(random_state)).spawn(k + 1)
-            order = np.random.default_rng(children[0]).permutation(n) if k < n else np.arange(n)
-            for held, child in zip(np.array_split(order, k), children[1:]):
-                held_set = set(held.tolist())
+            folds = inner_folds(n, int(max_folds), random_state)
+            k = len(folds)
+            for train, held, fit_seed in folds:
                 try:
-                    model, _ = select_bic([seqs[i] for i in range(n) if i not in held_set],
-                                          random_state=int(child.generate_state(1)[0]), **fit_kw)
+                    model, _ = select_bic([seqs[i] for i in train], random_state=fit_seed, **fit_kw)
                 except DataError:
                     continue  # every fit failed: the held-out starts count as unexplained
                 for i in held:

@@ -39,6 +39,7 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.bic import inner_folds
 from keylfd.hmm import GaussianHMM, select_bic
 from keylfd.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD
 from keylfd.skill import prepare_actions
@@ -162,17 +163,12 @@ def calibrate_threshold(sequences: Sequence[np.ndarray], kind: ModelKind = "goal
     n = len(sequences)
     if n < 3:
         return Calibration(paper, (), 0, True)
-    k = min(n, int(rule.max_folds))
-    # Child 0 shuffles the fold assignment (only when K < n), child j + 1 seeds the fit of fold j.
-    children = np.random.SeedSequence(int(random_state)).spawn(k + 1)
-    order = np.random.default_rng(children[0]).permutation(n) if k < n else np.arange(n)
-    folds = np.array_split(order, k)
-    fit_seeds = [int(c.generate_state(1)[0]) for c in children[1:]]
+    folds = inner_folds(n, int(rule.max_folds), random_state)
+    k = len(folds)
     scores = np.full(n, -np.inf)
-    for held, seed in zip(folds, fit_seeds):
-        train = [sequences[i] for i in range(n) if i not in set(held.tolist())]
+    for train, held, seed in folds:
         try:
-            model = fit_model(train, kind, restarts, seed, covariance, **hmm_kwargs)
+            model = fit_model([sequences[i] for i in train], kind, restarts, seed, covariance, **hmm_kwargs)
         except DataError:
             continue  # every inner fit failed: its held-out demonstrations count as unexplained (-inf)
         for i in held:
