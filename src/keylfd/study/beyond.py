@@ -20,7 +20,6 @@ seed derives from (seed, teacher, skill, ...), as in the rest of the study.
 from __future__ import annotations
 
 import time
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -30,6 +29,7 @@ from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.study import improve, improve_report, online, precondition
 from keylfd.study.parallel import Backend, map_tasks
+from keylfd.study.trials import quiet_worker
 
 
 @dataclass(frozen=True)
@@ -68,26 +68,21 @@ class BeyondConfig:
         return asdict(self)
 
 
-def _quiet() -> None:
-    # Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not useful.
-    warnings.simplefilter("ignore", RuntimeWarning)
-
-
 def _retry(args: tuple) -> dict:
-    _quiet()
+    quiet_worker()
     teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress = args
     return online.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress)
 
 
 def _improve(args: tuple) -> dict:
-    _quiet()
+    quiet_worker()
     teacher, index, skill, demos, n_trials, seed, restarts, cfg, before = args
     return improve.improvement_batch(teacher, index, skill, demos, n_trials, seed, restarts, rounds=cfg.rounds,
                                      per_round=cfg.per_round, threshold=cfg.judge, before=before)
 
 
 def _precondition(args: tuple) -> dict:
-    _quiet()
+    quiet_worker()
     teacher, index, skill, demos, seed, restarts = args
     return precondition.precondition_trials(teacher, index, skill, demos, seed, restarts)
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import os
 import time
-import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from collections.abc import Sequence
@@ -31,7 +30,7 @@ from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
 from keylfd.study.protocol import TeacherLog, collect_teacher
 from keylfd.study.results import assemble_results
 from keylfd.study.teachers import PROFILES, TeacherProfile, teachers
-from keylfd.study.trials import TrialBatch, run_trials
+from keylfd.study.trials import TrialBatch, quiet_worker, run_trials
 from keylfd.teach.store import Store
 
 log = logging.getLogger(__name__)
@@ -84,19 +83,13 @@ class StudyRun:
     beyond_timings: dict[str, Any] = field(default_factory=dict)
 
 
-def _quiet() -> None:
-    # Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not useful.
-    warnings.simplefilter("ignore", RuntimeWarning)
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-
 def _collect(args: tuple) -> TeacherLog:
-    _quiet()
+    quiet_worker()
     return collect_teacher(*args)
 
 
 def _trials(args: tuple) -> TrialBatch:
-    _quiet()
+    quiet_worker()
     teacher, index, skill, demos, n_trials, seed, restarts = args
     return run_trials(teacher, skill, demos, n_trials, seed, index, restarts)
 
@@ -119,7 +112,7 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     ``beyond`` also runs :func:`keylfd.study.beyond.run_beyond` (``results["beyond"]``).
     The report itself is written by the caller (:func:`keylfd.study.report.write_report`).
     """
-    _quiet()
+    quiet_worker()
     backend = backend or ProcessBackend()
     jobs = backend.workers(jobs or None)
     out = Path(out_dir)

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -46,6 +48,15 @@ SYMMETRY = {"touch": np.pi, "close_box": np.pi / 2, "pour": np.pi / 2}
 #: below it the object counts as hidden (the arm or the teacher's hand over it) and the keyframe as unusable.
 MIN_VISIBLE = 0.05
 N_FEATURES = len(FEATURE_NAMES)
+
+
+def quiet_worker() -> None:
+    """Set up a study worker: headless rendering, and no RuntimeWarning noise.
+
+    Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not useful.
+    """
+    warnings.simplefilter("ignore", RuntimeWarning)
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def derived_seed(*parts: int) -> int:
