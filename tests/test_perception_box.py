@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from raycast import cloud_of, solid_box
+from raycast import Box, cloud_of, solid_box
 from scipy.spatial.transform import Rotation
 
-from keylfd.perception import min_area_rectangle, perceive
-from keylfd.perception.box import sampling_shortfall, wrap_half_turn
+from keylfd.perception import min_area_rectangle, perceive, upright_box
+from keylfd.perception.box import sampling_shortfall, wrap_half_turn, wrap_turn
 
 
 def _brute_force_rectangle(xy: np.ndarray) -> tuple[float, float]:
@@ -87,3 +87,40 @@ def test_square_yaw_follows_the_reference():
     assert abs(np.degrees(free.yaw) - 40) < 2
     steered = perceive(cloud, reference_yaw=np.radians(-60))
     assert abs(np.degrees(steered.yaw) + 50) < 2  # the same square, described by the other side
+
+
+def _box_with_open_lid(x: float, y: float, yaw: float) -> list[Box]:
+    """A closed 0.2 x 0.2 x 0.1 box and a lid standing up on its hinge along the box's -x edge (box yaw ``yaw``)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    back = (x - c * 0.105, y - s * 0.105)  # just behind the -x wall, as a hinged lid leaning back
+    return solid_box(x, y, (0.2, 0.2, 0.1), yaw) + [
+        Box((back[0], back[1], 0.1 + 0.1), (0.008, 0.2, 0.2), yaw, color=(40, 60, 200))]
+
+
+@pytest.mark.parametrize("yaw_deg", [-170.0, -100.0, -30.0, 10.0, 55.0, 95.0, 150.0])
+def test_an_attached_part_resolves_the_square_frame(yaw_deg):
+    """The lid standing behind a square box is not the object, and the box's x-axis points away from it."""
+    yaw = np.radians(yaw_deg)
+    p = perceive(cloud_of(_box_with_open_lid(0.55, 0.0, yaw)))
+    np.testing.assert_allclose(p.box_pose[:2], [0.55, 0.0], atol=0.006)  # the box, not the (bigger) lid
+    assert p.box_size[2] == pytest.approx(0.1, abs=0.006)
+    assert abs(np.degrees(wrap_turn(p.yaw - yaw))) < 2.0  # the full-circle frame, not one of its quarter turns
+
+
+def test_symmetric_frames_by_continuity_then_cue_then_nearest_zero():
+    from keylfd.perception.table import TablePlane
+
+    table = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0, np.eye(3)[:2], 1.0)
+    rng = np.random.default_rng(0)
+    # An oblong footprint 0.3 x 0.1 along 160 deg: its frames are 160 deg and -20 deg.
+    a = np.radians(160.0)
+    local = rng.uniform([-0.15, -0.05, 0.0], [0.15, 0.05, 0.1], size=(2000, 3))
+    pts = local @ np.array([[np.cos(a), np.sin(a), 0], [-np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    pts += [0.5, 0.1, 0.0]
+    yaw = lambda **kw: np.degrees(upright_box(pts, table, **kw).yaw)  # noqa: E731
+    assert yaw() == pytest.approx(-20.0, abs=1.0)  # nothing to go by: the frame nearest yaw 0
+    assert yaw(reference_yaw=np.radians(175.0)) == pytest.approx(160.0, abs=1.0)  # continuity on the full circle
+    behind = np.array([0.5, 0.1, 0.05]) + 0.3 * np.array([np.cos(a), np.sin(a), 0.0])  # a part on the +x side
+    assert yaw(away_from=behind) == pytest.approx(-20.0, abs=1.0)
+    assert yaw(away_from=2 * np.array([0.5, 0.1, 0.05]) - behind) == pytest.approx(160.0, abs=1.0)
+    assert yaw(reference_yaw=np.radians(150.0), away_from=behind) == pytest.approx(160.0, abs=1.0)  # continuity first

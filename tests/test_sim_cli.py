@@ -103,7 +103,7 @@ def test_replay_of_an_expert_trajectory(tmp_path, capsys, frame):
     from keylfd import poses as P
 
     world = World(make_scene("touch", 2), seed=3, camera=False)  # the scene the command will build
-    kf = expert.facing(expert.touch_keyframes(), world.object_pose(), world.ee_pose())
+    kf = expert.facing("touch", expert.touch_keyframes(), world.object_pose(), world.ee_pose())
     if frame == "robot":
         kf = P.object_to_robot(world.object_pose(), kf)
     traj = spline(kf, v_avg=0.15, dt=0.01, angular_speed=1.2, frame=frame)
@@ -121,7 +121,7 @@ def test_replay_perceived_object_pose(tmp_path, capsys):
     from keylfd.sim.world import World
 
     world = World(make_scene("close_box", 3), seed=0, camera=False)
-    kf = expert.facing(expert.close_box_keyframes(), world.object_pose(), world.ee_pose())
+    kf = expert.facing("close_box", expert.close_box_keyframes(), world.object_pose(), world.ee_pose())
     traj = spline(kf, v_avg=0.15, dt=0.01, angular_speed=1.2, frame="object")
     path = traj.write_csv(tmp_path / "traj.csv")
     code, out, _ = _run(["sim", "replay", "--skill", "close_box", "--pose", "3", str(path), "--object-pose",

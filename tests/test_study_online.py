@@ -47,7 +47,7 @@ def _home() -> np.ndarray:
 def expert_planner(home: np.ndarray, **options):
     """``plan(model, object_pose)``: the scripted expert's keyframes (options as ``close_box_keyframes``)."""
     def plan(model, object_pose):
-        kf = facing(expert_keyframes(SKILL, **options), object_pose, home)
+        kf = facing(SKILL, expert_keyframes(SKILL, **options), object_pose, home)
         return spline(poses.object_to_robot(object_pose, kf), v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED,
                       frame="robot")
     return plan

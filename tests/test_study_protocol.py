@@ -34,7 +34,7 @@ def test_seeds_and_counterbalancing():
 
 @pytest.mark.parametrize("pose", [2, 3])
 def test_tracking_perceiver_frame_is_the_scenes_box_frame(pose):
-    """Square box: perception's quarter-turn ambiguity is resolved to the placement's yaw (physics ground truth)."""
+    """Square box: the open lid resolves the quarter-turn ambiguity to the scene's box frame (physics ground truth)."""
     world = make_world("close_box", pose, teacher("T1"), seed=11)
     try:
         perc = TrackingPerceiver()

@@ -10,13 +10,21 @@ centre is at table height + height / 2.  From a single overhead view this
 recovers a box's true size, which a PCA or minimal 3-D oriented box of the
 visible surface does not.
 
-Canonical yaw: the box x-side is the longer footprint side and the yaw (angle
-from the table basis e1 towards e2, about the normal) lies in [-90 deg, 90 deg).
-A (near) square footprint -- sides within ``square_tolerance`` -- leaves the yaw
-ambiguous by 90 deg; then of the two candidate yaws the one closest (modulo
-180 deg) to ``reference_yaw`` (e.g. the previous keyframe's) is kept and the
-sides are swapped to match; without a reference the yaw closest to 0 is kept
-(so a square's yaw lies in [-45 deg, 45 deg)).
+Which of the symmetric frames: a rectangle looks the same after a half turn,
+a (near) square footprint -- sides within ``square_tolerance`` -- after a
+quarter turn.  The box x-side is the longer footprint side (either side of a
+square), and of the 2 (4) frames that fit, the yaw (angle from the table
+basis e1 towards e2, about the normal, in [-180 deg, 180 deg)) is chosen by
+the object, in this order:
+
+1. continuity: the frame nearest (on the full circle) to ``reference_yaw``,
+   e.g. the previous keyframe's -- a tracked object keeps its frame;
+2. an asymmetric cue: with ``away_from`` (a point beside the object, e.g. the
+   centroid of a part standing off one side of it -- an open lid behind its
+   box, a handle), the frame whose x-axis points most directly away from it;
+3. otherwise, one fixed choice relative to the robot: the frame nearest
+   yaw 0, so a rectangle's yaw lies in [-90 deg, 90 deg) and a square's in
+   [-45 deg, 45 deg).
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ class UprightBox:
     size : array, shape (3,)
         Side lengths along the box x (longer footprint side), y and z (height) axes, metres.
     yaw : float
-        Rotation about the table normal from e1, radians, in [-pi/2, pi/2).
+        Rotation about the table normal from e1, radians, in [-pi, pi).
     """
 
     pose: np.ndarray
@@ -55,6 +63,11 @@ class UprightBox:
 def wrap_half_turn(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap angles (rad) into [-pi/2, pi/2): the yaw range of a box, which is symmetric under a half turn."""
     return (np.asarray(angle) + HALF_PI) % np.pi - HALF_PI
+
+
+def wrap_turn(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles (rad) into [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
 
 
 def min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, float, float, float]:
@@ -165,6 +178,7 @@ def upright_box(
     top_quantile: float = 0.99,
     top_band: float = 0.01,
     reference_yaw: float | None = None,
+    away_from: np.ndarray | None = None,
     square_tolerance: float = 0.01,
 ) -> UprightBox:
     """Fit the upright box of an object's points.
@@ -184,7 +198,9 @@ def upright_box(
         The top is the median height of the points within ``top_band`` of the
         ``top_quantile`` height quantile: the highest surface, robust to depth noise and flying pixels.
     reference_yaw : float, optional
-        Yaw (rad) to stay close to when the footprint is square (default 0).
+        Yaw (rad) whose nearest symmetric frame is kept (continuity; see the module docstring).
+    away_from : array, shape (3,), optional
+        A point (cloud frame) the x-axis should point away from, used when there is no ``reference_yaw``.
     square_tolerance : float
         Footprints whose sides differ by less than this (m) count as square.
     """
@@ -199,11 +215,19 @@ def upright_box(
         )
         if width > length:
             length, width, yaw = width, length, float(wrap_half_turn(yaw + HALF_PI))
-    if length - width < square_tolerance:
-        ref = 0.0 if reference_yaw is None else reference_yaw
-        other = float(wrap_half_turn(yaw + HALF_PI))
-        if abs(wrap_half_turn(other - ref)) < abs(wrap_half_turn(yaw - ref)):
-            yaw, length, width = other, width, length
+    step = HALF_PI if length - width < square_tolerance else np.pi
+    candidates = wrap_turn(yaw + step * np.arange(round(2 * np.pi / step)))
+    if reference_yaw is not None:
+        score = -np.abs(wrap_turn(candidates - reference_yaw))
+    elif away_from is not None:
+        d = table.to_plane(np.asarray(away_from, dtype=np.float64)[None, :3])[0] - centre2
+        score = -(np.cos(candidates) * d[0] + np.sin(candidates) * d[1])
+    else:
+        score = -np.abs(candidates)
+    k = int(np.argmax(score))
+    if k % 2 and step == HALF_PI:  # a quarter turn: the x-side is the other side of the (near) square
+        length, width = width, length
+    yaw = float(candidates[k])
     e1, e2 = table.axes
     x_axis = np.cos(yaw) * e1 + np.sin(yaw) * e2
     y_axis = np.cross(table.normal, x_axis)

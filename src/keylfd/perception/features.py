@@ -16,7 +16,7 @@ FEATURE_NAMES: tuple[str, ...] = (
     "mean_r", "mean_g", "mean_b",  # 1. mean colour of the object's points, 0..255
     "n_points",  # 2. number of object points
     "centroid_x", "centroid_y", "centroid_z",  # 3. box centre (cloud frame; first-box frame in a GoalSequence)
-    "yaw",  # 4. box rotation about the table normal, rad in [-pi/2, pi/2)
+    "yaw",  # 4. box rotation about the table normal, rad in [-pi, pi)
     "volume",  # 5. box volume l*w*h, m^3
     "surface_area",  # 6. box surface 2(lw + lh + wh), m^2
     "side_x", "side_y", "side_z",  # 7. box sides: longer footprint side, shorter one, height (m)

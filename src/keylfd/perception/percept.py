@@ -9,6 +9,15 @@ Candidates are the merged, non-intruder segments of :mod:`keylfd.perception.segm
 (arms/hands reaching in from the image border and things floating high above
 the table are rejected there) with at least ``min_object_points`` points;
 pixels known to be the robot's can be excluded outright with ``ignore=``.
+A segment that stands up off one side of another (:func:`hangs_on`: an open
+lid on its hinge behind its box -- it has more visible points than the box)
+is a part of that object, never an object of attention itself.
+
+Object frame: the box's symmetric frames (a square footprint has four) are
+told apart by the object itself (:func:`keylfd.perception.box.upright_box`):
+with ``reference_yaw`` by continuity, else by the largest part standing up off it,
+the x-axis pointing away from that part's centroid; an object with neither
+gets the frame nearest yaw 0.
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from keylfd.errors import DataError, ObjectNotFound
 from keylfd.perception.box import UprightBox, upright_box
@@ -46,7 +56,9 @@ class PerceptionParams:
     top_quantile : float
         Height quantile taken as the object's top.
     square_tolerance : float
-        Footprints whose sides differ less than this are square (yaw from the reference).
+        Footprints whose sides differ less than this are square (four frames fit, see the module docstring).
+    attach_distance : float
+        Distance and height margin of a part standing up off an object, see :func:`hangs_on`.
     normal_radius, normal_window : int
         Grid normal estimation: difference half-step and smoothing window, pixels.
     random_state : int or None
@@ -59,6 +71,7 @@ class PerceptionParams:
     min_object_points: int = 100
     top_quantile: float = 0.99
     square_tolerance: float = 0.01
+    attach_distance: float = 0.02
     normal_radius: int = 2
     normal_window: int = 5
     random_state: int | None = 0
@@ -77,7 +90,7 @@ class Percept:
     box_size : array, shape (3,)
         Box sides along its x (longer footprint side), y and z axes, metres.
     yaw : float
-        Box rotation about the table normal, rad in [-pi/2, pi/2).
+        Box rotation about the table normal, rad in [-pi, pi).
     n_points : int
     visible_fraction : float
         Points now / points expected (1.0 when nothing was expected), clipped to [0, 1].
@@ -127,7 +140,7 @@ def perceive(
     roi : (lo, hi), arrays of shape (3,), optional
         Axis-aligned region of the cloud's frame the chosen object's centroid must lie in.
     reference_yaw : float, optional
-        Yaw (rad) that decides a square footprint's 90-degree ambiguity.
+        Yaw (rad) whose nearest symmetric frame is kept (tracking), instead of the frame from an attached part.
     expected_points : int, optional
         Point count of the unoccluded object (e.g. from an earlier keyframe), for ``visible_fraction``.
     ignore : array, shape (H, W), bool, optional
@@ -164,7 +177,12 @@ def perceive(
         ignore = cloud.self_mask if ignore is None else ignore | cloud.self_mask
     seg = segment_objects(cloud.xyz, cloud.rgb, table, params.segment, ignore)
     flat_xyz = cloud.xyz.reshape(-1, 3)
-    candidates = [idx for idx in seg.objects if len(idx) >= params.min_object_points]
+    # Speckle (flying pixels at a rim) is neither an object nor a part that could turn its frame.
+    sized = [idx for idx in seg.objects if len(idx) >= params.min_object_points]
+    shapes = [_Footprint.of(flat_xyz[idx], table) for idx in sized]
+    d = params.attach_distance
+    candidates = [idx for k, idx in enumerate(sized)
+                  if not any(hangs_on(shapes[k], other, d) for j, other in enumerate(shapes) if j != k)]
     if box_roi is not None:
         candidates = [idx for idx in candidates if _in_box(flat_xyz[idx].mean(axis=0), box_roi)]
     if not candidates:
@@ -176,8 +194,43 @@ def perceive(
     pick = 0  # segments come largest first
     if target is not None:
         pick = int(np.argmin([np.linalg.norm(flat_xyz[idx].mean(axis=0) - target) for idx in candidates]))
-    return describe(cloud, candidates[pick], table, reference_yaw=reference_yaw,
+    chosen = candidates[pick]
+    cue = None
+    if reference_yaw is None:
+        host = shapes[next(k for k, o in enumerate(sized) if o is chosen)]
+        parts = [idx for idx, shape in zip(sized, shapes) if hangs_on(shape, host, d)]  # largest first
+        cue = flat_xyz[parts[0]].mean(axis=0) if parts else None
+    return describe(cloud, chosen, table, reference_yaw=reference_yaw, away_from=cue,
                     expected_points=expected_points, params=params)
+
+
+@dataclass(frozen=True, eq=False)
+class _Footprint:
+    """What :func:`hangs_on` needs of a segment: lowest and top height (m) and a subsample of its footprint."""
+
+    low: float
+    top: float
+    xy: np.ndarray
+
+    @classmethod
+    def of(cls, points: np.ndarray, table: TablePlane, stride: int = 4) -> _Footprint:
+        # every stride-th point: a part touches along an edge, not at one point
+        h = table.height(points)
+        return cls(float(h.min()), float(np.quantile(h, 0.99)), table.to_plane(points[::stride]))
+
+
+def hangs_on(part: _Footprint, host: _Footprint, distance: float) -> bool:
+    """Whether a segment stands up off one side of another: an open lid on its box's hinge.
+
+    The part reaches down no lower than the host's top (less ``distance``), rises above it by more
+    than ``distance``, and comes within ``distance`` (m, in the table plane) of it.  A segment of
+    the same height beside another -- two blocks side by side, a piece of a rim -- does not.  Known
+    limit: a tall box touching a low one, seen straight from above (no side visible), looks the same.
+    """
+    if part.low < host.top - distance or part.top <= host.top + distance:
+        return False
+    gap, _ = cKDTree(host.xy).query(part.xy, distance_upper_bound=distance)
+    return bool(np.isfinite(gap).any())
 
 
 def describe(
@@ -186,10 +239,15 @@ def describe(
     table: TablePlane,
     *,
     reference_yaw: float | None = None,
+    away_from: np.ndarray | None = None,
     expected_points: int | None = None,
     params: PerceptionParams = PerceptionParams(),
 ) -> Percept:
-    """Box and features of a given object (flat grid ``indices``) standing on ``table``."""
+    """Box and features of a given object (flat grid ``indices``) standing on ``table``.
+
+    ``reference_yaw`` and ``away_from`` choose among the box's symmetric frames, see
+    :func:`keylfd.perception.box.upright_box`.
+    """
     h, w = cloud.shape
     flat_xyz = cloud.xyz.reshape(-1, 3)
     points = flat_xyz[indices]
@@ -215,7 +273,7 @@ def describe(
         spacing, lattice = float(np.hypot(*along)), float(np.arctan2(along[1], along[0]))
     box: UprightBox = upright_box(
         points, table, sample_spacing=spacing, lattice_angle=lattice, top_quantile=params.top_quantile,
-        reference_yaw=reference_yaw, square_tolerance=params.square_tolerance,
+        reference_yaw=reference_yaw, away_from=away_from, square_tolerance=params.square_tolerance,
     )
     features = np.concatenate([box_features(colors, n, box), hist])
     visible = 1.0 if not expected_points else float(min(1.0, n / expected_points))

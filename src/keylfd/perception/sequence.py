@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from keylfd.errors import DataError, KeylfdError, ObjectNotFound
-from keylfd.perception.box import wrap_half_turn
 from keylfd.perception.cloud import PointCloud
 from keylfd.perception.features import CENTROID, YAW
 from keylfd.perception.percept import Percept, PerceptionParams, perceive
@@ -88,7 +87,7 @@ def relative_features(features: np.ndarray, box_poses: np.ndarray, origin: np.nd
     rel = robot_to_object(origin, np.asarray(box_poses, dtype=np.float64))
     out[..., CENTROID] = rel[..., :3]
     r = rotation(rel).as_matrix()
-    out[..., YAW] = wrap_half_turn(np.arctan2(r[..., 1, 0], r[..., 0, 0]))
+    out[..., YAW] = np.arctan2(r[..., 1, 0], r[..., 0, 0])
     return out
 
 

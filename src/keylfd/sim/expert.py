@@ -115,11 +115,19 @@ def expert_keyframes(skill: str, **options) -> np.ndarray:
     return table[skill](**options)
 
 
-def facing(keyframes: np.ndarray, object_pose: np.ndarray, reference: np.ndarray) -> np.ndarray:
+#: Skills done with the bare two-finger hand, which is symmetric under a half turn about the tool z-axis
+#: (pour is not: the hand holds the cup on one side).
+HALF_TURN_SYMMETRIC = ("touch", "close_box")
+
+
+def facing(skill: str, keyframes: np.ndarray, object_pose: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """Keyframes (K, 7) turned by 180 deg about the tool z-axis if that brings them nearer ``reference`` (7,).
 
-    A two-finger hand is symmetric under this turn, so the choice only spares the wrist.
+    Only for the skills of :data:`HALF_TURN_SYMMETRIC`, where the turn changes nothing the hand does
+    and only spares the wrist; other skills' keyframes are returned as they are.
     """
+    if skill not in HALF_TURN_SYMMETRIC:
+        return keyframes
     flipped = poses.compose(keyframes, np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]))
     placed = [poses.object_to_robot(object_pose, k[0]) for k in (keyframes, flipped)]
     errs = [float(poses.pose_error(p, reference)[1]) for p in placed]
@@ -145,8 +153,8 @@ def expert_trajectory(skill: str, object_pose: np.ndarray, start: np.ndarray | N
     is checked like the rest), and the finger yaw is chosen to spare the wrist.
     """
     kf = expert_keyframes(skill, **options)
-    if start is not None and skill != "pour":  # the cup makes the hand asymmetric
-        kf = facing(kf, object_pose, start)
+    if start is not None:
+        kf = facing(skill, kf, object_pose, start)
     placed = poses.object_to_robot(object_pose, kf)
     if start is not None:
         placed = np.vstack([poses.check_pose(start, "start"), placed])

@@ -117,7 +117,7 @@ def give_kinesthetic(session, world, profile: TeacherProfile, skill: str, path: 
     from keylfd.sim.expert import CLOSED_HAND, facing
 
     obj = world.object_pose()
-    kf = facing(path.poses, obj, world.ee_pose())
+    kf = facing(skill, path.poses, obj, world.ee_pose())
     placed = poses.object_to_robot(obj, kf)
     dense, moment_at = _dense(placed, GUIDE_STEP)
     for text in ("I will guide you", "close your hand" if skill in CLOSED_HAND else "open your hand",

@@ -28,7 +28,7 @@ from keylfd import poses
 from keylfd.demo import DemoSet
 from keylfd.errors import KeylfdError, ObjectNotFound
 from keylfd.perception import perceive
-from keylfd.perception.box import wrap_half_turn
+from keylfd.perception.box import wrap_turn
 from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW
 from keylfd.perception.percept import Percept, PerceptionParams
 from keylfd.sim.expert import SETTLE_SECONDS, prepare_hand, settle
@@ -42,8 +42,6 @@ from keylfd.trajectory import Trajectory
 
 #: Stable numbers of the skills in derived seeds.
 SKILL_CODES = {"touch": 0, "close_box": 1, "pour": 2}
-#: Footprint symmetry of each skill's object of attention (square box and bowl, oblong pair of blocks).
-SYMMETRY = {"touch": np.pi, "close_box": np.pi / 2, "pour": np.pi / 2}
 #: Fewest object points at a keyframe, as a fraction of the most seen before in the demonstration:
 #: below it the object counts as hidden (the arm or the teacher's hand over it) and the keyframe as unusable.
 MIN_VISIBLE = 0.05
@@ -68,8 +66,11 @@ class TrackingPerceiver:
     """``perceive(cloud, near=None) -> Percept`` that tracks one object through a demonstration.
 
     ``near=None`` starts a new demonstration: the object is the candidate nearest
-    the expected position (:meth:`expect`), its frame the symmetric frame
-    nearest the expected yaw.  Later calls track from the previous keyframe and
+    the expected position (:meth:`expect`: where the experimenter placed it), its
+    frame the one perception gives it (:func:`keylfd.perception.perceive`: the
+    object's own asymmetry, e.g. the open lid behind a box, else the frame nearest
+    yaw 0).  Later calls track from the previous keyframe -- nearest candidate,
+    and of the box's symmetric frames the one nearest the previous yaw -- and
     return features with centroid and yaw relative to the first keyframe's box.
 
     Parameters
@@ -88,27 +89,18 @@ class TrackingPerceiver:
         self.max_jump = float(max_jump)
         self.params = params
         self.expected_xy = np.zeros(2)
-        self.expected_yaw = 0.0
-        self.period = np.pi
         self._origin: np.ndarray | None = None
         self._prev_yaw = 0.0
         self._prev_xyz = np.zeros(3)
         self._most = 0
 
-    def expect(self, xy, yaw: float, period: float = np.pi) -> None:
-        """Where (robot-frame x, y) and at which yaw (rad, full circle) the object was placed.
-
-        ``period`` is the object's footprint symmetry (pi/2 square, pi rectangle): its frame is the
-        one of the symmetric frames nearest the reference yaw (a partly hidden square can look oblong).
-        """
+    def expect(self, xy) -> None:
+        """Where (robot-frame x, y) the object was placed: the first keyframe takes the candidate nearest it."""
         self.expected_xy = np.asarray(xy, dtype=float)[:2]
-        self.expected_yaw = float(yaw)
-        self.period = float(period)
 
     def expect_placement(self, skill: str, pose: int) -> None:
-        """Expect ``skill``'s object at its nominal placement ``pose`` (what the experimenter set up)."""
-        nominal = placement(skill, pose)
-        self.expect(nominal.xy, nominal.yaw, SYMMETRY[skill])
+        """Expect ``skill``'s object at its nominal placement ``pose`` (where the experimenter set it up)."""
+        self.expect(placement(skill, pose).xy)
 
     def new_origin(self) -> None:
         """Keep tracking the object, but make the next call's box the origin of the relative features.
@@ -123,31 +115,27 @@ class TrackingPerceiver:
         first = near is None
         if first:
             self._origin, self._most = None, 0
-            target = np.array([*self.expected_xy, 0.05])
-            ref = self.expected_yaw
+            target, ref = np.array([*self.expected_xy, 0.05]), None
         else:
             target, ref = self._prev_xyz, self._prev_yaw
         origin = first or self._origin is None
-        p = perceive(cloud, target, reference_yaw=float(wrap_half_turn(ref)),
-                     expected_points=self._most or None, params=self.params)
+        p = perceive(cloud, target, reference_yaw=ref, expected_points=self._most or None, params=self.params)
         if not first and np.linalg.norm(p.box_pose[:3] - target) > self.max_jump:
             raise ObjectNotFound(f"object not found where it was: the nearest candidate is "
                                  f"{np.linalg.norm(p.box_pose[:3] - target):.2f} m away (at most {self.max_jump} m)")
         if not first and p.visible_fraction < self.min_visible:
             raise ObjectNotFound(f"object occluded: {p.n_points} points, {p.visible_fraction:.0%} of the "
                                  f"{self._most} seen before (need {self.min_visible:.0%})")
-        period = self.period
-        yaw = float(p.yaw + period * np.round((ref - p.yaw) / period))
-        box = np.concatenate([p.box_pose[:3], [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]])
+        yaw, box = float(p.yaw), np.asarray(p.box_pose, dtype=np.float64)
         if origin:
             self._origin = box
         features = np.array(p.features, dtype=np.float64)
         rel = poses.robot_to_object(self._origin, box)
         features[CENTROID] = 0.0 if origin else rel[:3]
-        features[YAW] = 0.0 if origin else float(wrap_half_turn(yaw - _yaw(self._origin)))
+        features[YAW] = 0.0 if origin else float(wrap_turn(yaw - _yaw(self._origin)))
         self._prev_xyz, self._prev_yaw = box[:3].copy(), yaw
         self._most = max(self._most, int(p.n_points))
-        return dataclasses.replace(p, features=features, box_pose=box, yaw=yaw)
+        return dataclasses.replace(p, features=features)
 
 
 def _yaw(pose: np.ndarray) -> float:
