@@ -60,11 +60,40 @@ def write_container(path: str | os.PathLike, fmt: str, version: int, manifest: d
     return path
 
 
+#: First bytes of a zip archive (an .npz) and of a .npy array.
+_MAGIC = {".npz": (b"PK\x03\x04", b"PK\x05\x06"), ".npy": (b"\x93NUMPY",)}
+
+
+def check_numpy_file(path: str | os.PathLike, kind: str, expected: str) -> None:
+    """Raise a FormatError unless ``path`` starts like a ``kind`` (".npz" or ".npy") file.
+
+    ``expected`` says what the file should have been.  Without this, numpy takes any other file for a pickle and its error suggests
+    loading it unsafely (``allow_pickle``), which keylfd never does.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(6)
+    except OSError as err:
+        raise FormatError(f"{path}: cannot read: {err.strerror or err}") from None
+    if not head.startswith(_MAGIC[kind]):
+        found = "an empty file" if not head else "a text file" if _is_text(head) else "another binary format"
+        raise FormatError(f"{path}: not a {kind} file ({found}); expected {expected}")
+
+
+def _is_text(head: bytes) -> bool:
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
 def read_container(path: str | os.PathLike, fmt: str, version: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read a container written by :func:`write_container`, checking format, version and checksum."""
     path = Path(path)
     if not path.is_file():
         raise FormatError(f"{path}: no such file")
+    check_numpy_file(path, ".npz", f"a {fmt} file written by keylfd")
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
@@ -86,3 +115,24 @@ def read_container(path: str | os.PathLike, fmt: str, version: int) -> tuple[dic
     if manifest.get("sha256") != _digest(arrays):
         raise FormatError(f"{path}: checksum mismatch: the file was edited or damaged after it was written")
     return manifest, arrays
+
+
+def refuse_overwriting_input(output: str | os.PathLike, inputs: list[str | os.PathLike],
+                             option: str = "-o/--output") -> None:
+    """Raise a FormatError if ``output`` names one of ``inputs`` (same path, a link to it, the same file).
+
+    keylfd never replaces what a command reads: ``keylfd learn demos.npz -o demos.npz`` would
+    lose the demonstrations.
+    """
+    out = Path(output)
+    for given in inputs:
+        inp = Path(given)
+        same = os.path.abspath(out) == os.path.abspath(inp)
+        if not same and out.exists() and inp.exists():
+            try:
+                same = os.path.samefile(out, inp)
+            except OSError:
+                same = False
+        if same:
+            raise FormatError(f"{option} {out}: is the input file {inp}; writing it would replace the input "
+                              f"(choose another output file)")

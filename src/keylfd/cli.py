@@ -3,13 +3,17 @@
 Core sub-commands live here; the outer layers (simulation, teaching, study)
 each add theirs through a ``register(subparsers)`` function in their
 ``commands`` module, listed in ``_PLUGINS``.  A user error (any
-:class:`~keylfd.errors.KeylfdError`) prints one line to stderr and exits 2.
+:class:`~keylfd.errors.KeylfdError`, or an option argparse rejects) prints one
+line to stderr and exits 2.  A reader that closes the output early
+(``keylfd plan ... | head``) ends the command quietly with status 141, as
+SIGPIPE does for other tools.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -19,8 +23,15 @@ from keylfd.errors import KeylfdError
 _PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands")
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``--help`` shows the usage); sub-parsers inherit it."""
+
+    def error(self, message: str):  # noqa: ANN201 - NoReturn
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="keylfd",
         description="Learn an action model and a goal model from keyframe demonstrations.",
     )
@@ -44,6 +55,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("keylfd: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader went away: nothing is left to say, and the interpreter's final flush of stdout
+        # must not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

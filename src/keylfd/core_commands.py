@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -12,8 +13,17 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from keylfd._io import check_numpy_file, refuse_overwriting_input
 from keylfd.errors import DataError, FormatError
 from keylfd.monitor import Verdict
+from keylfd.ranges import float_arg, int_arg, seed_arg
+
+#: Valid ranges of the numeric options (documented in the README's "Valid ranges").
+RESTARTS = int_arg(1, 1000)
+V_AVG = float_arg(1e-3, 0.5)  # m/s: the arm's speed limit is 1 m/s and a quintic segment peaks at 1.875 v_avg
+DT = float_arg(1e-3, 0.1)  # s: 1 kHz (a real arm's control rate) .. 10 Hz
+ANGULAR_SPEED = float_arg(1e-3, 1.3)  # rad/s: peak 1.875x, under the arm's 2.5 rad/s
+THRESHOLD = float_arg(-1e12, 0.0)  # log tau: a log-likelihood threshold is <= 0
 
 _console = Console(highlight=False)
 
@@ -22,8 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("demo", help="learn a skill from a bundled synthetic demonstration set and show everything",
                        description="Build a deterministic synthetic close-the-box demonstration set, learn both "
                                    "models, print them, plan a trajectory and monitor a good and a bad execution.")
-    p.add_argument("--seed", type=int, default=0, help="seed of the data and of learning (default 0)")
-    p.add_argument("--restarts", type=int, default=10, help="Baum-Welch restarts per number of states (default 10)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the data and of learning, 0..2**32-1 (default 0)")
+    p.add_argument("--restarts", type=RESTARTS, default=10,
+                   help="Baum-Welch restarts per number of states, 1..1000 (default 10)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("learn", help="learn a skill from demonstrations", description="Learn an action model and a "
@@ -34,9 +45,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, help="skill file to write (.npz)")
     p.add_argument("--goal-from", choices=("all", "kinesthetic"), default="all",
                    help="goal model from all demonstrations or the kinesthetic ones only (default all)")
-    p.add_argument("--restarts", type=int, default=10, help="Baum-Welch restarts per number of states (default 10)")
+    p.add_argument("--restarts", type=RESTARTS, default=10,
+                   help="Baum-Welch restarts per number of states, 1..1000 (default 10)")
     p.add_argument("--covariance", choices=("full", "diag"), default="full")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1 (default 0)")
     p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser("info", help="print a skill's models", description="Print both models of a skill: states, "
@@ -50,9 +62,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("--object-pose", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
                    help="object pose in the robot frame; without it the trajectory is in the object frame")
-    p.add_argument("--v-avg", type=float, default=0.1, help="average speed in m/s (default 0.1)")
-    p.add_argument("--dt", type=float, default=0.01, help="sampling period in s (default 0.01)")
-    p.add_argument("--angular-speed", type=float, default=0.5, help="rad/s for rotations (default 0.5)")
+    p.add_argument("--v-avg", type=V_AVG, default=0.1, help="average speed in m/s, 0.001..0.5 (default 0.1)")
+    p.add_argument("--dt", type=DT, default=0.01, help="sampling period in s, 0.001..0.1 (default 0.01)")
+    p.add_argument("--angular-speed", type=ANGULAR_SPEED, default=0.5,
+                   help="rad/s for rotations, 0.001..1.3 (default 0.5)")
     p.add_argument("-o", "--output", help="CSV file to write (default: print to stdout)")
     p.set_defaults(func=cmd_plan)
 
@@ -60,7 +73,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "keyframes (rows of a .csv, a .npy array, or 'observations' in a .npz) with the goal model.")
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("observations", help="observation keyframes, shape (p, D)")
-    p.add_argument("--threshold", type=float, help="log tau (default: the skill's, -500 unless changed)")
+    p.add_argument("--threshold", type=THRESHOLD,
+                   help="log tau, -1e12..0 (default: the skill's, -500 unless changed)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_monitor)
 
@@ -105,7 +119,7 @@ def load_demos(path: str, teacher: str | None = None, skill: str | None = None):
             raise FormatError(f"{path}: no such file")
         from keylfd.teach.store import Store  # the session store is an outer layer: import only when asked
 
-        with Store(path, recover=False) as store:
+        with Store.open_readonly(path) as store:  # learning must not change the file it learns from
             return store.to_demoset(teacher=teacher, skill=skill)
     demos = DemoSet.load(path)
     if teacher is not None or skill is not None:
@@ -114,6 +128,7 @@ def load_demos(path: str, teacher: str | None = None, skill: str | None = None):
 
 
 def cmd_learn(args: argparse.Namespace) -> int:
+    refuse_overwriting_input(args.output, [args.demos])
     demos = load_demos(args.demos, args.teacher, args.skill_name)
     skill = _skill_cls().learn(demos, goal_from=args.goal_from, restarts=args.restarts,
                                covariance=args.covariance, random_state=args.seed, progress=True)
@@ -133,9 +148,17 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from keylfd.trajectory import SampleBudgetError
+
+    if args.output:
+        refuse_overwriting_input(args.output, [args.skill])
     skill = _skill_cls().load(args.skill)
     pose = None if args.object_pose is None else np.array(args.object_pose)
-    traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed)
+    try:
+        traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed)
+    except SampleBudgetError as err:
+        option = {"v_avg": "--v-avg", "angular_speed": "--angular-speed"}.get(err.parameter or "", "--v-avg")
+        raise SampleBudgetError(f"{err.detail}; raise {option} or --dt") from None
     if args.output:
         traj.write_csv(args.output)
         print(f"wrote {traj.n_samples} samples ({traj.duration:.2f} s, {len(traj.keyframe_index)} keyframes, "
@@ -147,7 +170,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 def cmd_monitor(args: argparse.Namespace) -> int:
     skill = _skill_cls().load(args.skill)
-    verdict = skill.monitor(load_observations(args.observations), threshold=args.threshold)
+    observations = load_observations(args.observations)
+    try:
+        verdict = skill.monitor(observations, threshold=args.threshold)
+    except DataError as err:  # e.g. the width: say which file does not fit the skill
+        raise DataError(f"{args.observations}: {err} (skill {args.skill})") from None
     if args.json:
         print(json.dumps(verdict.as_dict()))
     else:
@@ -160,6 +187,8 @@ def load_observations(path: str) -> np.ndarray:
     p = Path(path)
     if not p.is_file():
         raise FormatError(f"{p}: no such file")
+    if p.suffix in (".npy", ".npz"):
+        check_numpy_file(p, p.suffix, "observation keyframes (.csv, .npy, or .npz with 'observations')")
     try:
         if p.suffix == ".npy":
             data = np.load(p, allow_pickle=False)
@@ -170,11 +199,11 @@ def load_observations(path: str) -> np.ndarray:
                 data = npz["observations"]
         else:
             data = np.loadtxt(p, delimiter=",", comments="#", ndmin=2)
+        data = np.asarray(data, dtype=np.float64)
     except FormatError:
         raise
-    except (ValueError, OSError) as err:
+    except (ValueError, TypeError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
         raise FormatError(f"{p}: cannot read observations: {err}") from None
-    data = np.asarray(data, dtype=np.float64)
     if data.ndim != 2:
         raise DataError(f"{p}: observations: expected a 2-D array (keyframes x features), got shape {data.shape}")
     return data

@@ -33,6 +33,32 @@ from keylfd.errors import DataError, FormatError, InvalidChoiceError
 FRAMES = ("robot", "object")
 CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
 
+#: Sample budget of one trajectory: :func:`spline` refuses to plan more samples and
+#: :class:`Trajectory` refuses to hold more (about 11 MB of arrays, a 20 MB CSV).
+MAX_SAMPLES = 200_000
+#: Longest trajectory in seconds: what a robot tracking at 100 Hz turns into MAX_SAMPLES set-points.
+MAX_DURATION = MAX_SAMPLES * 0.01
+#: Largest trajectory CSV read (bytes): MAX_SAMPLES rows of eight numbers with room to spare.
+MAX_CSV_BYTES = MAX_SAMPLES * 160
+
+
+class SampleBudgetError(DataError):
+    """A trajectory over the sample budget (:data:`MAX_SAMPLES`) or duration budget (:data:`MAX_DURATION`).
+
+    Attributes
+    ----------
+    parameter : str or None
+        The :func:`spline` parameter to raise ("v_avg", "angular_speed"), besides ``dt``;
+        None when the trajectory was given, not planned.
+    detail : str
+        The message without the advice of what to change.
+    """
+
+    def __init__(self, detail: str, parameter: str | None = None):
+        super().__init__(detail if parameter is None else f"{detail}; raise {parameter} or dt")
+        self.parameter = parameter
+        self.detail = detail
+
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
@@ -64,12 +90,16 @@ class Trajectory:
         k = np.asarray(self.keyframe_index, dtype=np.int64)
         if t.ndim != 1 or t.size == 0:
             raise DataError(f"Trajectory.times: expected shape (S,) with S > 0, got {t.shape}")
+        if t.size > MAX_SAMPLES:
+            raise SampleBudgetError(f"Trajectory: {t.size} samples, over the budget of {MAX_SAMPLES}")
         if p.shape != (t.size, 3) or q.shape != (t.size, 4):
             raise DataError(f"Trajectory: positions {p.shape} / quaternions {q.shape} do not match {t.size} times")
         if not (np.isfinite(t).all() and np.isfinite(p).all() and np.isfinite(q).all()):
             raise DataError("Trajectory: contains NaN or infinite values")
         if np.any(np.diff(t) <= 0):
             raise DataError("Trajectory.times: must be strictly increasing")
+        if t[-1] - t[0] > MAX_DURATION:
+            raise SampleBudgetError(f"Trajectory: lasts {t[-1] - t[0]:.6g} s, over the budget of {MAX_DURATION:g} s")
         if k.ndim != 1 or np.any(k < 0) or np.any(k >= t.size) or np.any(np.diff(k) < 0):
             raise DataError(f"Trajectory.keyframe_index: expected non-decreasing sample indices in [0, {t.size})")
         if self.frame not in FRAMES:
@@ -129,9 +159,15 @@ class Trajectory:
         """Read a trajectory CSV; without a ``# keyframes`` line the first and last samples are the keyframes."""
         path = Path(path)
         try:
-            text = path.read_text().splitlines()
+            size = path.stat().st_size
+            if size > MAX_CSV_BYTES:
+                raise FormatError(f"{path}: {size} bytes, larger than a trajectory of at most {MAX_SAMPLES} "
+                                  f"samples can be ({MAX_CSV_BYTES} bytes)")
+            text = path.read_text(encoding="utf-8").splitlines()
         except OSError as err:
             raise FormatError(f"{path}: cannot read trajectory: {err.strerror}") from None
+        except UnicodeDecodeError:
+            raise FormatError(f"{path}: not a trajectory CSV (not UTF-8 text)") from None
         if not text or not text[0].startswith("# frame:"):
             raise FormatError(f"{path}: line 1: expected '# frame: robot' or '# frame: object'")
         frame = text[0].split(":", 1)[1].strip()
@@ -205,7 +241,15 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
         return Trajectory(np.zeros(1), kf[:, :3], q, np.zeros(1, dtype=int), frame)
     dist, ang = poses.pose_error(kf[:-1], kf[1:])
     seconds = np.maximum(dist / v_avg, ang / angular_speed)
-    steps = np.maximum(np.ceil(seconds / dt - 1e-9), 1).astype(np.int64)
+    steps_f = np.maximum(np.ceil(seconds / dt - 1e-9), 1.0)
+    n_samples = float(np.sum(steps_f)) + 1.0  # computed before anything of that size is allocated
+    if not n_samples <= MAX_SAMPLES:
+        rotation_bound = float(np.sum(seconds[ang / angular_speed > dist / v_avg]))
+        parameter = "angular_speed" if rotation_bound > 0.5 * float(np.sum(seconds)) else "v_avg"
+        raise SampleBudgetError(
+            f"spline: {n_samples:.4g} samples ({float(np.sum(seconds)):.4g} s at dt = {dt:g} s), over the budget "
+            f"of {MAX_SAMPLES} samples", parameter)
+    steps = steps_f.astype(np.int64)
     index = np.concatenate([[0], np.cumsum(steps)])
     knots = index * dt
     zeros3 = np.zeros(3)

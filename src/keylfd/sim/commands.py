@@ -23,11 +23,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from keylfd.ranges import float_arg, int_arg, seed_arg
 
 SKILLS = ("touch", "close_box", "pour")
 POSES = (1, 2, 3)
@@ -41,8 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--skill", choices=SKILLS, required=True, help="scene to build")
         p.add_argument("--pose", type=int, choices=POSES, default=1, help="object pose 1, 2 or 3 (default 1)")
-        p.add_argument("--seed", type=int, default=0, help="seed of the pose jitter and the camera noise (default 0)")
-        p.add_argument("--beans", type=int, default=None, help="number of beans for pour (default 48)")
+        p.add_argument("--seed", type=seed_arg, default=0,
+                       help="seed of the pose jitter and the camera noise, 0..2**32-1 (default 0)")
+        p.add_argument("--beans", type=int_arg(1, 64), default=None, help="number of beans for pour, 1..64 (default 48)")
 
     p = cmds.add_parser("render", help="write the overhead camera's RGB and false-colour depth as one PNG")
     common(p)
@@ -59,7 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("trajectory", help="CSV: '# frame: robot|object', header t,x,y,z,qw,qx,qy,qz")
     p.add_argument("--object-pose", choices=("true", "perceived"), default="true",
                    help="what places an object-frame trajectory (default: the scene's true pose)")
-    p.add_argument("--settle", type=float, default=1.0, help="seconds to hold still before judging (default 1)")
+    p.add_argument("--settle", type=float_arg(0.0, 600.0), default=1.0,
+                   help="seconds to hold still before judging, 0..600 (default 1)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_replay)
 
@@ -115,11 +119,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from keylfd.sim.expert import prepare_hand, settle
     from keylfd.trajectory import Trajectory
 
-    traj = Trajectory.read_csv(args.trajectory)
-    if not (np.isfinite(args.settle) and args.settle >= 0):
-        from keylfd.errors import DataError
+    from keylfd.limits import check_motion
 
-        raise DataError(f"--settle: expected seconds >= 0, got {args.settle}")
+    traj = Trajectory.read_csv(args.trajectory)
+    if traj.frame == "robot":  # an object-frame file is checked once placed, below
+        check_motion(traj, where=args.trajectory)
     world = _world(args, camera=args.object_pose == "perceived")
     try:
         placed_by = None
@@ -127,8 +131,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
             object_pose = world.object_pose() if args.object_pose == "true" else _perceived_pose(world)
             traj = traj.in_robot_frame(object_pose)
             placed_by = [float(v) for v in object_pose]
+            check_motion(traj, world.motion_limits, where=f"{args.trajectory} (placed)")
         prepare_hand(world)
-        report = world.follow(with_approach(traj, world.ee_pose()))
+        full = with_approach(traj, world.ee_pose())
+        report = world.follow(full)
+        lead = full.n_samples - traj.n_samples  # name the file's rows, not the approach's
+        if report.unreachable:
+            report = replace(report, unreachable=tuple(max(i - lead, 0) for i in report.unreachable))
         settle(world, args.settle)
         _print_result(args, world, world.outcome(), report, {"object_pose": placed_by, "pose_source": args.object_pose})
     finally:

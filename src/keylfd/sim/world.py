@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 
 from keylfd.errors import CommandError, DataError, SimulationError
+from keylfd.limits import ARM_LIMITS, check_motion
 from keylfd.poses import check_pose
 from keylfd.robot import Capture, KeyframeCallback, TrackingReport, TrajectoryLike
 from keylfd.sim import layout
@@ -33,6 +34,9 @@ APPROACH_SPEED, APPROACH_ANGULAR_SPEED, APPROACH_DT = 0.2, 1.0, 0.01
 class World:
     """One simulated episode: physics, arm control, camera.
 
+    ``follow`` refuses a trajectory beyond :attr:`motion_limits` (the arm's,
+    :data:`keylfd.limits.ARM_LIMITS`) before moving, as a real arm's driver does.
+
     Parameters
     ----------
     scene : Scene or None
@@ -48,6 +52,9 @@ class World:
     control_substeps : int
         Physics steps per control tick (IK update and ``scene.after_step``).
     """
+
+    #: Velocity, acceleration and workspace limits every trajectory given to ``follow`` is checked against.
+    motion_limits = ARM_LIMITS
 
     def __init__(
         self,
@@ -243,10 +250,14 @@ class World:
         arm is not at the first pose it first moves there in a straight line.
         ``on_keyframe(k, world)`` is called when the reference passes keyframe k
         (0-based index into ``trajectory.keyframe_index``).
+
+        Raises :class:`keylfd.limits.MotionLimitError` (naming the first offending sample) and
+        does not move if the trajectory exceeds :attr:`motion_limits`.
         """
         if self.controller.compliant:
             raise CommandError("follow: the arm is compliant (being taught); call set_compliant(False) first")
         plan = _plan_from_trajectory(trajectory)
+        check_motion(trajectory, self.motion_limits, where="follow")
         # The approach and the trajectory are solved as one chain of warm-started IK
         # solutions, so the arm reaches the first pose in the configuration the rest
         # of the trajectory continues from (no jump between two IK branches).

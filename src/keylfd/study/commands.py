@@ -15,19 +15,24 @@ import argparse
 import json
 from pathlib import Path
 
+from keylfd.ranges import int_arg, seed_arg
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("study", help="run the simulated user study (teachers, cross-validation, robot trials)",
                        description="Simulated naive teachers demonstrate close_box and pour; cross-validation (Table 2), "
                                    "robot trials and goal monitoring (Table 3); report beside the paper.")
-    p.add_argument("--teachers", type=int, default=8, help="number of simulated teachers, 2..8 (default 8)")
-    p.add_argument("--trials", type=int, default=5, help="robot trials per teacher and skill (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
-    p.add_argument("--restarts", type=int, default=10, help="Baum-Welch restarts per number of states (default 10)")
+    p.add_argument("--teachers", type=int_arg(2, 8), default=8, help="number of simulated teachers, 2..8 (default 8)")
+    p.add_argument("--trials", type=int_arg(1, 100), default=5,
+                   help="robot trials per teacher and skill, 1..100 (default 5)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="root seed, 0..2**32-1 (default 0)")
+    p.add_argument("--restarts", type=int_arg(1, 1000), default=10,
+                   help="Baum-Welch restarts per number of states, 1..1000 (default 10)")
     p.add_argument("--quick", action="store_true",
                    help="reduced study: 2 teachers, close_box, 2 trials, 2 restarts, no practice")
     p.add_argument("--out", default="report", help="output directory (default report/)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes, or Ray tasks in flight (default: all cores / the cluster's CPUs)")
+    p.add_argument("--jobs", type=int_arg(1, 1024), default=None,
+                   help="worker processes, or Ray tasks in flight, 1..1024 (default: all cores / the cluster's CPUs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--ray", metavar="auto|ADDRESS", default=None,
                    help="run the same tasks on Ray (needs keylfd[ray]): 'auto' = the cluster in RAY_ADDRESS, else a "
@@ -36,8 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--improve", action="store_true",
                    help="also run what goes beyond the paper on the same teachers and scenes: early stop, retry, "
                         "self-improvement with the goal model as the objective, pre-condition check")
-    p.add_argument("--rounds", type=int, default=3, help="self-improvement rounds with --improve (default 3)")
-    p.add_argument("--tries", type=int, default=3, help="plans per retry episode with --improve (default 3)")
+    p.add_argument("--rounds", type=int_arg(1, 100), default=3,
+                   help="self-improvement rounds with --improve, 1..100 (default 3)")
+    p.add_argument("--tries", type=int_arg(1, 100), default=3,
+                   help="plans per retry episode with --improve, 1..100 (default 3)")
     p.set_defaults(func=cmd_study)
 
 

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from keylfd.errors import FormatError
+from keylfd.ranges import seed_arg
 
 
 def _open_existing(path: str, recover: bool = False) -> Any:
@@ -18,7 +19,7 @@ def _open_existing(path: str, recover: bool = False) -> Any:
 
     if not os.path.exists(path):
         raise FormatError(f"{path}: no such session store")
-    return Store(path, recover=recover)
+    return Store(path, recover=True) if recover else Store.open_readonly(path)
 
 
 def _sessions_list(args: argparse.Namespace) -> int:
@@ -37,6 +38,9 @@ def _sessions_list(args: argparse.Namespace) -> int:
 
 
 def _sessions_export(args: argparse.Namespace) -> int:
+    from keylfd._io import refuse_overwriting_input
+
+    refuse_overwriting_input(args.output, [args.db])
     with _open_existing(args.db) as store:
         demos = store.to_demoset(teacher=args.teacher, skill=args.skill)
     path = demos.save(args.output)
@@ -134,7 +138,7 @@ def register(subparsers: Any) -> None:
                    help="the skill (scene) to teach")
     t.add_argument("--db", default="session.sqlite", help="session store (SQLite; created if missing)")
     t.add_argument("--teacher", default="teacher", help="the teacher's name")
-    t.add_argument("--seed", type=int, default=0, help="simulator and learning seed")
+    t.add_argument("--seed", type=seed_arg, default=0, help="simulator and learning seed, 0..2**32-1")
     t.add_argument("--pose", type=int, default=1, choices=(1, 2, 3), help="initial object pose")
     t.add_argument("--script", default=None, metavar="FILE", help="run the lines of FILE instead of a terminal")
     t.add_argument("--no-speak", dest="speak", action="store_false",

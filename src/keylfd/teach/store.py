@@ -24,18 +24,21 @@ The schema version is ``PRAGMA user_version``; another version is a FormatError.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import os
 import socket
 import sqlite3
 import time
+import urllib.parse
+import zipfile
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, KeylfdError
 from keylfd.teach.capture import CapturedKeyframe
 
 SCHEMA_VERSION = 1
@@ -61,6 +64,7 @@ CREATE TABLE events (
 CREATE INDEX demonstrations_by_teacher_skill ON demonstrations (teacher_id, skill_id, status);
 """
 
+_TABLES = ("teachers", "skills", "sessions", "demonstrations", "keyframes", "events")
 _ARRAYS = ("goal", "action", "ee_pose", "box_pose", "box_size", "object_xyz", "object_rgb")
 
 
@@ -75,8 +79,23 @@ def _unpack(blob: bytes, where: str) -> dict[str, np.ndarray]:
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (ValueError, OSError) as err:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
         raise FormatError(f"{where}: keyframe data is not a valid .npz ({err})") from None
+
+
+def _reads(method):
+    """A reading method whose damaged-file failures (SQLite errors, malformed rows) become one FormatError."""
+
+    @functools.wraps(method)
+    def wrapper(self: Store, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return method(self, *args, **kwargs)
+        except KeylfdError:
+            raise
+        except (sqlite3.DatabaseError, KeyError, TypeError, ValueError) as err:
+            raise FormatError(f"{self.path}: damaged session store ({type(err).__name__}: {err})") from None
+
+    return wrapper
 
 
 def _process_gone(pid: int, host: str) -> bool:
@@ -103,6 +122,9 @@ class Store:
     recover : bool
         Mark pending demonstrations of dead teaching processes ``abandoned`` on opening
         (teaching front ends pass True; read-only tools leave the file untouched).
+    readonly : bool
+        Open an existing file read-only (SQLite ``mode=ro``; see :meth:`open_readonly`):
+        what tools that only read a store (``learn``, ``sessions list/export``) use.
 
     Raises
     ------
@@ -110,8 +132,12 @@ class Store:
         The file is no SQLite database, or one of another schema or version.
     """
 
-    def __init__(self, path: str | os.PathLike, recover: bool = True):
+    def __init__(self, path: str | os.PathLike, recover: bool = True, readonly: bool = False):
         self.path = str(path)
+        self.readonly = bool(readonly)
+        if self.readonly:
+            self._open_readonly()
+            return
         try:
             self.db = sqlite3.connect(self.path, isolation_level=None, timeout=10.0)
             self.db.execute("PRAGMA foreign_keys = ON")
@@ -130,6 +156,37 @@ class Store:
             raise FormatError(f"{self.path}: session store schema version {version}, expected {SCHEMA_VERSION}")
         if recover:
             self.recover()
+
+    @classmethod
+    def open_readonly(cls, path: str | os.PathLike) -> Store:
+        """Open an existing store for reading only: the file's bytes stay as they are.
+
+        No journal-mode switch, no schema written into an empty file, no recovery;
+        a file that is not a keylfd store is a FormatError and is left untouched.
+        """
+        return cls(path, recover=False, readonly=True)
+
+    def _open_readonly(self) -> None:
+        if not os.path.isfile(self.path):
+            raise FormatError(f"{self.path}: no such session store")
+        uri = "file:" + urllib.parse.quote(os.path.abspath(self.path)) + "?mode=ro"
+        try:
+            self.db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=10.0)
+        except sqlite3.DatabaseError as err:
+            raise FormatError(f"{self.path}: not a keylfd session store ({err})") from None
+        try:
+            version = self.db.execute("PRAGMA user_version").fetchone()[0]
+            tables = {r[0] for r in self.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        except sqlite3.DatabaseError as err:
+            self.db.close()
+            raise FormatError(f"{self.path}: not a keylfd session store ({err})") from None
+        missing = set(_TABLES) - tables
+        if version != SCHEMA_VERSION or missing:
+            self.db.close()
+            what = "an empty file" if not tables and os.path.getsize(self.path) == 0 else (
+                f"schema version {version}, expected {SCHEMA_VERSION}" if version != SCHEMA_VERSION
+                else f"no table {', '.join(sorted(missing))}")
+            raise FormatError(f"{self.path}: not a keylfd session store ({what})")
 
     def _create(self) -> None:
         for stmt in filter(str.strip, _SCHEMA.split(";")):
@@ -207,6 +264,7 @@ class Store:
         return len(gone)
 
     # -- reading ---------------------------------------------------------------------------
+    @_reads
     def list_demos(self) -> list[dict[str, Any]]:
         """Every demonstration: id, teacher, skill, kind, status, complete, n_keyframes, started, ended."""
         rows = self.db.execute(
@@ -221,6 +279,7 @@ class Store:
         return sum(1 for d in self.list_demos() if d["complete"] and teacher in (None, d["teacher"])
                    and skill in (None, d["skill"]))
 
+    @_reads
     def keyframe_data(self, demo_id: int) -> list[dict[str, Any]]:
         """Raw data of a demonstration's keyframes: per keyframe ``command``, ``time`` and the arrays."""
         rows = self.db.execute("SELECT idx, command, time, data FROM keyframes WHERE demo_id = ? ORDER BY idx",
@@ -228,6 +287,7 @@ class Store:
         return [{"command": c, "time": t, **_unpack(b, f"{self.path}: demonstration {demo_id} keyframe {i}")}
                 for i, c, t, b in rows]
 
+    @_reads
     def events(self, session_id: int | None = None) -> list[dict[str, Any]]:
         q = "SELECT session_id, time, state_from, state_to, command, ok, message FROM events"
         rows = self.db.execute(q + (" WHERE session_id = ?" if session_id is not None else "") + " ORDER BY id",
@@ -235,6 +295,7 @@ class Store:
         keys = ("session_id", "time", "state_from", "state_to", "command", "ok", "message")
         return [dict(zip(keys, r)) for r in rows]
 
+    @_reads
     def to_demoset(self, teacher: str | None = None, skill: str | None = None) -> Any:
         """The complete demonstrations (optionally of one teacher / skill) as a ``keylfd.demo.DemoSet``.
 
