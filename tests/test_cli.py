@@ -111,3 +111,138 @@ def test_plan_without_output_prints_the_csv(skill_file, tmp_path, capsys, monkey
     (tmp_path / "p.csv").write_text(out)
     assert Trajectory.read_csv(tmp_path / "p.csv").n_samples == out.count("\n") - 3
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]  # nothing else written
+
+
+def _cli(*argv, **kw):
+    return subprocess.run([sys.executable, "-m", "keylfd.cli", *map(str, argv)], capture_output=True, text=True,
+                          timeout=300, **kw)
+
+
+def _one_line_exit_2(res, *words):
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and "Traceback" not in res.stderr, res.stderr
+    for w in words:
+        assert w in res.stderr, res.stderr
+
+
+@pytest.mark.parametrize("argv", [
+    ["learn", "DEMOS", "-o", "x.npz", "--seed", "-1"],
+    ["demo", "--seed", "-1"],
+    ["sim", "expert", "--skill", "touch", "--seed", "-1"],
+    ["study", "--quick", "--seed", "-1"],
+    ["teach", "--seed", "-1"],
+    ["learn", "DEMOS", "-o", "x.npz", "--restarts", "0"],
+    ["plan", "SKILL", "--dt", "1e-9"],
+    ["plan", "SKILL", "--v-avg", "nan"],
+    ["plan", "SKILL", "--angular-speed", "-1"],
+    ["monitor", "SKILL", "obs.csv", "--threshold", "inf"],
+    ["sim", "replay", "--skill", "touch", "t.csv", "--settle", "-1"],
+    ["sim", "render", "--skill", "pour", "--beans", "100000", "-o", "x.png"],
+    ["study", "--teachers", "1"],
+    ["study", "--jobs", "0"],
+])
+def test_out_of_range_options_are_one_line_before_any_work(argv, skill_file, tmp_path):
+    argv = [str(skill_file) if a == "SKILL" else str(skill_file.parent / "demos.npz") if a == "DEMOS" else a
+            for a in argv]
+    res = _cli(*argv, cwd=tmp_path)
+    _one_line_exit_2(res, "expected a")
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_learn_refuses_to_replace_its_input(tmp_path):
+    demos = synthetic_demoset().save(tmp_path / "demos.npz")
+    before = demos.read_bytes()
+    assert main(["learn", str(demos), "-o", str(demos), "--restarts", "1"]) == 2
+    (tmp_path / "link.npz").symlink_to(demos)
+    assert main(["learn", str(demos), "-o", str(tmp_path / "link.npz"), "--restarts", "1"]) == 2
+    assert main(["learn", str(tmp_path / "link.npz"), "-o", str(demos), "--restarts", "1"]) == 2
+    (tmp_path / "hard.npz").hardlink_to(demos)
+    assert main(["learn", str(demos), "-o", str(tmp_path / "hard.npz"), "--restarts", "1"]) == 2
+    res = _cli("learn", "demos.npz", "-o", "./demos.npz", cwd=tmp_path)
+    _one_line_exit_2(res, "replace the input")
+    assert demos.read_bytes() == before
+
+
+def test_plan_refuses_to_replace_the_skill(skill_file, tmp_path):
+    copy = tmp_path / "skill.npz"
+    copy.write_bytes(skill_file.read_bytes())
+    assert main(["plan", str(copy), "-o", str(copy)]) == 2
+    assert copy.read_bytes() == skill_file.read_bytes()
+
+
+@pytest.mark.parametrize("content", ["foreign", "empty", "text"])
+def test_reading_a_file_that_is_not_a_store_leaves_it_byte_for_byte(tmp_path, content):
+    import hashlib
+    import sqlite3
+
+    path = tmp_path / f"{content}.sqlite"
+    if content == "foreign":
+        con = sqlite3.connect(path)  # rollback journal: byte 19 (read version) is 1; WAL would make it 2
+        con.execute("CREATE TABLE notes (x)")
+        con.execute("INSERT INTO notes VALUES ('mine')")
+        con.commit()
+        con.close()
+        assert path.read_bytes()[18:20] == b"\x01\x01"
+    elif content == "empty":
+        path.write_bytes(b"")
+    else:
+        path.write_text("just some text " * 100)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    for argv in (["learn", path, "-o", tmp_path / "s.npz"], ["sessions", "list", path],
+                 ["sessions", "export", path, "-o", tmp_path / "d.npz"]):
+        res = _cli(*argv)
+        _one_line_exit_2(res, "not a keylfd session store")
+        assert hashlib.sha256(path.read_bytes()).hexdigest() == digest
+    assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]  # no journal, no output
+
+
+def test_plan_sample_budget_names_the_option(skill_file, tmp_path):
+    pose = ["--object-pose", "0.55", "0", "0.07", "1", "0", "0", "0"]
+    for extra, option in ((["--angular-speed", "0.001"], "--angular-speed"), (["--v-avg", "0.001", "--dt", "0.001"],
+                                                                              "--v-avg")):
+        res = _cli("plan", skill_file, *pose, *extra, "-o", tmp_path / "t.csv")
+        _one_line_exit_2(res, "over the budget of 200000 samples", f"raise {option} or --dt")
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_plan_into_a_closed_pipe_is_quiet(skill_file):
+    proc = subprocess.Popen([sys.executable, "-m", "keylfd.cli", "plan", str(skill_file), "--dt", "0.001"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert proc.stdout.readline().startswith(b"# frame:")
+    proc.stdout.close()  # as `| head -1` does
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) in (0, 141) and err == ""
+
+
+def test_broken_pipe_in_main_is_status_141(skill_file, monkeypatch, capsys):
+    import os
+
+    from keylfd import core_commands
+
+    def closed(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    saved = os.dup(1)
+    try:
+        monkeypatch.setattr(core_commands, "cmd_info", closed)
+        assert main(["info", str(skill_file)]) == 141
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_json_file_named_npz_is_not_an_npz(skill_file, tmp_path):
+    fake = tmp_path / "demos.npz"
+    fake.write_text(json.dumps({"demonstrations": []}))
+    for argv in (["learn", fake, "-o", tmp_path / "s.npz"], ["info", fake], ["monitor", skill_file, fake]):
+        res = _cli(*argv)
+        _one_line_exit_2(res, "demos.npz: not a .npz file (a text file)")
+        assert "pickle" not in res.stderr
+
+
+def test_observation_width_error_names_the_file(skill_file, tmp_path):
+    obs = tmp_path / "narrow_obs.csv"
+    np.savetxt(obs, np.zeros((3, 12)), delimiter=",")
+    res = _cli("monitor", skill_file, obs)
+    _one_line_exit_2(res, "narrow_obs.csv", "(p, 43)", "got (3, 12)")

@@ -15,6 +15,7 @@ pytest.importorskip("mujoco", reason="the sim extra (mujoco, mink) is not instal
 import mujoco  # noqa: E402
 
 from keylfd.errors import CommandError, DataError, SimulationError  # noqa: E402
+from keylfd.limits import ARM_LIMITS, MotionLimitError, MotionLimits  # noqa: E402
 from keylfd.poses import pose_error  # noqa: E402
 from keylfd.robot import STOP, Camera, Robot, StopExecution  # noqa: E402
 from keylfd.sim import layout  # noqa: E402
@@ -72,6 +73,12 @@ def test_unreachable_trajectory_is_reported_and_not_executed(world):
     x = np.linspace(0.5, 1.4, 21)  # leaves the ~0.85 m workspace half-way
     traj = _traj(world, np.stack([x, 0 * t, 0.2 + 0 * t], 1), t, [0, 20])
     before = world.ee_pose()
+    # The arm's workspace limit refuses it whole before IK, naming the first sample beyond the reach ...
+    with pytest.raises(MotionLimitError, match="sample 10 .*outside the workspace") as err:
+        world.follow(traj)
+    assert err.value.sample == 10 and world.time == 0.0
+    # ... and with the workspace widened, IK reports every unreachable sample.
+    world.motion_limits = MotionLimits(reach=2.0)
     rep = world.follow(traj)
     assert not rep.reachable and not rep.executed
     bad = np.array(rep.unreachable)
@@ -164,7 +171,7 @@ def test_exploding_velocity_is_caught(world, tmp_path, monkeypatch):
 def test_same_seed_same_state():
     a, b = World(seed=4, camera=False), World(seed=4, camera=False)
     for w in (a, b):
-        w.follow(_circle(w, duration=1.0))
+        w.follow(_circle(w, duration=2.0))  # 1 s would start at 0.5 m/s: 20 m/s^2 from rest, refused
         w.close_hand()
     np.testing.assert_array_equal(a.data.qpos, b.data.qpos)
     np.testing.assert_array_equal(a.data.qvel, b.data.qvel)
@@ -264,6 +271,10 @@ def test_tracks_orientation_changes_and_reports_velocity_limited_lag(world):
     # The same path in 0.1 s asks for more than the joint speed limits allow: the lag is reported, not hidden.
     back = SimpleNamespace(times=t / 20, positions=pos[::-1], quaternions=traj.quaternions[::-1],
                            keyframe_index=np.array([0, 40]), frame="robot")
+    with pytest.raises(MotionLimitError, match="acceleration"):  # refused by the arm's limits before moving
+        world.follow(back)
+    world.motion_limits = MotionLimits(max_speed=1e3, max_acceleration=1e5, max_angular_speed=1e3,
+                                       max_angular_acceleration=1e5)
     rep = world.follow(back)
     assert rep.reachable and rep.max_position_error > 0.02
 
@@ -286,3 +297,35 @@ def test_follow_approaches_a_distant_turned_first_pose_on_one_ik_branch(world):
     assert rep.max_position_error < 5e-3 and rep.max_orientation_error < np.radians(2)
     d, a = pose_error(world.ee_pose(), kf[-1])
     assert d < 3e-3 and a < np.radians(1.5)
+
+
+def _spiked(world, kind):
+    """A smooth 15 cm line (2 s, 201 samples) with a one-sample 15 cm spike or a 20 cm step at sample 120."""
+    t = np.linspace(0.0, 2.0, 201)
+    s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
+    pos = np.stack([0.45 + 0.15 * s, 0 * t, 0.25 + 0 * t], 1)
+    if kind == "spike":
+        pos[120, 2] += 0.15
+    elif kind == "step":
+        pos[120:, 2] += 0.20
+    return _traj(world, pos, t, [0, 200])
+
+
+@pytest.mark.parametrize("kind", ["spike", "step"])
+def test_follow_refuses_a_spike_or_a_step_whole_naming_its_sample(world, kind):
+    before = world.ee_pose()
+    assert world.motion_limits is ARM_LIMITS
+    with pytest.raises(MotionLimitError, match=r"sample 120 \(t = 1.200 s\): speed") as err:
+        world.follow(_spiked(world, kind))
+    assert err.value.sample == 120 and err.value.time == pytest.approx(1.2)
+    assert world.time == 0.0 and np.allclose(world.ee_pose(), before)  # not one step was taken
+    rep = world.follow(_spiked(world, "smooth"))  # the same line without the fault passes and is tracked
+    assert rep.executed and rep.max_position_error < 5e-3
+
+
+def test_follow_refuses_a_too_fast_trajectory_before_the_approach(world):
+    t = np.linspace(0.0, 0.2, 21)
+    pos = np.stack([0.35 + 0.3 * t / 0.2, 0 * t, 0.25 + 0 * t], 1)  # 1.5 m/s
+    with pytest.raises(MotionLimitError, match="sample 1 .*speed 1.5 m/s exceeds the arm's limit of 1 m/s"):
+        world.follow(_traj(world, pos, t, [0, 20]))
+    assert world.time == 0.0

@@ -153,3 +153,85 @@ def test_kill_9_loses_only_the_demonstration_in_progress(tmp_path):
         assert store.db.execute("SELECT count(*) FROM keyframes").fetchone()[0] == 8
         learnable = store.to_demoset()
         assert len(learnable) == 2 and all(d.n_keyframes == 4 for d in learnable)
+
+
+def _digest(path):
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def test_read_only_opening_changes_no_byte(tmp_path):
+    db = tmp_path / "s.sqlite"
+    with Store(db) as store:
+        teach(store, FakeWorld(), plan=(("kin", 2), ("kin", 3)))
+    before = _digest(db)
+    with Store.open_readonly(db) as store:
+        assert len(store.to_demoset()) == 2 and len(store.list_demos()) == 2
+        with pytest.raises(sqlite3.OperationalError, match="readonly"):
+            store.db.execute("UPDATE demonstrations SET status = 'abandoned'")
+    assert _digest(db) == before
+    assert main(["sessions", "list", str(db)]) == 0
+    assert main(["sessions", "export", str(db), "-o", str(tmp_path / "d.npz")]) == 0
+    assert _digest(db) == before and len(DemoSet.load(tmp_path / "d.npz")) == 2
+
+
+def test_read_only_opening_sees_what_a_live_teaching_process_committed(tmp_path):
+    db = tmp_path / "s.sqlite"
+    writer = Store(db)  # open (WAL, not checkpointed) while the reader reads
+    teach(writer, FakeWorld(), plan=(("kin", 2), ("kin", 2)))
+    with Store.open_readonly(db) as reader:
+        assert sum(d["complete"] for d in reader.list_demos()) == 2
+    writer.close()
+
+
+@pytest.mark.parametrize("content", ["foreign", "empty", "v99", "text", "missing_table"])
+def test_read_only_opening_refuses_other_files_untouched(tmp_path, content):
+    path = tmp_path / "x.sqlite"
+    if content == "foreign":
+        con = sqlite3.connect(path)
+        con.execute("CREATE TABLE t (x)")
+        con.commit()
+        con.close()
+    elif content == "empty":
+        path.write_bytes(b"")
+    elif content == "v99":
+        con = sqlite3.connect(path)
+        con.execute("PRAGMA user_version = 99")
+        con.execute("CREATE TABLE t (x)")
+        con.commit()
+        con.close()
+    elif content == "text":
+        path.write_text("no database " * 200)
+    else:
+        with Store(path) as store:
+            store.db.execute("DROP TABLE events")
+    before = _digest(path)
+    with pytest.raises(FormatError, match="not a keylfd session store"):
+        Store.open_readonly(path)
+    assert _digest(path) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.sqlite"]  # no journal, no -wal / -shm left
+
+
+def test_a_damaged_store_is_one_format_error(tmp_path):
+    db = tmp_path / "s.sqlite"
+    with Store(db) as store:
+        teach(store, FakeWorld(), plan=(("kin", 2), ("kin", 2)))
+    data = bytearray(db.read_bytes())
+    page = 4096
+    rng = np.random.default_rng(0)
+    failures = 0
+    for trial in range(20):
+        damaged = bytearray(data)
+        for i in rng.integers(page, len(damaged), size=50):  # leave the header page, hit the tables
+            damaged[i] ^= 0xFF
+        path = tmp_path / f"d{trial}.sqlite"
+        path.write_bytes(bytes(damaged))
+        try:
+            with Store.open_readonly(path) as store:
+                store.list_demos()
+                store.to_demoset()
+        except (FormatError, DataError):
+            failures += 1
+        assert path.read_bytes() == bytes(damaged)
+    assert failures > 0  # the damage is found (no sqlite3 or numpy exception escapes)

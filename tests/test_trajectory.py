@@ -93,3 +93,47 @@ def test_in_robot_frame():
     assert placed.frame == "robot"
     d, a = poses.pose_error(placed.keyframe_poses(), poses.object_to_robot(obj, keyframes()))
     assert np.all(d < 1e-9) and np.all(a < 1e-7)
+
+
+def test_sample_budget_is_checked_before_allocating(monkeypatch):
+    import tracemalloc
+
+    from keylfd.trajectory import MAX_DURATION, MAX_SAMPLES, SampleBudgetError
+
+    # Computed from the segment durations, not from arrays: 1e-9 rad/s would be ~1e15 samples.
+    tracemalloc.start()
+    with pytest.raises(SampleBudgetError, match=f"over the budget of {MAX_SAMPLES} samples; raise angular_speed") as err:
+        spline(keyframes(), angular_speed=1e-9)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert err.value.parameter == "angular_speed" and peak < 10e6
+    with pytest.raises(SampleBudgetError, match="raise v_avg or dt") as err:
+        spline(keyframes(), v_avg=1e-7)
+    assert err.value.parameter == "v_avg"
+    with pytest.raises(SampleBudgetError, match="raise v_avg or dt"):
+        spline(keyframes(), dt=1e-9)
+    assert isinstance(err.value, DataError)
+    # Just inside the budget is fine; the same path one sample over is not.
+    ok = spline(keyframes()[:2], v_avg=1.0, dt=1e-3)
+    assert ok.n_samples <= MAX_SAMPLES
+    t = np.arange(MAX_SAMPLES + 1) * 1e-3
+    with pytest.raises(SampleBudgetError, match="samples"):
+        Trajectory(t, np.zeros((t.size, 3)), np.tile([1.0, 0, 0, 0], (t.size, 1)), [0])
+    with pytest.raises(SampleBudgetError, match=f"over the budget of {MAX_DURATION:g} s"):
+        Trajectory([0.0, 1e12], np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)), [0, 1])
+
+
+def test_csv_with_a_huge_time_or_size_is_refused(tmp_path, monkeypatch):
+    from keylfd import trajectory
+
+    path = tmp_path / "long.csv"
+    path.write_text("# frame: robot\nt,x,y,z,qw,qx,qy,qz\n0,0.5,0,0.2,1,0,0,0\n1e12,0.5,0,0.2,1,0,0,0\n")
+    with pytest.raises(FormatError, match="long.csv: .*lasts 1e\\+12 s, over the budget"):
+        Trajectory.read_csv(path)
+    monkeypatch.setattr(trajectory, "MAX_CSV_BYTES", 40)
+    with pytest.raises(FormatError, match="bytes, larger than a trajectory"):
+        Trajectory.read_csv(path)
+    monkeypatch.undo()
+    path.write_bytes(b"# frame: robot\n\xff\xfe\x00")
+    with pytest.raises(FormatError, match="not UTF-8"):
+        Trajectory.read_csv(path)

@@ -14,6 +14,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -97,7 +98,7 @@ def read_container(path: str | os.PathLike, fmt: str, version: int) -> tuple[dic
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as err:
+    except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError) as err:
         raise FormatError(f"{path}: not a readable keylfd {fmt} file (truncated or another format): {err}") from None
     raw = arrays.pop("manifest", None)
     if raw is None or raw.dtype.kind != "U" or raw.shape != ():

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -202,7 +203,7 @@ def load_observations(path: str) -> np.ndarray:
         data = np.asarray(data, dtype=np.float64)
     except FormatError:
         raise
-    except (ValueError, TypeError, OSError, EOFError, KeyError, zipfile.BadZipFile) as err:
+    except (ValueError, TypeError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as err:
         raise FormatError(f"{p}: cannot read observations: {err}") from None
     if data.ndim != 2:
         raise DataError(f"{p}: observations: expected a 2-D array (keyframes x features), got shape {data.shape}")

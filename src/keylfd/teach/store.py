@@ -33,6 +33,7 @@ import sqlite3
 import time
 import urllib.parse
 import zipfile
+import zlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -79,7 +80,7 @@ def _unpack(blob: bytes, where: str) -> dict[str, np.ndarray]:
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as err:
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise FormatError(f"{where}: keyframe data is not a valid .npz ({err})") from None
 
 
@@ -170,6 +171,10 @@ class Store:
         if not os.path.isfile(self.path):
             raise FormatError(f"{self.path}: no such session store")
         uri = "file:" + urllib.parse.quote(os.path.abspath(self.path)) + "?mode=ro"
+        if not os.path.exists(self.path + "-wal"):
+            # No writer has the file open (a teaching process keeps its -wal file while it runs): read it as
+            # it is, without the -wal / -shm files a WAL reader would otherwise leave beside it.
+            uri += "&immutable=1"
         try:
             self.db = sqlite3.connect(uri, uri=True, isolation_level=None, timeout=10.0)
         except sqlite3.DatabaseError as err:
