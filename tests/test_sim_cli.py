@@ -150,3 +150,33 @@ def test_help_in_a_subprocess():
                          text=True, timeout=120)
     assert res.returncode == 0
     assert "--object-pose" in res.stdout and "TRAJECTORY" not in res.stderr
+
+
+@pytest.mark.parametrize("fault,frame", [("spike", "robot"), ("step", "robot"), ("jump", "robot"),
+                                         ("spike", "object")])
+def test_replay_refuses_a_spike_or_step_naming_the_file_row(tmp_path, capsys, fault, frame):
+    from keylfd.sim.scenes import make_scene
+    from keylfd.sim.world import World
+
+    from keylfd import poses as P
+
+    world = World(make_scene("close_box", 1), seed=0, camera=False)
+    traj = expert.expert_trajectory("close_box", world.object_pose(), world.ee_pose())
+    assert traj.n_samples > 400
+    pos = traj.positions.copy()
+    if fault == "spike":
+        pos[296, 2] += 0.15  # one sample 15 cm up
+    elif fault == "step":
+        pos[296:, 2] += 0.20  # everything from row 296 on 20 cm higher
+    else:
+        pos[296:, 0] += 1.0  # 1 m away
+    bad = Trajectory(traj.times, pos, traj.quaternions, traj.keyframe_index, "robot")
+    if frame == "object":
+        placed = P.robot_to_object(world.object_pose(), bad.poses())
+        bad = Trajectory(bad.times, placed[:, :3], P.align_quaternion_signs(placed[:, 3:]), bad.keyframe_index,
+                         "object")
+    path = bad.write_csv(tmp_path / f"{fault}.csv")
+    code, out, err = _run(["sim", "replay", "--skill", "close_box", "--pose", "1", str(path)], capsys)
+    assert code == 2 and out == "", out
+    assert err.count("\n") == 1 and f"{fault}.csv" in err and "sample 296 (t = 2.960 s)" in err, err
+    assert "refused before moving" in err

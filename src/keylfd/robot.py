@@ -127,7 +127,12 @@ class Robot(Protocol):
         on_keyframe: KeyframeCallback | None = None,
         execute_unreachable: bool = False,
     ) -> TrackingReport:
-        """Execute a robot-frame trajectory; refuse it (``executed=False``) if a pose is unreachable."""
+        """Execute a robot-frame trajectory; refuse it (``executed=False``) if a pose is unreachable.
+
+        Before moving, the whole trajectory is checked against the arm's velocity, acceleration and
+        workspace limits (:func:`keylfd.limits.check_motion`); beyond them it raises
+        :class:`keylfd.limits.MotionLimitError` naming the first offending sample and does not move.
+        """
 
     def move_to(self, pose: np.ndarray, speed: float = 0.2) -> TrackingReport:
         """Move the end effector to ``pose`` in a straight line at about ``speed`` m/s."""
