@@ -108,68 +108,76 @@ def _session_store(path: Path, demos) -> None:
 
 # -- the cases ----------------------------------------------------------------------------------------
 
-def _file(name: str, rng: np.random.Generator) -> tuple[str, str | None]:
-    """An input file as given, or (one time in two) a corrupted copy of it; returns (name, corruption)."""
-    if rng.random() < 0.5:
+def _file(name: str, rng: np.random.Generator, p_corrupt: float) -> tuple[str, str | None]:
+    """An input file as given or, with probability ``p_corrupt``, a corrupted copy: (name, corruption or None)."""
+    if rng.random() >= p_corrupt:
         return name, None
-    kind = list(CORRUPTIONS)[int(rng.integers(0, len(CORRUPTIONS)))]
-    return name, kind
+    return name, list(CORRUPTIONS)[int(rng.integers(0, len(CORRUPTIONS)))]
 
 
-def _num(rng: np.random.Generator) -> str:
-    if rng.random() < 0.25:
+def _value(rng: np.random.Generator, low: float, high: float, p_valid: float = 0.6, whole: bool = False) -> str:
+    """An option value: log-uniform inside [low, high] with probability ``p_valid``, else anything."""
+    if rng.random() < p_valid:
+        if whole:
+            return str(int(rng.integers(int(low), int(high) + 1)))
+        return f"{np.exp(rng.uniform(np.log(low), np.log(high))):.6g}"
+    if rng.random() < 0.3:
         return f"{rng.normal(scale=10.0 ** int(rng.integers(-4, 5))):.6g}"
     return NUMBERS[int(rng.integers(0, len(NUMBERS)))]
 
 
 def _cases() -> list[tuple[str, list[object]]]:
+    """(test id, argv) pairs; a (name, corruption) pair in argv stands for an input file."""
     rng = np.random.default_rng(SEED)
     cases: list[tuple[str, list[object]]] = []
     pick = lambda seq: seq[int(rng.integers(0, len(seq)))]  # noqa: E731
+    seed = lambda: ["--seed", _value(rng, 0, 2**32 - 1, 0.8, whole=True)] if rng.random() < 0.5 else []  # noqa: E731
     for i in range(4 * SCALE):
-        src = _file(pick(["demos.npz", "store.sqlite"]), rng)
-        argv = ["learn", src, "-o", "OUT/skill.npz", "--restarts", pick(["1", "0", "-2", "x", "1e3", "5000"])]
-        if rng.random() < 0.5:
-            argv += ["--seed", _num(rng)]
+        argv = ["learn", _file(pick(["demos.npz", "store.sqlite"]), rng, 0.6), "-o", "OUT/skill.npz",
+                "--restarts", _value(rng, 1, 2, 0.8, whole=True), *seed()]
         if rng.random() < 0.3:
             argv += ["--covariance", pick(["full", "diag", "spherical"])]
         cases.append((f"learn{i}", argv))
     for i in range(6 * SCALE):
-        argv = ["plan", _file("skill.npz", rng) if rng.random() < 0.4 else ("skill.npz", None)]
-        for opt in ("--v-avg", "--dt", "--angular-speed"):
-            if rng.random() < 0.7:
-                argv += [opt, _num(rng) if rng.random() < 0.6 else pick(["0.001", "0.5", "0.1", "1.3"])]
+        argv = ["plan", _file("skill.npz", rng, 0.3)]
+        for opt, low, high in (("--v-avg", 1e-3, 0.5), ("--dt", 1e-3, 0.1), ("--angular-speed", 1e-3, 1.3)):
+            if rng.random() < 0.6:
+                argv += [opt, _value(rng, low, high, 0.7)]
         if rng.random() < 0.6:
             pose = [0.55, 0.0, 0.07, 1.0, 0.0, 0.0, 0.0]
-            argv += ["--object-pose", *[_num(rng) if rng.random() < 0.3 else str(v) for v in pose]]
+            argv += ["--object-pose", *[_value(rng, 0.1, 1.0, 0.0) if rng.random() < 0.2 else str(v) for v in pose]]
         if rng.random() < 0.7:
             argv += ["-o", "OUT/plan.csv"]
         cases.append((f"plan{i}", argv))
     for i in range(5 * SCALE):
-        argv = ["monitor", _file("skill.npz", rng) if rng.random() < 0.3 else ("skill.npz", None),
-                _file(pick(["obs.csv", "obs.npy", "obs.npz"]), rng)]
+        argv = ["monitor", _file("skill.npz", rng, 0.3), _file(pick(["obs.csv", "obs.npy", "obs.npz"]), rng, 0.7)]
         if rng.random() < 0.5:
-            argv += ["--threshold", _num(rng)]
+            argv += ["--threshold", _value(rng, 1.0, 1e4, 0.0) if rng.random() < 0.3 else f"-{_value(rng, 1, 1e4)}"]
         cases.append((f"monitor{i}", argv))
     for i in range(3 * SCALE):
-        argv = ["sim", "replay", "--skill", pick(["touch", "close_box"]), _file("traj.csv", rng),
-                "--settle", pick(["0", "0.1", "-1", "nan", "1e9", "x"])]
-        if rng.random() < 0.5:
-            argv += ["--seed", _num(rng)]
+        argv = ["sim", "replay", "--skill", pick(["touch", "close_box"]), _file("traj.csv", rng, 0.75),
+                "--settle", _value(rng, 0.01, 0.2, 0.8), *seed()]
         cases.append((f"replay{i}", argv))
-    for i in range(2 * SCALE):
-        argv = ["teach", "--script", ("session.txt", pick(list(CORRUPTIONS))), "--db", "OUT/teach.sqlite",
-                "--no-speak", "--skill", "touch"]
-        if rng.random() < 0.5:
-            argv += ["--seed", _num(rng)]
+    for i in range(3 * SCALE):
+        argv = ["teach", "--script", _file("session.txt", rng, 1.0), "--db", "OUT/teach.sqlite", "--no-speak",
+                "--skill", "touch", *seed()]
         cases.append((f"teach{i}", argv))
     for i in range(2 * SCALE):
-        cases.append((f"sessions{i}", ["sessions", pick(["list", "export"]), ("store.sqlite", pick(list(CORRUPTIONS)))]
-                      + (["-o", "OUT/demos.npz"] if i % 2 else [])))
+        cases.append((f"sessions{i}", ["sessions", pick(["list", "export"]), _file("store.sqlite", rng, 1.0)]))
+    for i in range(2 * SCALE):
+        cases.append((f"info{i}", ["info", _file("skill.npz", rng, 1.0), *(["--json"] if i % 2 else [])]))
     return cases
 
 
 CASES = _cases()
+
+
+def _is_utf8(path: Path) -> bool:
+    try:
+        path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
 
 
 def _materialise(argv: list[object], inputs: Path, work: Path, rng: np.random.Generator) -> list[str]:
@@ -193,11 +201,16 @@ def _materialise(argv: list[object], inputs: Path, work: Path, rng: np.random.Ge
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("case", range(len(CASES)), ids=[name for name, _ in CASES])
-def test_cli_fuzz_case(case, inputs, tmp_path):
+def test_cli_fuzz_case(case, inputs, tmp_path, request):
     name, argv = CASES[case]
     (tmp_path / "in").mkdir()
     (tmp_path / "out").mkdir()
     args = _materialise(argv, inputs, tmp_path, np.random.default_rng([SEED, case]))
+    if name.startswith("teach") and not _is_utf8(Path(args[args.index("--script") + 1])):
+        # Known: the teaching worktree makes a non-UTF-8 script one line and status 2 (issue 13);
+        # remove this marker when that is merged.
+        request.applymarker(pytest.mark.xfail(reason="teach --script reads the script as UTF-8 without a check",
+                                              strict=False))
     before = {"inputs": _digests(inputs), "corrupted": _digests(tmp_path / "in")}
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1"}

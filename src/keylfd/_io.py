@@ -68,8 +68,9 @@ _MAGIC = {".npz": (b"PK\x03\x04", b"PK\x05\x06"), ".npy": (b"\x93NUMPY",)}
 def check_numpy_file(path: str | os.PathLike, kind: str, expected: str) -> None:
     """Raise a FormatError unless ``path`` starts like a ``kind`` (".npz" or ".npy") file.
 
-    ``expected`` says what the file should have been.  Without this, numpy takes any other file for a pickle and its error suggests
-    loading it unsafely (``allow_pickle``), which keylfd never does.
+    ``expected`` says what the file should have been.  Without this, numpy takes any
+    other file for a pickle and its error suggests loading it unsafely
+    (``allow_pickle``), which keylfd never does.
     """
     try:
         with open(path, "rb") as fh:

@@ -45,7 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         p.add_argument("--pose", type=int, choices=POSES, default=1, help="object pose 1, 2 or 3 (default 1)")
         p.add_argument("--seed", type=seed_arg, default=0,
                        help="seed of the pose jitter and the camera noise, 0..2**32-1 (default 0)")
-        p.add_argument("--beans", type=int_arg(1, 64), default=None, help="number of beans for pour, 1..64 (default 48)")
+        p.add_argument("--beans", type=int_arg(1, 64), default=None,
+                       help="number of beans for pour, 1..64 (default 48)")
 
     p = cmds.add_parser("render", help="write the overhead camera's RGB and false-colour depth as one PNG")
     common(p)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from keylfd.errors import FormatError
-from keylfd.ranges import seed_arg
+from keylfd.ranges import int_arg, seed_arg
 
 
 def _open_existing(path: str, recover: bool = False) -> Any:
@@ -117,16 +117,6 @@ def _learn(demos: Any, seed: int) -> Any:
     return Skill.learn(demos, random_state=seed)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
-    return value
-
-
 def register(subparsers: Any) -> None:
     """Add ``teach`` (with ``teach recognize``), ``sessions list`` and ``sessions export``."""
     t = subparsers.add_parser(
@@ -145,8 +135,8 @@ def register(subparsers: Any) -> None:
                    help="do not speak feedback (it is spoken with espeak-ng when installed)")
     t.add_argument("--listen", action="store_true",
                    help="take the commands from the microphone (speech extra) instead of typed lines")
-    t.add_argument("--tries", type=_positive_int, default=3, metavar="K",
-                   help="'try it' tries at most K plans, resetting the scene after each failure (default 3)")
+    t.add_argument("--tries", type=int_arg(1, 100), default=3, metavar="K",
+                   help="'try it' tries at most K (1..100) plans, resetting the scene after each failure (default 3)")
     t.add_argument("--no-early-stop", dest="early_stop", action="store_false",
                    help="let 'try it' run every trajectory to its end instead of stopping it once the goal "
                         "model's running score falls below its progress threshold")
