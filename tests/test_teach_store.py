@@ -174,6 +174,10 @@ def test_read_only_opening_changes_no_byte(tmp_path):
     assert main(["sessions", "list", str(db)]) == 0
     assert main(["sessions", "export", str(db), "-o", str(tmp_path / "d.npz")]) == 0
     assert _digest(db) == before and len(DemoSet.load(tmp_path / "d.npz")) == 2
+    assert main(["sessions", "export", str(db), "-o", str(db)]) == 2  # would replace the store
+    (tmp_path / "alias.npz").symlink_to(db)
+    assert main(["sessions", "export", str(db), "-o", str(tmp_path / "alias.npz")]) == 2
+    assert _digest(db) == before
 
 
 def test_read_only_opening_sees_what_a_live_teaching_process_committed(tmp_path):

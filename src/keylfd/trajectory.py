@@ -229,6 +229,13 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
     -------
     Trajectory
         Zero velocity and acceleration at every keyframe.
+
+    Raises
+    ------
+    SampleBudgetError
+        The trajectory would have more than :data:`MAX_SAMPLES` samples; the
+        count is computed from the segment durations before any array of that
+        size is made, and the error names the parameter to raise.
     """
     for name, value in (("v_avg", v_avg), ("dt", dt), ("angular_speed", angular_speed)):
         if not (math.isfinite(value) and value > 0):
