@@ -137,3 +137,17 @@ def test_csv_with_a_huge_time_or_size_is_refused(tmp_path, monkeypatch):
     path.write_bytes(b"# frame: robot\n\xff\xfe\x00")
     with pytest.raises(FormatError, match="not UTF-8"):
         Trajectory.read_csv(path)
+
+
+def test_short_segments_are_slowed_to_the_arms_acceleration_limit():
+    """Two keyframes 5 mm apart at 0.12 m/s would take 42 ms, a peak of ~16 m/s^2 for the quintic."""
+    from keylfd.limits import ARM_LIMITS, check_motion
+
+    kf = np.array([[0.5, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 0.9998, 0, 0, 0.02],
+                   [0.6, 0.0, 0.3, 1, 0, 0, 0]], dtype=float)
+    kf[:, 3:] /= np.linalg.norm(kf[:, 3:], axis=1, keepdims=True)
+    traj = spline(kf, v_avg=0.12, dt=0.01, angular_speed=0.8)
+    check_motion(traj)  # accepted as planned
+    acc = np.abs(np.diff(traj.positions, n=2, axis=0)).max() / 0.01**2
+    assert acc <= ARM_LIMITS.max_acceleration
+    assert traj.times[traj.keyframe_index[1]] >= np.sqrt(10 / np.sqrt(3) * 0.005 / ARM_LIMITS.max_acceleration)

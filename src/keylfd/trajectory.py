@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from keylfd import poses
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
+from keylfd.limits import ARM_LIMITS
 
 FRAMES = ("robot", "object")
 CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
@@ -207,8 +208,15 @@ class Trajectory:
             raise FormatError(f"{path}: {err}") from None
 
 
+#: Peak acceleration of the quintic rest-to-rest time scaling: this times distance / duration^2.
+QUINTIC_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
+#: Segments are planned at most at this fraction of the arm's accelerations: the rest covers the
+#: finite differences of the samples that a driver checks (:func:`keylfd.limits.check_motion`).
+ACCELERATION_MARGIN = 0.5
+
+
 def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_speed: float = 0.5,
-           frame: str = "robot") -> Trajectory:
+           frame: str = "robot", limits=ARM_LIMITS) -> Trajectory:
     """Quintic spline through keyframe poses at an average speed.
 
     Parameters
@@ -222,8 +230,12 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
         number of samples so that every keyframe is a sample.
     angular_speed : float
         ... or, if longer, rotation angle / angular_speed (rad/s), so a nearly
-        pure rotation still gets time.
+        pure rotation still gets time; and never so short that the segment's
+        peak acceleration (linear or angular) exceeds ``ACCELERATION_MARGIN``
+        of ``limits``' (a short step between two close keyframes).
     frame : {"robot", "object"}
+    limits : keylfd.limits.MotionLimits
+        The arm whose accelerations bound the segments' durations.
 
     Returns
     -------
@@ -247,7 +259,9 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
     if len(kf) == 1:
         return Trajectory(np.zeros(1), kf[:, :3], q, np.zeros(1, dtype=int), frame)
     dist, ang = poses.pose_error(kf[:-1], kf[1:])
-    seconds = np.maximum(dist / v_avg, ang / angular_speed)
+    fast = ACCELERATION_MARGIN / QUINTIC_PEAK_ACCELERATION
+    seconds = np.maximum.reduce([dist / v_avg, ang / angular_speed, np.sqrt(dist / (fast * limits.max_acceleration)),
+                                 np.sqrt(ang / (fast * limits.max_angular_acceleration))])
     steps_f = np.maximum(np.ceil(seconds / dt - 1e-9), 1.0)
     n_samples = float(np.sum(steps_f)) + 1.0  # computed before anything of that size is allocated
     if not n_samples <= MAX_SAMPLES:
