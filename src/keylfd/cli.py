@@ -16,7 +16,8 @@ from collections.abc import Sequence
 from keylfd.errors import KeylfdError
 
 # Modules with a ``register(subparsers)`` function adding their sub-commands.
-_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands")
+_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands",
+                             "keylfd.ros.commands")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -81,7 +81,7 @@ def object_segment(cloud: Any, box_pose: np.ndarray, box_size: np.ndarray,
 
 def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: str,
                      kinesthetic: bool, object_pose: np.ndarray | None,
-                     near: np.ndarray | None = None) -> CapturedKeyframe:
+                     near: np.ndarray | None = None, now: float | None = None) -> CapturedKeyframe:
     """Capture a keyframe now.
 
     Parameters
@@ -100,6 +100,9 @@ def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: st
         the first keyframe, whose own perceived box pose then becomes it.
     near : array, shape (3,), optional
         Where to look for the object when ``object_pose`` is None.
+    now : float, optional
+        The keyframe's time (Unix seconds); default the wall clock.  A replayed recording
+        passes the time the frame was recorded at.
 
     Raises
     ------
@@ -132,4 +135,5 @@ def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: st
     else:
         seg_xyz, seg_rgb = object_segment(cloud, box_pose, box_size)
     return CapturedKeyframe(command=command, action=action, ee_pose=ee, goal=goal, box_pose=box_pose,
-                            box_size=box_size, object_xyz=seg_xyz, object_rgb=seg_rgb, time=time.time())
+                            box_size=box_size, object_xyz=seg_xyz, object_rgb=seg_rgb,
+                            time=time.time() if now is None else float(now))

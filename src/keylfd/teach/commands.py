@@ -37,6 +37,13 @@ def _sessions_list(args: argparse.Namespace) -> int:
 
 
 def _sessions_export(args: argparse.Namespace) -> int:
+    if args.format == "bag":
+        from keylfd.ros.exporter import export_bag
+
+        with _open_existing(args.db) as store:
+            r = export_bag(store, args.output, teacher=args.teacher, skill=args.skill, base_frame=args.base_frame)
+        print(f"wrote {r.n_demos} demonstrations ({r.n_keyframes} keyframes) to the ROS 2 bag {r.path}")
+        return 0
     with _open_existing(args.db) as store:
         demos = store.to_demoset(teacher=args.teacher, skill=args.skill)
     path = demos.save(args.output)
@@ -163,9 +170,12 @@ def register(subparsers: Any) -> None:
     ls.add_argument("db", metavar="DB", help="session store (SQLite)")
     ls.add_argument("--json", action="store_true", help="one JSON object per line")
     ls.set_defaults(func=_sessions_list)
-    ex = sub.add_parser("export", help="complete demonstrations as a DemoSet file (.npz)")
+    ex = sub.add_parser("export", help="complete demonstrations as a DemoSet file (.npz) or a ROS 2 bag")
     ex.add_argument("db", metavar="DB")
     ex.add_argument("--teacher", default=None, help="only this teacher's demonstrations")
     ex.add_argument("--skill", default=None, help="only this skill's demonstrations")
     ex.add_argument("-o", "--output", required=True, metavar="DEMOS", help="output file (DemoSet.save format)")
+    ex.add_argument("--format", choices=("npz", "bag"), default="npz",
+                    help="npz: a DemoSet file; bag: a ROS 2 mcap bag directory (extra 'ros', see keylfd.ros.exporter)")
+    ex.add_argument("--base-frame", default="base_link", help="with --format bag: the frame_id of the messages")
     ex.set_defaults(func=_sessions_export)

@@ -168,6 +168,9 @@ class Session:
         ``(demoset, skill) -> (ProgressThreshold or None, note)``; default ``trial.learn_progress``.
     random_state : int, optional
         Seeds the sampled plans of retries.
+    clock : callable, optional
+        ``clock() -> float``, the time (Unix seconds) a keyframe is stamped with; default the
+        wall clock.  A replayed recording (:mod:`keylfd.ros`) gives the recording's time.
 
     ``notify(message)``, when a front end sets it, shows each try of "try it" as it happens
     (the message is spoken as well).
@@ -180,7 +183,7 @@ class Session:
                  near: np.ndarray | None = None, tries: int = 3, early_stop: bool = True,
                  reset_scene: Callable[[], str | None] | None = None,
                  progress_learner: Callable[[Any, Any], tuple[Any, str]] | None = None,
-                 random_state: int | None = 0):
+                 random_state: int | None = 0, clock: Callable[[], float] | None = None):
         if not skills:
             raise InvalidChoiceError("skills", skills, ["a non-empty list of skill names"])
         self.robot, self.camera, self.store = robot, camera, store
@@ -194,6 +197,7 @@ class Session:
         self.tries, self.early_stop = tries, bool(early_stop)
         self._reset_scene, self._progress_learner = reset_scene, progress_learner
         self._rng = np.random.default_rng(random_state)
+        self._clock = clock
         self.progress: dict[str, tuple[Any, str]] = {}
         self._learned_from: dict[str, Any] = {}
         self.notify: Callable[[str], None] | None = None
@@ -312,7 +316,7 @@ class Session:
     def _mark(self, cmd: Command) -> int:
         kf = capture_keyframe(self.robot, self.camera, self._perceiver(), command=cmd.phrase,
                               kinesthetic=self.mode is Mode.KINESTHETIC, object_pose=self.object_pose,
-                              near=self.near)
+                              near=self.near, now=None if self._clock is None else self._clock())
         self.keyframes.append(kf)
         log.info("keyframe %d of %s demonstration (%s)", len(self.keyframes), self.mode.value, cmd.phrase)
         return len(self.keyframes)

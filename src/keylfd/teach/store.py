@@ -197,6 +197,45 @@ class Store:
             self.db.execute("UPDATE demonstrations SET status = 'abandoned', ended = ? "
                             "WHERE id = ? AND status = 'pending'", (time.time(), demo_id))
 
+    def absorb(self, other: Store) -> list[int]:
+        """Copy every session of ``other`` (its demonstrations, keyframes and events) into this store.
+
+        One transaction: either all of ``other`` is here afterwards or (on any error) nothing
+        of it.  An importer stages a recording in a ``":memory:"`` store and absorbs it only
+        when the whole recording went through.  Returns the new ids of the copied
+        demonstrations, in order.
+        """
+        src = other.db
+        ids: list[int] = []
+        with self._transaction():
+            for sid, teacher, pid, host, started in src.execute(
+                    "SELECT s.id, t.name, s.pid, s.host, s.started FROM sessions s JOIN teachers t "
+                    "ON s.teacher_id = t.id ORDER BY s.id").fetchall():
+                new_sid = int(self.db.execute(
+                    "INSERT INTO sessions (teacher_id, pid, host, started) VALUES (?, ?, ?, ?)",
+                    (self._id("teachers", teacher), pid, host, started)).lastrowid)
+                self.db.executemany(
+                    "INSERT INTO events (session_id, time, state_from, state_to, command, ok, message) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    [(new_sid, *row) for row in src.execute(
+                        "SELECT time, state_from, state_to, command, ok, message FROM events "
+                        "WHERE session_id = ? ORDER BY id", (sid,))])
+                for did, teacher, skill, *rest in src.execute(
+                        "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.object_pose, d.started, "
+                        "d.ended FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id JOIN skills k "
+                        "ON d.skill_id = k.id WHERE d.session_id = ? ORDER BY d.id", (sid,)).fetchall():
+                    new_did = int(self.db.execute(
+                        "INSERT INTO demonstrations (session_id, teacher_id, skill_id, kind, status, n_keyframes, "
+                        "object_pose, started, ended) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        (new_sid, self._id("teachers", teacher), self._id("skills", skill), *rest)).lastrowid)
+                    self.db.executemany(
+                        "INSERT INTO keyframes (demo_id, idx, command, time, data) VALUES (?, ?, ?, ?, ?)",
+                        [(new_did, *row) for row in src.execute(
+                            "SELECT idx, command, time, data FROM keyframes WHERE demo_id = ? ORDER BY idx",
+                            (did,))])
+                    ids.append(new_did)
+        return ids
+
     def recover(self) -> int:
         """Mark pending demonstrations of teaching processes that no longer run abandoned; returns how many."""
         rows = self.db.execute("SELECT d.id, s.pid, s.host FROM demonstrations d JOIN sessions s "

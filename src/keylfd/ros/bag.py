@@ -1,0 +1,181 @@
+"""Open a recording and read its topics into time-indexed streams.
+
+A recording is one or more ROS 1 ``.bag`` files, or one ROS 2 bag (a directory with
+``metadata.yaml`` and sqlite3 ``.db3`` or ``.mcap`` storage; the storage file itself may be
+named too).  Every message gets one time in integer nanoseconds: its ``header.stamp`` when it
+has a non-zero one (the time the sensor took it), else the time the recorder logged it
+(``stamps="bag"`` uses the log time throughout, for recordings whose header stamps run on
+another clock).
+
+Large topics (images) are never held whole: :meth:`Bag.nearest` keeps, in one pass, only
+the message nearest each of a few query times.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from keylfd.errors import InvalidChoiceError
+from keylfd.ros import BagError, require_rosbags
+
+STAMPS = ("header", "bag")
+
+
+def _stamp_ns(msg: Any, logged: int, stamps: str) -> int:
+    header = getattr(msg, "header", None)
+    if stamps == "header" and header is not None:
+        ns = int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+        if ns > 0:
+            return ns
+    return int(logged)
+
+
+@dataclass(frozen=True, eq=False)
+class Stream:
+    """The decoded messages of one topic, in time order.
+
+    Attributes
+    ----------
+    topic : str
+    times : array of int64, shape (N,)
+        Nanoseconds, non-decreasing.
+    values : tuple, length N
+        The decoded messages.
+    """
+
+    topic: str
+    times: np.ndarray
+    values: tuple
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def nearest(self, t: int) -> tuple[int, int]:
+        """Index of the message nearest ``t`` (ns) and its distance in ns (-1, 2**62 when empty)."""
+        if not self.values:
+            return -1, 2**62
+        i = int(np.searchsorted(self.times, t))
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self.times)), key=lambda j: abs(int(self.times[j]) - t))
+        return best, abs(int(self.times[best]) - t)
+
+
+def _paths(paths: Sequence[str | Path]) -> list[Path]:
+    out = []
+    for p in map(Path, paths):
+        if not p.exists():
+            raise BagError(f"{p}: no such file or directory")
+        if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").is_file():
+            p = p.parent  # a ROS 2 storage file: its bag is the directory
+        if p.is_file() and p.suffix != ".bag":
+            raise BagError(f"{p}: expected a ROS 1 .bag file or a ROS 2 bag directory (with metadata.yaml)")
+        if p.is_dir() and not (p / "metadata.yaml").is_file():
+            raise BagError(f"{p}: a directory without metadata.yaml is no ROS 2 bag")
+        out.append(p)
+    if not out:
+        raise BagError("no recording given")
+    if len({p.suffix == ".bag" for p in out}) > 1:
+        raise BagError("cannot mix ROS 1 .bag files and ROS 2 bags in one import")
+    return out
+
+
+class Bag:
+    """An open recording (use as a context manager).
+
+    Parameters
+    ----------
+    paths : sequence of path
+    stamps : {"header", "bag"}
+        Which time a message has (see the module docstring).
+
+    Raises
+    ------
+    BagError
+        A path that does not exist, a truncated or foreign file, a bag without type definitions.
+    """
+
+    def __init__(self, paths: Sequence[str | Path], stamps: str = "header"):
+        require_rosbags()
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+
+        if stamps not in STAMPS:
+            raise InvalidChoiceError("stamps", stamps, STAMPS)
+        self.paths, self.stamps = _paths(paths), stamps
+        self.name = ", ".join(map(str, self.paths))
+        try:
+            # Old ROS 2 bags carry no type definitions: read those with the Humble types.
+            self.reader = AnyReader(self.paths, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+            self.reader.open()
+        except Exception as err:  # the parsers raise many kinds on a truncated or foreign file
+            raise BagError(f"{self.name}: not a readable ROS bag ({type(err).__name__}: {err})") from None
+        self.topics: dict[str, str] = {name: info.msgtype or "" for name, info in self.reader.topics.items()}
+        self.start_ns = int(self.reader.start_time) if self.topics else 0
+
+    def __enter__(self) -> Bag:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.reader.stack is not None:
+            self.reader.close()
+
+    def has(self, topic: str) -> bool:
+        return topic in self.topics
+
+    def require(self, topic: str, msgtypes: Sequence[str], what: str) -> str:
+        """The message type of ``topic``; BagError when it is missing or of another type."""
+        if topic not in self.topics:
+            listed = ", ".join(f"{t} ({m})" for t, m in sorted(self.topics.items())) or "none"
+            raise BagError(f"{self.name}: no topic {topic!r} ({what}); the recording has: {listed}")
+        msgtype = self.topics[topic]
+        if msgtype not in msgtypes:
+            raise BagError(f"{self.name}: topic {topic!r} ({what}) is {msgtype!r}, expected "
+                           + " or ".join(repr(m) for m in msgtypes))
+        return msgtype
+
+    def _messages(self, topics: Sequence[str]):
+        conns = [c for c in self.reader.connections if c.topic in topics]
+        try:
+            for conn, logged, raw in self.reader.messages(connections=conns):
+                yield conn, logged, self.reader.deserialize(raw, conn.msgtype)
+        except Exception as err:  # truncated chunk, bad CDR, ... in the middle of the file
+            raise BagError(f"{self.name}: cannot read topic {', '.join(topics)} ({type(err).__name__}: {err})") \
+                from None
+
+    def stream(self, topic: str, decode: Callable[[Any, str, int], Any]) -> Stream:
+        """Every message of ``topic`` as ``decode(msg, msgtype, time_ns)``, in time order."""
+        rows = [(_stamp_ns(msg, logged, self.stamps), i, decode(msg, conn.msgtype, _stamp_ns(msg, logged, self.stamps)))
+                for i, (conn, logged, msg) in enumerate(self._messages([topic]))]
+        rows.sort(key=lambda r: (r[0], r[1]))  # stable: equal stamps keep the recorded order
+        return Stream(topic, np.array([r[0] for r in rows], dtype=np.int64), tuple(r[2] for r in rows))
+
+    def nearest(self, topic: str, times: Sequence[int], decode: Callable[[Any, str, int], Any]) -> Stream:
+        """For each query time (ns), the decoded message of ``topic`` nearest it, in one pass.
+
+        Returns a Stream holding only the chosen messages (each once); messages are decoded
+        only when chosen, so a long video costs one pass and a few decoded frames.
+        """
+        queries = np.asarray(sorted(set(int(t) for t in times)), dtype=np.int64)
+        best_gap = np.full(len(queries), np.iinfo(np.int64).max, dtype=np.int64)
+        best: list[tuple[int, Any, str] | None] = [None] * len(queries)
+        for conn, logged, msg in self._messages([topic]):
+            t = _stamp_ns(msg, logged, self.stamps)
+            gap = np.abs(queries - t)
+            better = np.flatnonzero(gap < best_gap)
+            if better.size:
+                best_gap[better] = gap[better]
+                for q in better:
+                    best[q] = (t, msg, conn.msgtype)
+        chosen = {}
+        for b in best:
+            if b is not None and b[0] not in chosen:
+                chosen[b[0]] = decode(b[1], b[2], b[0])
+        order = sorted(chosen)
+        return Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order))

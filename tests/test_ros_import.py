@@ -1,0 +1,166 @@
+"""ROS bags in: a live teaching session on the simulator, recorded as bags, imported, learned from.
+
+One scripted session (two kinesthetic demonstrations and a goal-only one, 9 keyframes) runs
+live into a session store while :class:`_ros_bags.Recorder` keeps what a ROS driver would have
+published.  Written as a ROS 1 bag, a ROS 2 sqlite3 bag and a ROS 2 mcap bag by rosbags' own
+writers and imported, it must give the live session's demonstrations and, learned with the
+same seed, the live session's skill.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mujoco", reason="the simulator (sim extra) renders the recorded frames")
+pytest.importorskip("rosbags", reason="the ros extra reads and writes the bags")
+
+from _ros_bags import START_NS, Recorder, Style, write_bag  # noqa: E402
+
+from keylfd.perception.features import FEATURE_NAMES  # noqa: E402
+from keylfd.ros.importer import ImportOptions, Topics, import_bags  # noqa: E402
+from keylfd.sim import layout  # noqa: E402
+from keylfd.skill import Skill  # noqa: E402
+from keylfd.teach.frontend import ACTIONS, Frontend, SimulatedWorld  # noqa: E402
+from keylfd.teach.session import Session  # noqa: E402
+from keylfd.teach.store import Store  # noqa: E402
+
+pytestmark = pytest.mark.slow
+
+Q = "0.1305 0 0.9914 0"  # fingers down, pitched 15 deg towards the box's front (as test_teach_frontend)
+NEAR = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])
+
+
+def kinesthetic(dy: float) -> list[str]:
+    """Behind the lid, under it, over it: three keyframes, the arm guided between them."""
+    path = [(-0.28, 0.375), (-0.08, 0.185), (0.06, 0.135)]
+    lines = ["close your hand", "release your arm"]
+    for i, (x, z) in enumerate(path):
+        lines += [f"move {x} {dy} {z} {Q}", "start here" if i == 0 else "end here" if i == 2 else "go here"]
+    return lines + ["hold your arm", "reset"]
+
+
+SCRIPT = (["let's begin the experiment", "let's learn a new skill"] + kinesthetic(0.0) + kinesthetic(0.01)
+          + ["watch me do it", "start here", "lid 45", "go here", "lid 0", "end here", "learn"])
+MASK = Topics(self_mask="/keylfd/self_mask")
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    """The live session: its recording, its store's demonstrations and its store path."""
+    sim = SimulatedWorld("close_box", seed=3, pose=1)
+    rec = Recorder(sim)
+    db = tmp_path_factory.mktemp("live") / "live.sqlite"
+    store = Store(db)
+    session = Session(rec, rec, store, teacher="ann", skills=("close_box",), near=NEAR, clock=rec.seconds,
+                      learner=lambda demos: None, early_stop=False)
+    front = Frontend(session, sim, out=io.StringIO())
+    try:
+        for line in SCRIPT:
+            if line.split()[0] in ACTIONS:
+                front.run_line(line)
+                rec.between()
+            else:
+                rec.command(line)
+                before = len(store.events())
+                front.run_line(line)
+                assert store.events()[before]["ok"], store.events()[before]["message"]
+        demos = store.to_demoset(teacher="ann", skill="close_box")
+    finally:
+        session.close()
+        store.close()
+        sim.world.close()
+    assert [d.n_keyframes for d in demos] == [3, 3, 3]
+    return rec.rec, demos, db
+
+
+def _import(live, tmp_path, fmt, style=Style(), topics=MASK, **opts):
+    rec = live[0]
+    bag = write_bag(rec, tmp_path / f"rec.{'bag' if fmt == 'ros1' else fmt}", fmt, style)
+    db = tmp_path / "imported.sqlite"
+    report = import_bags([bag], db, teacher="ann", skill="close_box",
+                         options=ImportOptions(topics=topics, near=NEAR, **opts))
+    with Store(db, recover=False) as store:
+        return report, store.to_demoset(teacher="ann", skill="close_box"), store.keyframe_data(1)
+
+
+def _same_skill(a: Skill, b: Skill, rtol: float) -> None:
+    for ma, mb in ((a.action_model, b.action_model), (a.goal_model, b.goal_model)):
+        assert ma.n_states == mb.n_states
+        for attr in ("startprob_", "endprob_", "transmat_", "means_", "covars_"):
+            np.testing.assert_allclose(getattr(ma, attr), getattr(mb, attr), rtol=rtol, atol=rtol)
+
+
+CASES = {
+    # ROS 1 with bgr8 colour and the end effector in /tf; ROS 2 sqlite3 plain; ROS 2 mcap with PNG colour.
+    "ros1": (Style(color="bgr8", ee="tf"), MASK, {"ee_frame": "tool0", "base_frame": "base_link"}),
+    "sqlite3": (Style(), MASK, {}),
+    "mcap": (Style(color="png"), Topics(self_mask="/keylfd/self_mask", color="/camera/color/image_raw/compressed"),
+             {}),
+}
+
+
+@pytest.mark.parametrize("fmt", list(CASES))
+def test_imported_session_learns_what_the_live_one_did(live, tmp_path, fmt):
+    rec, live_demos, _ = live
+    style, topics, opts = CASES[fmt]
+    report, demos, raw = _import(live, tmp_path, fmt, style, topics, **opts)
+    assert report.source == "images" and report.n_keyframes == 9
+    assert report.skipped == ("'learn' at " + f"{(rec.commands[-1][0] - START_NS) * 1e-9:.3f} s",)
+    assert [d.kind for d in demos] == [d.kind for d in live_demos] == ["kinesthetic", "kinesthetic", "goal_only"]
+    assert [d.meta["commands"] for d in demos] == [d.meta["commands"] for d in live_demos]
+    for d, e in zip(demos, live_demos):
+        # The same frames through the same perception: equal up to the camera pose's trip through a
+        # quaternion in /tf_static (round-off, 1e-16) -- far below anything perception resolves.
+        np.testing.assert_allclose(d.goals(), e.goals(), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(d.object_pose, e.object_pose, atol=1e-9)
+        if d.kind == "kinesthetic":
+            np.testing.assert_allclose(d.actions(), e.actions(), atol=1e-9)
+    with Store(live[2], recover=False) as store:
+        live_raw = store.keyframe_data(1)
+    assert [k["time"] for k in raw] == [k["time"] for k in live_raw]  # keyframes keep the recording's times
+    np.testing.assert_allclose(raw[1]["object_xyz"], live_raw[1]["object_xyz"], atol=1e-6)
+    if fmt == "sqlite3":  # learning is the expensive part: once is enough to show it follows
+        _same_skill(Skill.learn(demos, restarts=2, random_state=0), Skill.learn(live_demos, restarts=2,
+                                                                                 random_state=0), rtol=1e-6)
+
+
+def test_millimetre_depth_changes_the_goals_only_within_its_quantisation(live, tmp_path):
+    """16UC1 depth rounds every point by up to 0.5 mm along its ray; the goals move by about that much.
+
+    Tolerances per feature group (measured at seed 3: centroid / sides / z <= 0.45 mm, yaw 0.0007 rad,
+    histogram bins <= 3.8 points):
+
+    * centroid, box sides, volume-like geometry: 1.5 mm / matching units -- boxes fitted to points
+      each moved <= 0.5 mm, on a table plane fitted to such points;
+    * yaw 0.01 rad: 0.5 mm across a box side of about 10 cm is 0.005 rad;
+    * the 27 histogram bins (percent of the object's points): 6 points -- a point's normal comes
+      from neighbours a few mm away, so 0.5 mm steps tilt it across bin borders; over thousands of
+      points that moves a few percent between neighbouring bins;
+    * mean colour 0.5 of 255 and the point count 0.5 %: a pixel rounded to 0 mm drops out.
+
+    Actions (ee pose in the perceived box frame): 1.5 mm, as the box.
+    """
+    _, live_demos, _ = live
+    _, demos, _ = _import(live, tmp_path, "sqlite3", Style(depth="16UC1"))
+    names = list(FEATURE_NAMES)
+    groups = {
+        "geometry": ([names.index(n) for n in ("centroid_x", "centroid_y", "centroid_z", "side_x", "side_y",
+                                                "side_z")], 1.5e-3),
+        "yaw": ([names.index("yaw")], 0.01),
+        "histograms": ([i for i, n in enumerate(names) if "_bin" in n], 6.0),
+        "colour": ([names.index(n) for n in ("mean_r", "mean_g", "mean_b")], 0.5),
+    }
+    changed = 0.0
+    for d, e in zip(demos, live_demos):
+        diff = np.abs(d.goals() - e.goals())
+        changed = max(changed, diff.max())
+        for group, (idx, tol) in groups.items():
+            assert diff[:, idx].max() < tol, (group, diff[:, idx].max())
+        rel = np.abs(d.goals()[:, names.index("n_points")] / e.goals()[:, names.index("n_points")] - 1)
+        assert rel.max() < 0.005
+        if d.kind == "kinesthetic":
+            np.testing.assert_allclose(d.actions()[:, :3], e.actions()[:, :3], atol=1.5e-3)
+    assert changed > 0  # the depth did change what perception saw
