@@ -10,7 +10,11 @@ with keylfd's decoders, so a decoding mistake cannot cancel an encoding one.
 
 from __future__ import annotations
 
+import atexit
+import functools
 import io
+import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +23,7 @@ import numpy as np
 from PIL import Image
 
 from keylfd import poses
+from keylfd.sim import layout
 
 START_NS = 1_765_000_000 * 1_000_000_000  # an ordinary Unix time, so header stamps are non-zero
 BASE, OPTICAL, TOOL = "base_link", "camera_color_optical_frame", "tool0"
@@ -213,3 +218,59 @@ def write_bag(rec: Recording, path: Path, fmt: str, style: Style = Style(), skip
                 conns[kind] = writer.add_connection(TOPICS[kind], TYPES[kind], typestore=ts)
             writer.write(conns[kind], t, serialize(msg, TYPES[kind]))
     return path
+
+
+# -- the live session every ROS test starts from ------------------------------------------------------
+
+Q = "0.1305 0 0.9914 0"  # fingers down, pitched 15 deg towards the box's front (as test_teach_frontend)
+
+
+def kinesthetic(dy: float) -> list[str]:
+    """Behind the lid, under it, over it: three keyframes, the arm guided between them."""
+    path = [(-0.28, 0.375), (-0.08, 0.185), (0.06, 0.135)]
+    lines = ["close your hand", "release your arm"]
+    for i, (x, z) in enumerate(path):
+        lines += [f"move {x} {dy} {z} {Q}", "start here" if i == 0 else "end here" if i == 2 else "go here"]
+    return lines + ["hold your arm", "reset"]
+
+
+SCRIPT = (["let's begin the experiment", "let's learn a new skill"] + kinesthetic(0.0) + kinesthetic(0.01)
+          + ["watch me do it", "start here", "lid 45", "go here", "lid 0", "end here", "learn"])
+
+
+NEAR = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])  # where `keylfd teach` expects the object
+
+
+@functools.cache
+def live_session() -> tuple[Recording, Any, Path]:
+    """Run SCRIPT live on the simulator (once per test process): the recording, the DemoSet, the store."""
+    from keylfd.teach.frontend import ACTIONS, Frontend, SimulatedWorld
+    from keylfd.teach.session import Session
+    from keylfd.teach.store import Store
+
+    sim = SimulatedWorld("close_box", seed=3, pose=1)
+    rec = Recorder(sim)
+    tmp = Path(tempfile.mkdtemp(prefix="keylfd-live-"))
+    atexit.register(shutil.rmtree, tmp, True)
+    db = tmp / "live.sqlite"
+    store = Store(db)
+    session = Session(rec, rec, store, teacher="ann", skills=("close_box",), near=NEAR, clock=rec.seconds,
+                      learner=lambda demos: None, early_stop=False)
+    front = Frontend(session, sim, out=io.StringIO())
+    try:
+        for line in SCRIPT:
+            if line.split()[0] in ACTIONS:
+                front.run_line(line)
+                rec.between()
+            else:
+                rec.command(line)
+                before = len(store.events())
+                front.run_line(line)
+                assert store.events()[before]["ok"], store.events()[before]["message"]
+        demos = store.to_demoset(teacher="ann", skill="close_box")
+    finally:
+        session.close()
+        store.close()
+        sim.world.close()
+    assert [d.n_keyframes for d in demos] == [3, 3, 3]
+    return rec.rec, demos, db

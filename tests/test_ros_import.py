@@ -9,71 +9,27 @@ same seed, the live session's skill.
 
 from __future__ import annotations
 
-import io
-
 import numpy as np
 import pytest
 
 pytest.importorskip("mujoco", reason="the simulator (sim extra) renders the recorded frames")
 pytest.importorskip("rosbags", reason="the ros extra reads and writes the bags")
 
-from _ros_bags import START_NS, Recorder, Style, write_bag  # noqa: E402
+from _ros_bags import NEAR, START_NS, Style, live_session, write_bag  # noqa: E402
 
 from keylfd.perception.features import FEATURE_NAMES  # noqa: E402
 from keylfd.ros.importer import ImportOptions, Topics, import_bags  # noqa: E402
-from keylfd.sim import layout  # noqa: E402
 from keylfd.skill import Skill  # noqa: E402
-from keylfd.teach.frontend import ACTIONS, Frontend, SimulatedWorld  # noqa: E402
-from keylfd.teach.session import Session  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 
 pytestmark = pytest.mark.slow
 
-Q = "0.1305 0 0.9914 0"  # fingers down, pitched 15 deg towards the box's front (as test_teach_frontend)
-NEAR = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])
-
-
-def kinesthetic(dy: float) -> list[str]:
-    """Behind the lid, under it, over it: three keyframes, the arm guided between them."""
-    path = [(-0.28, 0.375), (-0.08, 0.185), (0.06, 0.135)]
-    lines = ["close your hand", "release your arm"]
-    for i, (x, z) in enumerate(path):
-        lines += [f"move {x} {dy} {z} {Q}", "start here" if i == 0 else "end here" if i == 2 else "go here"]
-    return lines + ["hold your arm", "reset"]
-
-
-SCRIPT = (["let's begin the experiment", "let's learn a new skill"] + kinesthetic(0.0) + kinesthetic(0.01)
-          + ["watch me do it", "start here", "lid 45", "go here", "lid 0", "end here", "learn"])
 MASK = Topics(self_mask="/keylfd/self_mask")
 
 
 @pytest.fixture(scope="module")
-def live(tmp_path_factory):
-    """The live session: its recording, its store's demonstrations and its store path."""
-    sim = SimulatedWorld("close_box", seed=3, pose=1)
-    rec = Recorder(sim)
-    db = tmp_path_factory.mktemp("live") / "live.sqlite"
-    store = Store(db)
-    session = Session(rec, rec, store, teacher="ann", skills=("close_box",), near=NEAR, clock=rec.seconds,
-                      learner=lambda demos: None, early_stop=False)
-    front = Frontend(session, sim, out=io.StringIO())
-    try:
-        for line in SCRIPT:
-            if line.split()[0] in ACTIONS:
-                front.run_line(line)
-                rec.between()
-            else:
-                rec.command(line)
-                before = len(store.events())
-                front.run_line(line)
-                assert store.events()[before]["ok"], store.events()[before]["message"]
-        demos = store.to_demoset(teacher="ann", skill="close_box")
-    finally:
-        session.close()
-        store.close()
-        sim.world.close()
-    assert [d.n_keyframes for d in demos] == [3, 3, 3]
-    return rec.rec, demos, db
+def live():
+    return live_session()
 
 
 def _import(live, tmp_path, fmt, style=Style(), topics=MASK, **opts):
@@ -164,3 +120,48 @@ def test_millimetre_depth_changes_the_goals_only_within_its_quantisation(live, t
         if d.kind == "kinesthetic":
             np.testing.assert_allclose(d.actions()[:, :3], e.actions()[:, :3], atol=1.5e-3)
     assert changed > 0  # the depth did change what perception saw
+
+
+def test_export_of_the_live_session_imports_back_the_same(live, tmp_path):
+    from keylfd.ros.exporter import export_bag
+
+    _, live_demos, db = live
+    with Store(db, recover=False) as store:
+        export_bag(store, tmp_path / "out", teacher="ann", skill="close_box")
+    report = import_bags([tmp_path / "out"], tmp_path / "back.sqlite", teacher="ann", skill="close_box")
+    assert report.source == "percepts" and report.n_keyframes == 9
+    with Store(tmp_path / "back.sqlite", recover=False) as store:
+        demos = store.to_demoset(teacher="ann", skill="close_box")
+    for d, e in zip(demos, live_demos, strict=True):
+        assert d.kind == e.kind and d.meta["commands"] == e.meta["commands"]
+        np.testing.assert_array_equal(d.goals(), e.goals())
+        if d.kind == "kinesthetic":
+            np.testing.assert_array_equal(d.actions(), e.actions())
+
+
+def test_an_execution_bag_without_commands_is_monitored(live, tmp_path, capsys):
+    """--keyframes-at, --goal-only, --camera-pose and --observations: the README's monitoring recipe."""
+    from _ros_bags import Msgs, messages
+    from rosbags.typesys import Stores, get_typestore
+
+    from keylfd import poses
+    from keylfd.cli import main
+    from keylfd.core_commands import load_observations
+
+    rec, live_demos, db = live
+    rows = [r for r in messages(rec, Msgs(get_typestore(Stores.ROS2_HUMBLE), False), Style())
+            if r[1] not in ("command", "tf_static")]
+    bag = write_bag(rec, tmp_path / "exec", "sqlite3", rows=rows)
+    goal_only = [t for t, c in rec.commands if c in ("start here", "go here", "end here")][-3:]
+    at = [f"{(t - rows[0][0]) * 1e-9:.9f}" for t in goal_only]  # seconds from the bag's first message
+    cam = [f"{v:.17g}" for v in poses.pose_from_matrix(rec.camera_pose)]
+    obs = tmp_path / "obs.npz"
+    args = ["import", str(bag), "--observations", str(obs), "--teacher", "ann", "--skill", "close_box",
+            "--keyframes-at", *at, "--goal-only", "--camera-pose", *cam, "--mask-topic", "/keylfd/self_mask",
+            "--near", *map(str, NEAR)]
+    assert main(args) == 0, capsys.readouterr().err
+    np.testing.assert_allclose(load_observations(str(obs)), live_demos[2].goals(), atol=1e-9)
+    skill = Skill.learn(live_demos, restarts=1, random_state=0).save(tmp_path / "skill.npz")
+    capsys.readouterr()
+    assert main(["monitor", str(skill), str(obs), "--json"]) == 0
+    assert '"success"' in capsys.readouterr().out

@@ -26,6 +26,11 @@ from keylfd.ros import BagError, require_rosbags
 STAMPS = ("header", "bag")
 
 
+def _why(err: Exception) -> str:
+    """A parser's error as one line (some span several, e.g. YAML's)."""
+    return f"{type(err).__name__}: {' '.join(str(err).split())}"
+
+
 def _stamp_ns(msg: Any, logged: int, stamps: str) -> int:
     header = getattr(msg, "header", None)
     if stamps == "header" and header is not None:
@@ -112,7 +117,7 @@ class Bag:
             self.reader = AnyReader(self.paths, default_typestore=get_typestore(Stores.ROS2_HUMBLE))
             self.reader.open()
         except Exception as err:  # the parsers raise many kinds on a truncated or foreign file
-            raise BagError(f"{self.name}: not a readable ROS bag ({type(err).__name__}: {err})") from None
+            raise BagError(f"{self.name}: not a readable ROS bag ({_why(err)})") from None
         self.topics: dict[str, str] = {name: info.msgtype or "" for name, info in self.reader.topics.items()}
         self.start_ns = int(self.reader.start_time) if self.topics else 0
 
@@ -146,13 +151,22 @@ class Bag:
             for conn, logged, raw in self.reader.messages(connections=conns):
                 yield conn, logged, self.reader.deserialize(raw, conn.msgtype)
         except Exception as err:  # truncated chunk, bad CDR, ... in the middle of the file
-            raise BagError(f"{self.name}: cannot read topic {', '.join(topics)} ({type(err).__name__}: {err})") \
+            raise BagError(f"{self.name}: cannot read topic {', '.join(topics)} ({_why(err)})") \
+                from None
+
+    def _decode(self, topic: str, decode: Callable[[Any, str, int], Any], msg: Any, msgtype: str, t: int) -> Any:
+        try:
+            return decode(msg, msgtype, t)
+        except BagError as err:
+            raise BagError(f"{self.name}: topic {topic!r}, message at {(t - self.start_ns) * 1e-9:.3f} s: {err}") \
                 from None
 
     def stream(self, topic: str, decode: Callable[[Any, str, int], Any]) -> Stream:
         """Every message of ``topic`` as ``decode(msg, msgtype, time_ns)``, in time order."""
-        rows = [(_stamp_ns(msg, logged, self.stamps), i, decode(msg, conn.msgtype, _stamp_ns(msg, logged, self.stamps)))
-                for i, (conn, logged, msg) in enumerate(self._messages([topic]))]
+        rows = []
+        for i, (conn, logged, msg) in enumerate(self._messages([topic])):
+            t = _stamp_ns(msg, logged, self.stamps)
+            rows.append((t, i, self._decode(topic, decode, msg, conn.msgtype, t)))
         rows.sort(key=lambda r: (r[0], r[1]))  # stable: equal stamps keep the recorded order
         return Stream(topic, np.array([r[0] for r in rows], dtype=np.int64), tuple(r[2] for r in rows))
 
@@ -176,6 +190,6 @@ class Bag:
         chosen = {}
         for b in best:
             if b is not None and b[0] not in chosen:
-                chosen[b[0]] = decode(b[1], b[2], b[0])
+                chosen[b[0]] = self._decode(topic, decode, b[1], b[2], b[0])
         order = sorted(chosen)
         return Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order))
