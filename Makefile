@@ -3,7 +3,7 @@ PY      ?= python3
 VENV    ?= .venv
 BIN     := $(VENV)/bin
 EXTRAS_RUN  := sim,study
-EXTRAS_TEST := sim,speech,web,study,test
+EXTRAS_TEST := sim,speech,web,study,ros,test
 export MUJOCO_GL ?= egl
 
 .PHONY: run test apt bench venv clean
