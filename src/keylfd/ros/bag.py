@@ -8,7 +8,8 @@ has a non-zero one (the time the sensor took it), else the time the recorder log
 another clock).
 
 Large topics (images) are never held whole: :meth:`Bag.nearest` keeps, in one pass, only
-the message nearest each of a few query times.
+the message nearest each of a few query times.  Each method reads all the topics it is given
+in one pass over the file (an image bag is mostly images: every pass reads them).
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ from keylfd.errors import InvalidChoiceError
 from keylfd.ros import BagError, require_rosbags
 
 STAMPS = ("header", "bag")
+
+#: ``decode(msg, msgtype, time_ns) -> value`` (see :mod:`keylfd.ros.messages`).
+Decode = Callable[[Any, str, int], Any]
 
 
 def _why(err: Exception) -> str:
@@ -154,42 +158,52 @@ class Bag:
             raise BagError(f"{self.name}: cannot read topic {', '.join(topics)} ({_why(err)})") \
                 from None
 
-    def _decode(self, topic: str, decode: Callable[[Any, str, int], Any], msg: Any, msgtype: str, t: int) -> Any:
+    def _decode(self, topic: str, decode: Decode, msg: Any, msgtype: str, t: int) -> Any:
         try:
             return decode(msg, msgtype, t)
         except BagError as err:
             raise BagError(f"{self.name}: topic {topic!r}, message at {(t - self.start_ns) * 1e-9:.3f} s: {err}") \
                 from None
 
-    def stream(self, topic: str, decode: Callable[[Any, str, int], Any]) -> Stream:
-        """Every message of ``topic`` as ``decode(msg, msgtype, time_ns)``, in time order."""
-        rows = []
-        for i, (conn, logged, msg) in enumerate(self._messages([topic])):
+    def streams(self, topics: dict[str, Decode]) -> dict[str, Stream]:
+        """Every message of each topic as ``decode(msg, msgtype, time_ns)``, in time order; one pass."""
+        rows: dict[str, list] = {topic: [] for topic in topics}
+        for i, (conn, logged, msg) in enumerate(self._messages(list(topics))):
             t = _stamp_ns(msg, logged, self.stamps)
-            rows.append((t, i, self._decode(topic, decode, msg, conn.msgtype, t)))
-        rows.sort(key=lambda r: (r[0], r[1]))  # stable: equal stamps keep the recorded order
-        return Stream(topic, np.array([r[0] for r in rows], dtype=np.int64), tuple(r[2] for r in rows))
+            rows[conn.topic].append((t, i, self._decode(conn.topic, topics[conn.topic], msg, conn.msgtype, t)))
+        out = {}
+        for topic, r in rows.items():
+            r.sort(key=lambda row: (row[0], row[1]))  # stable: equal stamps keep the recorded order
+            out[topic] = Stream(topic, np.array([row[0] for row in r], dtype=np.int64), tuple(row[2] for row in r))
+        return out
 
-    def nearest(self, topic: str, times: Sequence[int], decode: Callable[[Any, str, int], Any]) -> Stream:
-        """For each query time (ns), the decoded message of ``topic`` nearest it, in one pass.
+    def stream(self, topic: str, decode: Decode) -> Stream:
+        return self.streams({topic: decode})[topic]
 
-        Returns a Stream holding only the chosen messages (each once); messages are decoded
-        only when chosen, so a long video costs one pass and a few decoded frames.
+    def nearest(self, topics: dict[str, Decode], times: Sequence[int]) -> dict[str, Stream]:
+        """For each topic and query time (ns), the decoded message nearest that time; one pass.
+
+        Each Stream holds only the chosen messages (each once); messages are decoded only when
+        chosen, so a long video costs one pass and a few decoded frames.
         """
         queries = np.asarray(sorted(set(int(t) for t in times)), dtype=np.int64)
-        best_gap = np.full(len(queries), np.iinfo(np.int64).max, dtype=np.int64)
-        best: list[tuple[int, Any, str] | None] = [None] * len(queries)
-        for conn, logged, msg in self._messages([topic]):
+        best_gap = {topic: np.full(len(queries), np.iinfo(np.int64).max, dtype=np.int64) for topic in topics}
+        best: dict[str, list[tuple[int, Any, str] | None]] = {topic: [None] * len(queries) for topic in topics}
+        for conn, logged, msg in self._messages(list(topics)):
             t = _stamp_ns(msg, logged, self.stamps)
             gap = np.abs(queries - t)
-            better = np.flatnonzero(gap < best_gap)
+            bg = best_gap[conn.topic]
+            better = np.flatnonzero(gap < bg)
             if better.size:
-                best_gap[better] = gap[better]
+                bg[better] = gap[better]
                 for q in better:
-                    best[q] = (t, msg, conn.msgtype)
-        chosen = {}
-        for b in best:
-            if b is not None and b[0] not in chosen:
-                chosen[b[0]] = self._decode(topic, decode, b[1], b[2], b[0])
-        order = sorted(chosen)
-        return Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order))
+                    best[conn.topic][q] = (t, msg, conn.msgtype)
+        out = {}
+        for topic, decode in topics.items():
+            chosen = {}
+            for b in best[topic]:
+                if b is not None and b[0] not in chosen:
+                    chosen[b[0]] = self._decode(topic, decode, b[1], b[2], b[0])
+            order = sorted(chosen)
+            out[topic] = Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order))
+        return out

@@ -33,7 +33,7 @@ import numpy as np
 from keylfd import poses
 from keylfd.errors import InvalidChoiceError
 from keylfd.ros import BagError, messages as m
-from keylfd.ros.bag import Bag
+from keylfd.ros.bag import Bag, Decode, Stream
 from keylfd.ros.camera import BagCamera, RecordedPercepts
 from keylfd.ros.robot import BagRobot, EePoses, Playhead
 from keylfd.ros.tf import TfTree
@@ -109,10 +109,26 @@ class ImportReport:
     goals: tuple[np.ndarray, ...]
 
 
-def _commands(bag: Bag, opts: ImportOptions) -> list[tuple[int, str]]:
+def _small_topics(bag: Bag, opts: ImportOptions) -> dict[str, Stream]:
+    """Pass 1 over the bag: all of the commands, the transforms and the end-effector poses."""
+    t = opts.topics
+    want: dict[str, Decode] = {}
     if opts.keyframes_at is None:
-        bag.require(opts.topics.command, m.STRING_TYPES, "keyframe commands; or give --keyframes-at")
-        s = bag.stream(opts.topics.command, m.string)
+        bag.require(t.command, m.STRING_TYPES, "keyframe commands; or give --keyframes-at")
+        want[t.command] = m.string
+    for topic in (t.tf_static, t.tf):
+        if bag.has(topic):
+            bag.require(topic, m.TF_TYPES, "transforms")
+            want[topic] = m.transforms
+    if opts.ee_frame is None and bag.has(t.ee_pose):
+        bag.require(t.ee_pose, m.POSE_TYPES, "end-effector poses")
+        want[t.ee_pose] = m.pose_stamped
+    return bag.streams(want)
+
+
+def _commands(bag: Bag, opts: ImportOptions, small: dict[str, Stream]) -> list[tuple[int, str]]:
+    if opts.keyframes_at is None:
+        s = small[opts.topics.command]
         if not len(s):
             raise BagError(f"{bag.name}: topic {opts.topics.command!r} has no messages")
         return list(zip((int(t) for t in s.times), s.values))
@@ -127,26 +143,25 @@ def _commands(bag: Bag, opts: ImportOptions) -> list[tuple[int, str]]:
     return out
 
 
-def _tf(bag: Bag, opts: ImportOptions) -> TfTree:
-    static = [e for msgs in bag.stream(opts.topics.tf_static, m.transforms).values for e in msgs] \
-        if bag.has(opts.topics.tf_static) else []
-    dynamic = [e for msgs in bag.stream(opts.topics.tf, m.transforms).values for e in msgs] \
-        if bag.has(opts.topics.tf) else []
-    return TfTree(static, dynamic)
+def _tf(opts: ImportOptions, small: dict[str, Stream]) -> TfTree:
+    def edges(topic: str) -> list:
+        return [e for msgs in small[topic].values for e in msgs] if topic in small else []
+
+    return TfTree(edges(opts.topics.tf_static), edges(opts.topics.tf))
 
 
-def _robot(bag: Bag, opts: ImportOptions, tf: TfTree, playhead: Playhead, tol: int) -> tuple[BagRobot, str | None]:
+def _robot(bag: Bag, opts: ImportOptions, small: dict[str, Stream], tf: TfTree, playhead: Playhead,
+           tol: int) -> tuple[BagRobot, str | None]:
     if opts.ee_frame is not None:
         if not opts.base_frame:
             raise BagError("--ee-frame needs --base-frame (the robot frame the pose is expressed in)")
         return BagRobot(EePoses(tf=tf, ee_frame=opts.ee_frame, base_frame=opts.base_frame), playhead, tol), \
             opts.base_frame
     topic = opts.topics.ee_pose
-    if not bag.has(topic):
+    if topic not in small:  # a goal-only recording needs none; a kinesthetic keyframe says so
         why = f"{bag.name}: no topic {topic!r} (end-effector poses) and no --ee-frame to look them up in /tf"
         return BagRobot(EePoses(missing=why), playhead, tol), opts.base_frame
-    bag.require(topic, m.POSE_TYPES, "end-effector poses")
-    stream = bag.stream(topic, m.pose_stamped)
+    stream = small[topic]
     frames = {v.frame for v in stream.values}
     if len(frames) > 1:
         raise BagError(f"{bag.name}: {topic!r} poses are in several frames ({', '.join(sorted(frames))}), expected one")
@@ -156,30 +171,31 @@ def _robot(bag: Bag, opts: ImportOptions, tf: TfTree, playhead: Playhead, tol: i
 
 def _camera(bag: Bag, opts: ImportOptions, tf: TfTree, base: str | None, times: list[int], playhead: Playhead,
             tol: int) -> tuple[Any, Callable | None, str]:
+    """Pass 2 over the bag: the frames (or recorded percepts) nearest the command times."""
     t = opts.topics
     if not bag.has(t.color) and bag.has(t.goal):
-        streams = []
-        for topic, types, what, decode in ((t.goal, m.VECTOR_TYPES, "goal vectors", m.vector),
-                                           (t.object_pose, m.POSE_TYPES, "object poses", m.pose_stamped),
-                                           (t.object_size, m.VECTOR3_TYPES, "object sizes", m.vector3),
-                                           (t.object_points, m.CLOUD_TYPES, "object points", m.point_cloud)):
+        spec = ((t.goal, m.VECTOR_TYPES, "goal vectors", m.vector),
+                (t.object_pose, m.POSE_TYPES, "object poses", m.pose_stamped),
+                (t.object_size, m.VECTOR3_TYPES, "object sizes", m.vector3),
+                (t.object_points, m.CLOUD_TYPES, "object points", m.point_cloud))
+        for topic, types, what, _ in spec:
             bag.require(topic, types, what)
-            streams.append(bag.nearest(topic, times, decode))
-        rec = RecordedPercepts(*streams, playhead=playhead, tolerance=tol)
+        got = bag.nearest({topic: decode for topic, _, _, decode in spec}, times)
+        rec = RecordedPercepts(*(got[topic] for topic, *_ in spec), playhead=playhead, tolerance=tol)
         return rec, rec, "percepts"
     bag.require(t.color, m.COLOR_TYPES, "colour images")
     bag.require(t.depth, m.IMAGE_TYPES, "depth images aligned to colour")
     bag.require(t.camera_info, m.INFO_TYPES, "the colour camera's CameraInfo")
-    info = bag.nearest(t.camera_info, times, m.camera_info)
-    if not len(info):
-        raise BagError(f"{bag.name}: topic {t.camera_info!r} has no CameraInfo message")
-    mask = None
+    want = {t.color: m.color_image, t.depth: m.depth_image, t.camera_info: m.camera_info}
     if t.self_mask is not None:
         bag.require(t.self_mask, m.IMAGE_TYPES, "self-mask images")
-        mask = bag.nearest(t.self_mask, times, m.mask_image)
-    cam = BagCamera(bag.nearest(t.color, times, m.color_image), bag.nearest(t.depth, times, m.depth_image), info,
-                    playhead, tol, camera_pose=opts.camera_pose, tf=tf, base_frame=base,
-                    camera_frame=opts.camera_frame, mask=mask)
+        want[t.self_mask] = m.mask_image
+    got = bag.nearest(want, times)
+    if not len(got[t.camera_info]):
+        raise BagError(f"{bag.name}: topic {t.camera_info!r} has no CameraInfo message")
+    cam = BagCamera(got[t.color], got[t.depth], got[t.camera_info], playhead, tol, camera_pose=opts.camera_pose,
+                    tf=tf, base_frame=base, camera_frame=opts.camera_frame,
+                    mask=None if t.self_mask is None else got[t.self_mask])
     return cam, None, "images"
 
 
@@ -217,10 +233,11 @@ def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, t
                                                                "--camera-pose"))
     tol = int(round(options.tolerance * 1e9))
     with Bag(paths, stamps=options.stamps) as bag:
-        commands = _commands(bag, options)
+        small = _small_topics(bag, options)
+        commands = _commands(bag, options, small)
         playhead = Playhead(commands[0][0], bag.start_ns)
-        tf = _tf(bag, options)
-        robot, base = _robot(bag, options, tf, playhead, tol)
+        tf = _tf(options, small)
+        robot, base = _robot(bag, options, small, tf, playhead, tol)
         times = [t for t, _ in commands]
         camera, recorded, source = _camera(bag, options, tf, base, times, playhead, tol)
         staged = Store(":memory:")
