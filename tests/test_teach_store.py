@@ -153,3 +153,30 @@ def test_kill_9_loses_only_the_demonstration_in_progress(tmp_path):
         assert store.db.execute("SELECT count(*) FROM keyframes").fetchone()[0] == 8
         learnable = store.to_demoset()
         assert len(learnable) == 2 and all(d.n_keyframes == 4 for d in learnable)
+
+
+def test_absorb_copies_sessions_in_one_transaction(tmp_path, monkeypatch):
+    staged = Store(":memory:")
+    teach(staged, FakeWorld(), teacher="cy", plan=(("kin", 3), ("goal", 2)))
+    db = tmp_path / "t.sqlite"
+    with Store(db) as target:
+        teach(target, FakeWorld(), plan=(("kin", 2), ("kin", 2)))
+        before = (target.list_demos(), len(target.events()))
+        calls = []
+
+        def failing(table, name, real=Store._id):
+            calls.append(table)
+            if len(calls) > 2:  # the session and events are in, the first demonstration is not
+                raise RuntimeError("disk full")
+            return real(target, table, name)
+
+        monkeypatch.setattr(target, "_id", failing)
+        with pytest.raises(RuntimeError):
+            target.absorb(staged)
+        assert (target.list_demos(), len(target.events())) == before  # rolled back whole
+        monkeypatch.undo()
+        ids = target.absorb(staged)
+        assert [d["id"] for d in target.list_demos()][-2:] == ids
+        np.testing.assert_array_equal(target.to_demoset(teacher="cy")[0].goals(),
+                                      staged.to_demoset(teacher="cy")[0].goals())
+        assert len(target.events()) == before[1] + len(staged.events())
