@@ -91,7 +91,7 @@ def test_export_is_a_ros2_bag_and_its_import_gives_the_same_demonstrations(tmp_p
 
     back = tmp_path / "back.sqlite"
     assert main(["import", str(out), "-o", str(back), "--teacher", "ann", "--skill", "close_box"]) == 0
-    assert "from percepts" in capsys.readouterr().err
+    assert "from percepts" in capsys.readouterr().out
     _same(_demos(back), _demos(db))
 
 

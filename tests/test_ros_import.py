@@ -161,6 +161,10 @@ def test_an_execution_bag_without_commands_is_monitored(live, tmp_path, capsys):
             "--near", *map(str, NEAR)]
     assert main(args) == 0, capsys.readouterr().err
     np.testing.assert_allclose(load_observations(str(obs)), live_demos[2].goals(), atol=1e-9)
+    with np.load(obs, allow_pickle=False) as z:
+        np.testing.assert_allclose(z["object_pose"], live_demos[2].object_pose, atol=1e-9)  # for keylfd plan
+    assert "object pose (robot frame) " + " ".join(f"{v:.4f}" for v in live_demos[2].object_pose) in \
+        capsys.readouterr().out
     skill = Skill.learn(live_demos, restarts=1, random_state=0).save(tmp_path / "skill.npz")
     capsys.readouterr()
     assert main(["monitor", str(skill), str(obs), "--json"]) == 0

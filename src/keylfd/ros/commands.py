@@ -15,8 +15,6 @@ from keylfd.errors import DataError
 
 
 def _import(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     from keylfd._io import write_container
     from keylfd.ros.importer import ImportOptions, Topics, import_bags
 
@@ -36,15 +34,17 @@ def _import(args: argparse.Namespace) -> int:
             raise DataError(f"--observations: the recording holds {len(report.goals)} demonstrations, expected one "
                             "(an execution: use --keyframes-at)")
         write_container(args.observations, "keylfd.observations", 1, {"source": [str(b) for b in args.bags]},
-                        {"observations": report.goals[0]})
-    console = Console(highlight=False, stderr=True)
+                        {"observations": report.goals[0], "object_pose": report.object_poses[0]})
     where = f" into {args.output} (demonstrations {', '.join(map(str, report.demo_ids))})" if args.output else ""
-    console.print(f"imported {len(report.goals)} demonstrations, {report.n_keyframes} keyframes from "
+    print(f"imported {len(report.goals)} demonstrations, {report.n_keyframes} keyframes from "
                   f"{report.source}{where}")
+    for i, pose in enumerate(report.object_poses):
+        print(f"  demonstration {i + 1}: {len(report.goals[i])} keyframes, object pose (robot frame) "
+                      + " ".join(f"{v:.4f}" for v in pose))
     if report.skipped:
-        console.print(f"not replayed (a recording cannot act): {', '.join(report.skipped)}")
+        print(f"not replayed (a recording cannot act): {', '.join(report.skipped)}")
     if args.observations is not None:
-        console.print(f"wrote {len(report.goals[0])} goal observations to {args.observations}")
+        print(f"wrote {len(report.goals[0])} goal observations to {args.observations}")
     return 0
 
 
@@ -61,7 +61,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--teacher", required=True, help="the teacher's name")
     p.add_argument("--skill", required=True, help="the skill demonstrated")
     p.add_argument("--observations", metavar="FILE.npz",
-                   help="also write the goal keyframes of the (one) demonstration for 'keylfd monitor'")
+                   help="also write the goal keyframes ('observations', for 'keylfd monitor') and the object "
+                        "pose ('object_pose', for 'keylfd plan') of the (one) demonstration")
     p.add_argument("--ee-topic", default="/keylfd/ee_pose", help="end-effector PoseStamped in the base frame")
     p.add_argument("--ee-frame", help="look the end-effector up in /tf as this frame instead (needs --base-frame)")
     p.add_argument("--base-frame", help="the robot (base) frame (default: the ee poses' frame_id)")

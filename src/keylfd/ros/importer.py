@@ -100,13 +100,29 @@ class ImportOptions:
 
 @dataclass(frozen=True)
 class ImportReport:
-    """What an import did: new demonstration ids in the target store, keyframes, skipped commands."""
+    """What an import did.
+
+    Attributes
+    ----------
+    demo_ids : tuple of int
+        The new demonstrations' ids in the target store (empty without one).
+    n_keyframes : int
+    skipped : tuple of str
+        Commands not replayed ("learn", "try it") and their times.
+    source : str
+        "images" or "percepts" (a bag written by the exporter).
+    goals : tuple of arrays, shape (K, 43)
+        Each demonstration's goal keyframes.
+    object_poses : tuple of arrays, shape (7,)
+        Each demonstration's object frame (the box at its first keyframe), robot frame.
+    """
 
     demo_ids: tuple[int, ...]
     n_keyframes: int
     skipped: tuple[str, ...]
     source: str
     goals: tuple[np.ndarray, ...]
+    object_poses: tuple[np.ndarray, ...]
 
 
 def _small_topics(bag: Bag, opts: ImportOptions) -> dict[str, Stream]:
@@ -268,19 +284,22 @@ def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, t
         demos = staged.list_demos()
         if not any(d["complete"] for d in demos):
             raise BagError(f"{bag.name}: the recording holds no complete demonstration")
-        goals = tuple(np.array([k["goal"] for k in staged.keyframe_data(d["id"])]) for d in demos if d["complete"])
+        imported = staged.to_demoset(teacher=teacher, skill=skill)
+        goals = tuple(d.goals() for d in imported)
+        objects = tuple(d.object_pose for d in imported)
     ids: tuple[int, ...] = ()
     if store_path is not None:
         with Store(store_path, recover=False) as target:
             ids = tuple(target.absorb(staged))
     staged.close()
-    return ImportReport(ids, sum(len(g) for g in goals), tuple(skipped), source, goals)
+    return ImportReport(ids, sum(len(g) for g in goals), tuple(skipped), source, goals, objects)
 
 
 def _progress(items: list, show: bool):
     if not show:
         yield from items
         return
+    from rich.console import Console
     from rich.progress import track
 
-    yield from track(items, description="importing", transient=True)
+    yield from track(items, description="importing", transient=True, console=Console(stderr=True))
