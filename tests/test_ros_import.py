@@ -169,3 +169,23 @@ def test_an_execution_bag_without_commands_is_monitored(live, tmp_path, capsys):
     capsys.readouterr()
     assert main(["monitor", str(skill), str(obs), "--json"]) == 0
     assert '"success"' in capsys.readouterr().out
+
+
+def test_a_ros1_recording_split_over_several_bag_files(live, tmp_path):
+    """rosbag record --split, or the camera on another machine: several .bag files are one recording."""
+    from _ros_bags import Msgs, messages
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    rec, live_demos, _ = live
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+    rows = messages(rec, Msgs(ts, True), Style())
+    camera = ("color", "depth", "info", "mask")
+    a = write_bag(rec, tmp_path / "robot.bag", "ros1", rows=[r for r in rows if r[1] not in camera])
+    b = write_bag(rec, tmp_path / "camera.bag", "ros1", rows=[r for r in rows if r[1] in camera])
+    import_bags([a, b], tmp_path / "s.sqlite", teacher="ann", skill="close_box",
+                options=ImportOptions(topics=MASK, near=NEAR))
+    with Store(tmp_path / "s.sqlite", recover=False) as store:
+        demos = store.to_demoset(teacher="ann", skill="close_box")
+    for d, e in zip(demos, live_demos, strict=True):
+        np.testing.assert_allclose(d.goals(), e.goals(), rtol=1e-9, atol=1e-9)
