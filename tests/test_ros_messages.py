@@ -161,3 +161,27 @@ def test_tf_chains_inverts_and_picks_the_nearest_dynamic_transform():
     lonely = TfTree(static=[("base", "a", 0, a), ("other", "b", 0, b)])
     with pytest.raises(BagError, match="not connected"):
         lonely.lookup("base", "b", 0, 10)
+
+
+def test_the_bag_robot_and_camera_are_the_robot_protocols():
+    from keylfd.errors import CommandError
+    from keylfd.robot import Camera, Robot
+    from keylfd.ros.bag import Stream
+    from keylfd.ros.camera import BagCamera
+    from keylfd.ros.robot import BagRobot, EePoses, Playhead
+
+    head = Playhead(2 * S, 0)
+    poses = Stream("/keylfd/ee_pose", np.array([S, 3 * S]), (m.Framed("base", np.arange(7.0)),
+                                                              m.Framed("base", np.ones(7))))
+    robot = BagRobot(EePoses(stream=poses), head, tolerance=S)
+    assert isinstance(robot, Robot)
+    np.testing.assert_array_equal(robot.ee_pose(), np.arange(7.0))  # equal gaps: the earlier one
+    head.t = 5 * S
+    with pytest.raises(BagError, match=r"within 1\.000 s \(nearest 2\.000 s away\)"):
+        robot.ee_pose()
+    with pytest.raises(CommandError, match="a recorded robot cannot move"):
+        robot.follow(None)
+    with pytest.raises(BagError, match="no topic"):
+        BagRobot(EePoses(missing="no topic '/keylfd/ee_pose'"), head, S).ee_pose()
+    empty = Stream("/x", np.zeros(0, dtype=np.int64), ())
+    assert isinstance(BagCamera(empty, empty, empty, head, S), Camera)
