@@ -131,3 +131,18 @@ def test_without_the_extra_one_line_names_it(live, tmp_path, target, capsys, mon
     bag = _bag(live, tmp_path, _rows(live))
     monkeypatch.setitem(sys.modules, "rosbags", None)
     _fails([bag], target, capsys, "'ros' extra", "pip install")
+
+
+def test_the_command_line_says_one_line_only(live, tmp_path, target):
+    """In a real process (no pytest log capture) the session's own warning must not add lines."""
+    import subprocess
+
+    t = _command_time(live, "go here", 1)
+    rows = [r for r in _rows(live) if not (r[1] == "color" and abs(r[0] - t) < 500_000_000)]
+    bag = _bag(live, tmp_path, rows)
+    before = _digest(target)
+    proc = subprocess.run([sys.executable, "-m", "keylfd.cli", "import", bag, "-o", str(target), *ARGS],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert len(proc.stderr.splitlines()) == 1 and "keyframe 2 of demonstration 1" in proc.stderr, proc.stderr
+    assert _digest(target) == before

@@ -68,7 +68,11 @@ class BagCamera:
         if self.tf is None or not self.base_frame or not camera:
             raise BagError("no camera pose: give --camera-pose, or record /tf_static with the camera frame "
                            "and name the base frame (--base-frame)")
-        return poses.matrix_from_pose(self.tf.lookup(self.base_frame, camera, t, self.tolerance))
+        try:
+            return poses.matrix_from_pose(self.tf.lookup(self.base_frame, camera, t, self.tolerance))
+        except BagError as err:
+            raise BagError(f"camera pose ({self.base_frame!r} -> {camera!r}): {err}; record /tf_static or give "
+                           "--camera-pose") from None
 
     def capture(self) -> Capture:
         color, t = _at(self.color, self.playhead, self.tolerance, "colour image")

@@ -23,6 +23,8 @@ topic but ``/keylfd/goal``, the percepts of a bag written by :mod:`keylfd.ros.ex
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -239,8 +241,11 @@ def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, t
     BagError
         See the module docstring; the store is then unchanged.
     """
+    from keylfd.teach import session as session_module
     from keylfd.teach.session import Session, State
     from keylfd.teach.store import Store
+
+    session_log = session_module.log
 
     if not options.tolerance > 0:
         raise BagError(f"tolerance: expected seconds > 0, got {options.tolerance}")
@@ -261,23 +266,8 @@ def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, t
                           perceive=recorded or perceive, near=options.near, clock=playhead.seconds,
                           early_stop=False)
         skipped = []
-        for i, (t, text) in enumerate(_progress(commands, progress)):
-            playhead.t = t
-            where = f"{bag.name}: command {i + 1} {text!r} at {playhead.since_start()}"
-            try:
-                cmd = parse_command(text)
-            except InvalidChoiceError:
-                raise BagError(f"{where}: not one of the teaching commands "
-                               f"({', '.join(c.phrase for c in Command)})") from None
-            if cmd in NOT_REPLAYED:
-                skipped.append(f"{text!r} at {playhead.since_start()}")
-                continue
-            before = len(session.keyframes)
-            fb = session.handle(text)
-            if not fb.ok:
-                kf = f" (keyframe {before + 1} of demonstration {staged.count_demos() + 1})" \
-                    if session.state is State.DEMONSTRATING or cmd is Command.START else ""
-                raise BagError(f"{where}{kf}: {fb.message}")
+        with _quiet(session_log):
+            _replay(bag, session, staged, commands, playhead, skipped, progress)
         if session.state is State.DEMONSTRATING:
             raise BagError(f"{bag.name}: the recording ends inside a demonstration (no 'end here' after "
                            f"'start here'); nothing imported")
@@ -295,11 +285,49 @@ def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, t
     return ImportReport(ids, sum(len(g) for g in goals), tuple(skipped), source, goals, objects)
 
 
+def _replay(bag: Bag, session: Any, staged: Any, commands: list[tuple[int, str]], playhead: Playhead,
+            skipped: list[str], progress: bool) -> None:
+    """Every command to ``session.handle`` at its time; the first one refused is a BagError."""
+    from keylfd.teach.session import State
+
+    for i, (t, text) in enumerate(_progress(commands, progress)):
+        playhead.t = t
+        where = f"{bag.name}: command {i + 1} {text!r} at {playhead.since_start()}"
+        try:
+            cmd = parse_command(text)
+        except InvalidChoiceError:
+            raise BagError(f"{where}: not one of the teaching commands "
+                           f"({', '.join(c.phrase for c in Command)})") from None
+        if cmd in NOT_REPLAYED:
+            skipped.append(f"{text!r} at {playhead.since_start()}")
+            continue
+        before = len(session.keyframes)
+        fb = session.handle(text)
+        if not fb.ok:
+            kf = f" (keyframe {before + 1} of demonstration {staged.count_demos() + 1})" \
+                if session.state is State.DEMONSTRATING or cmd is Command.START else ""
+            raise BagError(f"{where}{kf}: {fb.message}")
+
+
 def _progress(items: list, show: bool):
-    if not show:
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if not show or not console.is_terminal:  # a log file gets no bar (nor the blank line it leaves)
         yield from items
         return
-    from rich.console import Console
     from rich.progress import track
 
-    yield from track(items, description="importing", transient=True, console=Console(stderr=True))
+    yield from track(items, description="importing", transient=True, console=console)
+
+
+@contextlib.contextmanager
+def _quiet(logger: logging.Logger):
+    """Nothing below ERROR from ``logger`` meanwhile: the session logs a refused command as a
+    warning, which the import turns into its own one-line error (the only line said)."""
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
