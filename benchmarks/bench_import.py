@@ -68,11 +68,12 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=6.0, help="camera frame rate in the bag (Hz)")
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
-    console = Console()
+    console = Console(width=140)
     rec = recording(args.keyframes, args.rate)
     n_kf = sum(1 for _, c in rec.commands if c in ("start here", "go here", "end here"))
     table = Table("format", "bag size", "frames", "keyframes", "import (median)", "keyframes / s",
-                  "keyframes / CPU s", "perception per keyframe", title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz")
+                  "keyframes / CPU s", "perception per keyframe",
+                  title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz")
     tmp = Path(tempfile.mkdtemp(prefix="bench-import-"))
     try:
         for fmt in ("ros1", "sqlite3", "mcap"):
@@ -100,13 +101,14 @@ def main() -> None:
                 assert report.n_keyframes == n_kf
             wall = float(np.median(walls))
             table.add_row(fmt, f"{size / 1e6:.0f} MB", str(len(rec.frames)), str(n_kf), f"{wall:.2f} s",
-                          f"[bold]{n_kf / wall:.1f}[/bold]", f"{n_kf / float(np.median(cpus)):.1f}", f"{1000 * float(np.median(shares)):.1f} ms")
+                          f"[bold]{n_kf / wall:.1f}[/bold]", f"{n_kf / float(np.median(cpus)):.1f}",
+                          f"{1000 * float(np.median(shares)):.1f} ms")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     console.print(table)
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    console.print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, {os.cpu_count()} cores, "
-                  f"load average {load}, Python {platform.python_version()}, numpy {np.__version__}")
+    console.print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, "
+                  f"{os.cpu_count()} cores, load average {load}, Python {platform.python_version()}, numpy {np.__version__}")
 
 
 if __name__ == "__main__":

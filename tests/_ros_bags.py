@@ -209,7 +209,8 @@ def write_bag(rec: Recording, path: Path, fmt: str, style: Style = Style(), skip
     if ros1:
         writer = Writer1(path)
     else:
-        writer = Writer2(path, version=9, storage_plugin=StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3)
+        plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer2(path, version=Writer2.VERSION_LATEST, storage_plugin=plugin)
     serialize = ts.serialize_ros1 if ros1 else ts.serialize_cdr
     with writer:
         conns = {}

@@ -75,7 +75,8 @@ def test_export_is_a_ros2_bag_and_its_import_gives_the_same_demonstrations(tmp_p
             [c for c in reader.connections if c.topic == "/keylfd/object_points"])]
     assert topics == {
         "/keylfd/command": ("std_msgs/msg/String", 2 + 3 + 9), "/keylfd/ee_pose": ("geometry_msgs/msg/PoseStamped", 6),
-        "/keylfd/object_points": ("sensor_msgs/msg/PointCloud2", 9), "/keylfd/goal": ("std_msgs/msg/Float64MultiArray", 9),
+        "/keylfd/object_points": ("sensor_msgs/msg/PointCloud2", 9),
+        "/keylfd/goal": ("std_msgs/msg/Float64MultiArray", 9),
         "/keylfd/object_pose": ("geometry_msgs/msg/PoseStamped", 9),
         "/keylfd/object_size": ("geometry_msgs/msg/Vector3Stamped", 9)}
     assert commands[:3] == ["let's begin the experiment", "let's learn a new skill", "I will guide you"]

@@ -147,7 +147,7 @@ def export_bag(store: Any, out: str | Path, *, teacher: str | None = None, skill
     msgs = _Msgs(ts, base_frame)
     n_kf = 0
     try:
-        with Writer(out, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        with Writer(out, version=Writer.VERSION_LATEST, storage_plugin=StoragePlugin.MCAP) as writer:
             conns = {k: writer.add_connection(TOPICS[k], TYPES[k], typestore=ts) for k in TOPICS}
 
             def write(kind: str, ns: int, msg: Any) -> None:
