@@ -174,7 +174,8 @@ def register(subparsers: Any) -> None:
     ex.add_argument("db", metavar="DB")
     ex.add_argument("--teacher", default=None, help="only this teacher's demonstrations")
     ex.add_argument("--skill", default=None, help="only this skill's demonstrations")
-    ex.add_argument("-o", "--output", required=True, metavar="DEMOS", help="output file (DemoSet.save format)")
+    ex.add_argument("-o", "--output", required=True, metavar="DEMOS",
+                    help="output file (DemoSet.save format) or, with --format bag, the bag directory")
     ex.add_argument("--format", choices=("npz", "bag"), default="npz",
                     help="npz: a DemoSet file; bag: a ROS 2 mcap bag directory (extra 'ros', see keylfd.ros.exporter)")
     ex.add_argument("--base-frame", default="base_link", help="with --format bag: the frame_id of the messages")
