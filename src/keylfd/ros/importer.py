@@ -5,7 +5,9 @@ teaching session runs: every recorded command (or, with ``keyframes_at``, the co
 demonstration at those times) goes to ``Session.handle`` at its time, with a bag-backed robot
 (:class:`~keylfd.ros.robot.BagRobot`) and camera (:class:`~keylfd.ros.camera.BagCamera`)
 serving the frames nearest that time, the same perception and the same keyframe capture.
-"learn" and "try it" are not replayed (a recording cannot act).
+"learn" and "try it" are not replayed (a recording cannot act).  A keyframe is taken at its
+command's time; for "close / open your hand" a live session takes it after the gripper has moved,
+a recording at the moment the command was given.
 
 All or nothing: the session runs into an in-memory store; only when the whole recording went
 through are its demonstrations copied into the target store, in one transaction
