@@ -146,3 +146,13 @@ def test_the_command_line_says_one_line_only(live, tmp_path, target):
     assert proc.returncode == 2, proc.stderr
     assert len(proc.stderr.splitlines()) == 1 and "keyframe 2 of demonstration 1" in proc.stderr, proc.stderr
     assert _digest(target) == before
+
+
+def test_a_topic_of_another_type(live, tmp_path, target, capsys, monkeypatch):
+    import _ros_bags
+
+    monkeypatch.setitem(_ros_bags.TYPES, "ee", "std_msgs/msg/String")
+    string = Msgs(get_typestore(Stores.ROS2_HUMBLE), False).string
+    rows = [(t, k, string("0 0 0") if k == "ee" else m) for t, k, m in _rows(live)]
+    _fails([_bag(live, tmp_path, rows)], target, capsys, "'/keylfd/ee_pose'", "is 'std_msgs/msg/String'",
+           "expected 'geometry_msgs/msg/PoseStamped'")
