@@ -7,7 +7,7 @@ teacher's voice is).  The frames are rendered once by the simulator (close_box s
 few angles) and repeated; the bag is written by rosbags' own writers in each format.  The time
 measured is the whole import: reading every message of the bag, choosing the frames nearest each
 keyframe, back-projection, perception, the session and the store commit.  Perception's own share
-is measured by timing the ``perceive`` calls.  On a shared machine the CPU-time rate (keyframes per
+is the CPU time of the ``perceive`` calls.  On a shared machine the CPU-time rate (keyframes per
 CPU second of this process) is the figure that does not depend on what else runs.
 
     MUJOCO_GL=egl python benchmarks/bench_import.py [--keyframes 21] [--rate 6] [--repeats 2]
@@ -72,7 +72,7 @@ def main() -> None:
     rec = recording(args.keyframes, args.rate)
     n_kf = sum(1 for _, c in rec.commands if c in ("start here", "go here", "end here"))
     table = Table("format", "bag size", "frames", "keyframes", "import (median)", "keyframes / s",
-                  "keyframes / CPU s", "perception per keyframe",
+                  "keyframes / CPU s", "CPU per keyframe (perception)",
                   title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz")
     tmp = Path(tempfile.mkdtemp(prefix="bench-import-"))
     try:
@@ -85,11 +85,11 @@ def main() -> None:
                 spent = [0.0]
 
                 def timed(cloud, near=None):
-                    t0 = time.perf_counter()
+                    t0 = time.process_time()
                     try:
                         return perceive(cloud, near=near)
                     finally:
-                        spent[0] += time.perf_counter() - t0
+                        spent[0] += time.process_time() - t0
 
                 db = tmp / f"{fmt}-{r}.sqlite"
                 t0, c0 = time.perf_counter(), time.process_time()
@@ -102,7 +102,7 @@ def main() -> None:
             wall = float(np.median(walls))
             table.add_row(fmt, f"{size / 1e6:.0f} MB", str(len(rec.frames)), str(n_kf), f"{wall:.2f} s",
                           f"[bold]{n_kf / wall:.1f}[/bold]", f"{n_kf / float(np.median(cpus)):.1f}",
-                          f"{1000 * float(np.median(shares)):.1f} ms")
+                          f"{1000 * float(np.median(cpus)) / n_kf:.0f} ms ({1000 * float(np.median(shares)):.0f} ms)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     console.print(table)

@@ -11,13 +11,12 @@ images are (H, W, 3) uint8 RGB; depth is (H, W) float64 metres with NaN where mi
 from __future__ import annotations
 
 import io
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from keylfd import poses
-from keylfd.errors import DataError
 from keylfd.ros import BagError
 
 COLOR_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8")
@@ -44,12 +43,13 @@ class Framed:
 
 
 def _pose(position: Any, orientation: Any) -> np.ndarray:
-    pose = np.array([position.x, position.y, position.z, orientation.w, orientation.x, orientation.y,
-                     orientation.z], dtype=np.float64)
-    try:
-        return poses.check_pose(pose, "pose", tol=0.01)  # unit quaternions round-trip bit for bit
-    except DataError as err:
-        raise BagError(f"{err}: expected finite values and a unit quaternion") from None
+    # Plain arithmetic: a recording holds thousands of poses and only a few are used; those are
+    # checked again (and normalised, see keylfd.poses.check_pose) where they are used.
+    v = (position.x, position.y, position.z, orientation.w, orientation.x, orientation.y, orientation.z)
+    norm2 = v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]
+    if not all(math.isfinite(c) for c in v) or not abs(norm2 - 1.0) < 0.02:
+        raise BagError(f"pose {[float(c) for c in v]}: expected finite values and a unit quaternion")
+    return np.array(v, dtype=np.float64)
 
 
 def pose_stamped(msg: Any, msgtype: str, t: int) -> Framed:
