@@ -80,9 +80,10 @@ def test_an_unknown_encoding_lists_the_known_ones(live, tmp_path, target, capsys
 def test_a_keyframe_without_a_frame_near_it_names_the_keyframe_and_the_gap(live, tmp_path, target, capsys):
     t = _command_time(live, "go here", 1)
     rows = [r for r in _rows(live) if not (r[1] == "color" and abs(r[0] - t) < 500_000_000)]
-    err = _fails([_bag(live, tmp_path, rows)], target, capsys, "'go here'", "keyframe 2 of demonstration 1",
-                 f"at {(t - START_NS) * 1e-9:.3f} s", "within 0.100 s")
-    assert "s away" in err
+    gap = min(abs(r[0] - t) for r in rows if r[1] == "color")  # farther than the part of the bag read
+    assert gap > 1.2e9
+    _fails([_bag(live, tmp_path, rows)], target, capsys, "'go here'", "keyframe 2 of demonstration 1",
+           f"at {(t - START_NS) * 1e-9:.3f} s", "within 0.100 s", f"nearest {gap * 1e-9:.3f} s away")
 
 
 def test_a_command_out_of_order(live, tmp_path, target, capsys):

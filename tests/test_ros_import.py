@@ -189,3 +189,21 @@ def test_a_ros1_recording_split_over_several_bag_files(live, tmp_path):
         demos = store.to_demoset(teacher="ann", skill="close_box")
     for d, e in zip(demos, live_demos, strict=True):
         np.testing.assert_allclose(d.goals(), e.goals(), rtol=1e-9, atol=1e-9)
+
+
+def test_frames_logged_later_than_stamped_are_found_by_their_stamps(live, tmp_path):
+    """A driver's frames reach the recorder 0.3 s after the camera stamped them (header stamps rule)."""
+    from _ros_bags import Msgs, messages
+    from rosbags.typesys import Stores, get_typestore
+
+    rec, live_demos, _ = live
+    lag = 300_000_000
+    rows = [(t + lag if k in ("color", "depth", "info", "mask") else t, k, m)
+            for t, k, m in messages(rec, Msgs(get_typestore(Stores.ROS2_HUMBLE), False), Style())]
+    bag = write_bag(rec, tmp_path / "lag", "mcap", rows=sorted(rows, key=lambda r: r[0]))
+    import_bags([bag], tmp_path / "s.sqlite", teacher="ann", skill="close_box",
+                options=ImportOptions(topics=MASK, near=NEAR))
+    with Store(tmp_path / "s.sqlite", recover=False) as store:
+        demos = store.to_demoset(teacher="ann", skill="close_box")
+    for d, e in zip(demos, live_demos, strict=True):
+        np.testing.assert_allclose(d.goals(), e.goals(), rtol=1e-9, atol=1e-9)

@@ -154,7 +154,7 @@ def test_tf_chains_inverts_and_picks_the_nearest_dynamic_transform():
                                atol=1e-12)
     np.testing.assert_array_equal(tree.lookup("base", "tool", 19 * S // 10, S), d1)
     np.testing.assert_array_equal(tree.lookup("base", "tool", 21 * S // 10, S), d2)
-    with pytest.raises(BagError, match=r"nearest /tf message is 2\.000 s away \(tolerance 1\.000 s\)"):
+    with pytest.raises(BagError, match=r"no /tf message within 1\.000 s \(nearest 2\.000 s away\)"):
         tree.lookup("base", "tool", 5 * S, S)
     with pytest.raises(BagError, match="frame 'gripper' is in no /tf"):
         tree.lookup("base", "gripper", 0, 10)

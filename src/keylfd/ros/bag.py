@@ -14,6 +14,7 @@ in one pass over the file (an image bag is mostly images: every pass reads them)
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,10 @@ from keylfd.errors import InvalidChoiceError
 from keylfd.ros import BagError, require_rosbags
 
 STAMPS = ("header", "bag")
+
+#: How much later than its header stamp a message may have been logged (ns): a time window over
+#: header stamps is read as this much wider a window over the recorder's log times.
+STAMP_SLACK = 1_000_000_000
 
 #: ``decode(msg, msgtype, time_ns) -> value`` (see :mod:`keylfd.ros.messages`).
 Decode = Callable[[Any, str, int], Any]
@@ -55,11 +60,19 @@ class Stream:
         Nanoseconds, non-decreasing.
     values : tuple, length N
         The decoded messages.
+    reach : int or None
+        When only the messages within ``reach`` ns of some query times were read, that
+        distance; None when the whole topic was read.
+    far : callable, optional
+        ``far(t) -> gap ns or None`` looks through the whole topic for the message nearest
+        ``t`` (for an error message, when the part read had none within ``reach``).
     """
 
     topic: str
     times: np.ndarray
     values: tuple
+    reach: int | None = None
+    far: Callable[[int], int | None] | None = None
 
     def __len__(self) -> int:
         return len(self.values)
@@ -71,6 +84,15 @@ class Stream:
         i = int(np.searchsorted(self.times, t))
         best = min((j for j in (i - 1, i) if 0 <= j < len(self.times)), key=lambda j: abs(int(self.times[j]) - t))
         return best, abs(int(self.times[best]) - t)
+
+    def gap_text(self, t: int, gap: int) -> str:
+        """How far from ``t`` the nearest message is (``gap`` as :meth:`nearest` found it)."""
+        if self.reach is not None and gap > self.reach and self.far is not None:
+            found = self.far(t)  # the part read had none near: the whole topic tells
+            if found is None:
+                return "the topic has no message at all"
+            gap = found
+        return f"nearest {gap * 1e-9:.3f} s away"
 
 
 def _paths(paths: Sequence[str | Path]) -> list[Path]:
@@ -149,11 +171,14 @@ class Bag:
                            + " or ".join(repr(m) for m in msgtypes))
         return msgtype
 
-    def _messages(self, topics: Sequence[str]):
+    def _messages(self, topics: Sequence[str], ranges: Sequence[tuple[int | None, int | None]] = ((None, None),)):
         conns = [c for c in self.reader.connections if c.topic in topics]
+        if not conns:
+            return  # (rosbags reads every topic when given no connection)
         try:
-            for conn, logged, raw in self.reader.messages(connections=conns):
-                yield conn, logged, self.reader.deserialize(raw, conn.msgtype)
+            for start, stop in ranges:
+                for conn, logged, raw in self.reader.messages(connections=conns, start=start, stop=stop):
+                    yield conn, logged, self.reader.deserialize(raw, conn.msgtype)
         except Exception as err:  # truncated chunk, bad CDR, ... in the middle of the file
             raise BagError(f"{self.name}: cannot read topic {', '.join(topics)} ({_why(err)})") \
                 from None
@@ -165,31 +190,56 @@ class Bag:
             raise BagError(f"{self.name}: topic {topic!r}, message at {(t - self.start_ns) * 1e-9:.3f} s: {err}") \
                 from None
 
-    def streams(self, topics: dict[str, Decode]) -> dict[str, Stream]:
-        """Every message of each topic as ``decode(msg, msgtype, time_ns)``, in time order; one pass."""
+    @staticmethod
+    def _ranges(times: Sequence[int] | None, reach: int | None) -> list[tuple[int | None, int | None]]:
+        """Log-time ranges within ``reach`` + STAMP_SLACK of the times, merged; everything without."""
+        if times is None or reach is None:
+            return [(None, None)]
+        half = reach + STAMP_SLACK
+        out: list[list[int]] = []
+        for t in sorted(int(t) for t in times):
+            if out and t - half <= out[-1][1]:
+                out[-1][1] = t + half + 1
+            else:
+                out.append([t - half, t + half + 1])
+        return [(a, b) for a, b in out]
+
+    def streams(self, topics: dict[str, Decode], times: Sequence[int] | None = None,
+                reach: int | None = None) -> dict[str, Stream]:
+        """Every message of each topic as ``decode(msg, msgtype, time_ns)``, in time order; one pass.
+
+        With ``times`` and ``reach`` (ns): only the messages within ``reach`` of one of the times.
+        """
         rows: dict[str, list] = {topic: [] for topic in topics}
-        for i, (conn, logged, msg) in enumerate(self._messages(list(topics))):
+        for i, (conn, logged, msg) in enumerate(self._messages(list(topics), self._ranges(times, reach))):
             t = _stamp_ns(msg, logged, self.stamps)
             rows[conn.topic].append((t, i, self._decode(conn.topic, topics[conn.topic], msg, conn.msgtype, t)))
         out = {}
         for topic, r in rows.items():
             r.sort(key=lambda row: (row[0], row[1]))  # stable: equal stamps keep the recorded order
-            out[topic] = Stream(topic, np.array([row[0] for row in r], dtype=np.int64), tuple(row[2] for row in r))
+            out[topic] = Stream(topic, np.array([row[0] for row in r], dtype=np.int64), tuple(row[2] for row in r),
+                                None if times is None else reach)
         return out
 
     def stream(self, topic: str, decode: Decode) -> Stream:
         return self.streams({topic: decode})[topic]
 
-    def nearest(self, topics: dict[str, Decode], times: Sequence[int]) -> dict[str, Stream]:
+    def nearest_gap(self, topic: str, t: int) -> int | None:
+        """Distance in ns from ``t`` to the nearest message of ``topic`` (a whole pass; None if it has none)."""
+        gaps = (abs(_stamp_ns(msg, logged, self.stamps) - t) for _, logged, msg in self._messages([topic]))
+        return min(gaps, default=None)
+
+    def nearest(self, topics: dict[str, Decode], times: Sequence[int], reach: int | None = None) -> dict[str, Stream]:
         """For each topic and query time (ns), the decoded message nearest that time; one pass.
 
         Each Stream holds only the chosen messages (each once); messages are decoded only when
-        chosen, so a long video costs one pass and a few decoded frames.
+        chosen.  With ``reach`` (ns) only the parts of the recording within ``reach`` of the times
+        are read, so a long video costs a few seconds of it per keyframe, not all of it.
         """
         queries = np.asarray(sorted(set(int(t) for t in times)), dtype=np.int64)
         best_gap = {topic: np.full(len(queries), np.iinfo(np.int64).max, dtype=np.int64) for topic in topics}
         best: dict[str, list[tuple[int, Any, str] | None]] = {topic: [None] * len(queries) for topic in topics}
-        for conn, logged, msg in self._messages(list(topics)):
+        for conn, logged, msg in self._messages(list(topics), self._ranges(times, reach)):
             t = _stamp_ns(msg, logged, self.stamps)
             gap = np.abs(queries - t)
             bg = best_gap[conn.topic]
@@ -205,5 +255,6 @@ class Bag:
                 if b is not None and b[0] not in chosen:
                     chosen[b[0]] = self._decode(topic, decode, b[1], b[2], b[0])
             order = sorted(chosen)
-            out[topic] = Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order))
+            out[topic] = Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order), reach,
+                                None if reach is None else functools.partial(self.nearest_gap, topic))
         return out

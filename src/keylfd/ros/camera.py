@@ -28,7 +28,7 @@ def _at(stream: Stream, playhead: Playhead, tolerance: int, what: str):
         raise BagError(f"no {what} on {stream.topic}")
     if gap > tolerance:
         raise BagError(f"no {what} on {stream.topic} within {tolerance * 1e-9:.3f} s "
-                       f"(nearest {gap * 1e-9:.3f} s away)")
+                       f"({stream.gap_text(playhead.t, gap)})")
     return stream.values[i], int(stream.times[i])
 
 

@@ -129,8 +129,8 @@ class ImportReport:
     object_poses: tuple[np.ndarray, ...]
 
 
-def _small_topics(bag: Bag, opts: ImportOptions) -> dict[str, Stream]:
-    """Pass 1 over the bag: all of the commands, the transforms and the end-effector poses."""
+def _timeline_topics(bag: Bag, opts: ImportOptions) -> dict[str, Stream]:
+    """Pass 1 over the bag: all of the commands and the static transforms (both sparse)."""
     t = opts.topics
     want: dict[str, Decode] = {}
     if opts.keyframes_at is None:
@@ -139,11 +139,46 @@ def _small_topics(bag: Bag, opts: ImportOptions) -> dict[str, Stream]:
     for topic in (t.tf_static, t.tf):
         if bag.has(topic):
             bag.require(topic, m.TF_TYPES, "transforms")
-            want[topic] = m.transforms
+    if bag.has(t.tf_static):
+        want[t.tf_static] = m.transforms
+    return bag.streams(want)
+
+
+def _near_topics(bag: Bag, opts: ImportOptions, times: list[int], tol: int) -> tuple[dict[str, Stream], str]:
+    """Pass 2, over the parts of the bag near the command times: poses, frames or percepts nearest them."""
+    t = opts.topics
+    want: dict[str, Decode] = {}
     if opts.ee_frame is None and bag.has(t.ee_pose):
         bag.require(t.ee_pose, m.POSE_TYPES, "end-effector poses")
         want[t.ee_pose] = m.pose_stamped
-    return bag.streams(want)
+    if not bag.has(t.color) and bag.has(t.goal):
+        source = "percepts"
+        for topic, types, what, decode in _percept_topics(t):
+            bag.require(topic, types, what)
+            want[topic] = decode
+    else:
+        source = "images"
+        bag.require(t.color, m.COLOR_TYPES, "colour images")
+        bag.require(t.depth, m.IMAGE_TYPES, "depth images aligned to colour")
+        bag.require(t.camera_info, m.INFO_TYPES, "the colour camera's CameraInfo")
+        want.update({t.color: m.color_image, t.depth: m.depth_image, t.camera_info: m.camera_info})
+        if t.self_mask is not None:
+            bag.require(t.self_mask, m.IMAGE_TYPES, "self-mask images")
+            want[t.self_mask] = m.mask_image
+    near = bag.nearest(want, times, reach=tol)
+    if t.camera_info in want and not len(near[t.camera_info]):
+        # A driver may publish (latch) CameraInfo once: look for it in the whole recording.
+        near.update(bag.nearest({t.camera_info: m.camera_info}, times))
+        if not len(near[t.camera_info]):
+            raise BagError(f"{bag.name}: topic {t.camera_info!r} has no CameraInfo message")
+    return near, source
+
+
+def _percept_topics(t: Topics) -> tuple:
+    return ((t.goal, m.VECTOR_TYPES, "goal vectors", m.vector),
+            (t.object_pose, m.POSE_TYPES, "object poses", m.pose_stamped),
+            (t.object_size, m.VECTOR3_TYPES, "object sizes", m.vector3),
+            (t.object_points, m.CLOUD_TYPES, "object points", m.point_cloud))
 
 
 def _commands(bag: Bag, opts: ImportOptions, small: dict[str, Stream]) -> list[tuple[int, str]]:
@@ -163,14 +198,23 @@ def _commands(bag: Bag, opts: ImportOptions, small: dict[str, Stream]) -> list[t
     return out
 
 
-def _tf(opts: ImportOptions, small: dict[str, Stream]) -> TfTree:
-    def edges(topic: str) -> list:
-        return [e for msgs in small[topic].values for e in msgs] if topic in small else []
+def _tf(bag: Bag, opts: ImportOptions, small: dict[str, Stream], times: list[int], tol: int) -> TfTree:
+    """Static transforms from pass 1; the dynamic ones near the command times (another windowed pass)."""
+    static = [e for msgs in small[opts.topics.tf_static].values for e in msgs] if opts.topics.tf_static in small \
+        else []
+    dynamic = []
+    if bag.has(opts.topics.tf):
+        stream = bag.streams({opts.topics.tf: m.transforms}, times, reach=tol)[opts.topics.tf]
+        dynamic = [e for msgs in stream.values for e in msgs]
+    def far(parent: str, child: str, t: int) -> int | None:
+        gaps = [abs(st - t) for msgs in bag.stream(opts.topics.tf, m.transforms).values
+                for p, c, st, _ in msgs if (p, c) == (parent, child)]
+        return min(gaps, default=None)
 
-    return TfTree(edges(opts.topics.tf_static), edges(opts.topics.tf))
+    return TfTree(static, dynamic, reach=tol, far=far)
 
 
-def _robot(bag: Bag, opts: ImportOptions, small: dict[str, Stream], tf: TfTree, playhead: Playhead,
+def _robot(bag: Bag, opts: ImportOptions, near: dict[str, Stream], tf: TfTree, playhead: Playhead,
            tol: int) -> tuple[BagRobot, str | None]:
     if opts.ee_frame is not None:
         if not opts.base_frame:
@@ -178,10 +222,10 @@ def _robot(bag: Bag, opts: ImportOptions, small: dict[str, Stream], tf: TfTree, 
         return BagRobot(EePoses(tf=tf, ee_frame=opts.ee_frame, base_frame=opts.base_frame), playhead, tol), \
             opts.base_frame
     topic = opts.topics.ee_pose
-    if topic not in small:  # a goal-only recording needs none; a kinesthetic keyframe says so
+    if topic not in near:  # a goal-only recording needs none; a kinesthetic keyframe says so
         why = f"{bag.name}: no topic {topic!r} (end-effector poses) and no --ee-frame to look them up in /tf"
         return BagRobot(EePoses(missing=why), playhead, tol), opts.base_frame
-    stream = small[topic]
+    stream = near[topic]
     frames = {v.frame for v in stream.values}
     if len(frames) > 1:
         raise BagError(f"{bag.name}: {topic!r} poses are in several frames ({', '.join(sorted(frames))}), expected one")
@@ -189,34 +233,17 @@ def _robot(bag: Bag, opts: ImportOptions, small: dict[str, Stream], tf: TfTree, 
     return BagRobot(EePoses(stream=stream), playhead, tol), base
 
 
-def _camera(bag: Bag, opts: ImportOptions, tf: TfTree, base: str | None, times: list[int], playhead: Playhead,
-            tol: int) -> tuple[Any, Callable | None, str]:
-    """Pass 2 over the bag: the frames (or recorded percepts) nearest the command times."""
+def _camera(opts: ImportOptions, near: dict[str, Stream], source: str, tf: TfTree, base: str | None,
+            playhead: Playhead, tol: int) -> tuple[Any, Callable | None]:
+    """The camera (and, for a bag of percepts, the perception) serving the frames read in pass 2."""
     t = opts.topics
-    if not bag.has(t.color) and bag.has(t.goal):
-        spec = ((t.goal, m.VECTOR_TYPES, "goal vectors", m.vector),
-                (t.object_pose, m.POSE_TYPES, "object poses", m.pose_stamped),
-                (t.object_size, m.VECTOR3_TYPES, "object sizes", m.vector3),
-                (t.object_points, m.CLOUD_TYPES, "object points", m.point_cloud))
-        for topic, types, what, _ in spec:
-            bag.require(topic, types, what)
-        got = bag.nearest({topic: decode for topic, _, _, decode in spec}, times)
-        rec = RecordedPercepts(*(got[topic] for topic, *_ in spec), playhead=playhead, tolerance=tol)
-        return rec, rec, "percepts"
-    bag.require(t.color, m.COLOR_TYPES, "colour images")
-    bag.require(t.depth, m.IMAGE_TYPES, "depth images aligned to colour")
-    bag.require(t.camera_info, m.INFO_TYPES, "the colour camera's CameraInfo")
-    want = {t.color: m.color_image, t.depth: m.depth_image, t.camera_info: m.camera_info}
-    if t.self_mask is not None:
-        bag.require(t.self_mask, m.IMAGE_TYPES, "self-mask images")
-        want[t.self_mask] = m.mask_image
-    got = bag.nearest(want, times)
-    if not len(got[t.camera_info]):
-        raise BagError(f"{bag.name}: topic {t.camera_info!r} has no CameraInfo message")
-    cam = BagCamera(got[t.color], got[t.depth], got[t.camera_info], playhead, tol, camera_pose=opts.camera_pose,
+    if source == "percepts":
+        rec = RecordedPercepts(*(near[topic] for topic, *_ in _percept_topics(t)), playhead=playhead, tolerance=tol)
+        return rec, rec
+    cam = BagCamera(near[t.color], near[t.depth], near[t.camera_info], playhead, tol, camera_pose=opts.camera_pose,
                     tf=tf, base_frame=base, camera_frame=opts.camera_frame,
-                    mask=None if t.self_mask is None else got[t.self_mask])
-    return cam, None, "images"
+                    mask=None if t.self_mask is None else near[t.self_mask])
+    return cam, None
 
 
 def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, teacher: str, skill: str,
@@ -256,13 +283,14 @@ def import_bags(paths: Sequence[str | Path], store_path: str | Path | None, *, t
                                                                "--camera-pose"))
     tol = int(round(options.tolerance * 1e9))
     with Bag(paths, stamps=options.stamps) as bag:
-        small = _small_topics(bag, options)
+        small = _timeline_topics(bag, options)
         commands = _commands(bag, options, small)
-        playhead = Playhead(commands[0][0], bag.start_ns)
-        tf = _tf(options, small)
-        robot, base = _robot(bag, options, small, tf, playhead, tol)
         times = [t for t, _ in commands]
-        camera, recorded, source = _camera(bag, options, tf, base, times, playhead, tol)
+        playhead = Playhead(commands[0][0], bag.start_ns)
+        near, source = _near_topics(bag, options, times, tol)
+        tf = _tf(bag, options, small, times, tol)
+        robot, base = _robot(bag, options, near, tf, playhead, tol)
+        camera, recorded = _camera(options, near, source, tf, base, playhead, tol)
         staged = Store(":memory:")
         session = Session(robot, camera, staged, teacher=teacher, skills=(skill,),
                           perceive=recorded or perceive, near=options.near, clock=playhead.seconds,

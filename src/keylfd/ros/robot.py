@@ -55,7 +55,7 @@ class EePoses:
         i, gap = self.stream.nearest(t)
         if gap > tolerance:
             raise BagError(f"no end-effector pose on {self.stream.topic} within {tolerance * 1e-9:.3f} s "
-                           f"(nearest {gap * 1e-9:.3f} s away)")
+                           f"({self.stream.gap_text(t, gap)})")
         return self.stream.values[i].value
 
 

@@ -7,8 +7,9 @@ asked time (within a tolerance: a real arm moves, so an old transform is a wrong
 
 from __future__ import annotations
 
+import functools
 from collections import defaultdict, deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 import numpy as np
 
@@ -26,10 +27,17 @@ class TfTree:
         From ``/tf_static``: the child frame's pose in the parent frame.
     dynamic : iterable of (parent, child, stamp_ns, pose (7,))
         From ``/tf``.
+    reach : int, optional
+        When ``dynamic`` holds only the messages within ``reach`` ns of the times asked for later
+        (see :class:`keylfd.ros.bag.Stream`).
+    far : callable, optional
+        ``far(parent, child, t) -> gap ns or None``: the whole recording's nearest transform of an
+        edge, for the error message when the part read had none near.
     """
 
     def __init__(self, static: Iterable[tuple[str, str, int, np.ndarray]] = (),
-                 dynamic: Iterable[tuple[str, str, int, np.ndarray]] = ()):
+                 dynamic: Iterable[tuple[str, str, int, np.ndarray]] = (), reach: int | None = None,
+                 far: Callable[[str, str, int], int | None] | None = None):
         self.static: dict[tuple[str, str], np.ndarray] = {}
         for parent, child, _, pose in static:
             self.static[(parent, child)] = pose  # latched: the last one recorded holds
@@ -40,7 +48,8 @@ class TfTree:
         for edge, rows in series.items():
             rows.sort(key=lambda r: r[0])
             self.dynamic[edge] = Stream("/tf", np.array([r[0] for r in rows], dtype=np.int64),
-                                        tuple(r[1] for r in rows))
+                                        tuple(r[1] for r in rows), reach,
+                                        None if far is None else functools.partial(far, *edge))
         self.graph: dict[str, set[str]] = defaultdict(set)
         for parent, child in (*self.static, *self.dynamic):
             self.graph[parent].add(child)
@@ -76,8 +85,8 @@ class TfTree:
         stream = self.dynamic[(parent, child)]
         i, gap = stream.nearest(t)
         if gap > tolerance:
-            raise BagError(f"transform {parent!r} -> {child!r}: nearest /tf message is {gap * 1e-9:.3f} s away "
-                           f"(tolerance {tolerance * 1e-9:.3f} s)")
+            raise BagError(f"transform {parent!r} -> {child!r}: no /tf message within {tolerance * 1e-9:.3f} s "
+                           f"({stream.gap_text(t, gap)})")
         return stream.values[i]
 
     def lookup(self, target: str, source: str, t: int, tolerance: int) -> np.ndarray:
