@@ -10,7 +10,7 @@ keyframe, back-projection, perception, the session and the store commit.  Percep
 is the CPU time of the ``perceive`` calls.  On a shared machine the CPU-time rate (keyframes per
 CPU second of this process) is the figure that does not depend on what else runs.
 
-    MUJOCO_GL=egl python benchmarks/bench_import.py [--keyframes 21] [--rate 6] [--repeats 2]
+    MUJOCO_GL=egl python benchmarks/bench_import.py [--keyframes 21] [--rate 6] [--spacing 1] [--repeats 2]
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from keylfd.perception import perceive  # noqa: E402
 from keylfd.ros.importer import ImportOptions, import_bags  # noqa: E402
 
 
-def recording(n_keyframes: int, rate: float, seed: int = 0) -> Recording:
+def recording(n_keyframes: int, rate: float, spacing: float = 1.0, seed: int = 0) -> Recording:
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
     from keylfd.teach.frontend import Frontend
@@ -50,14 +50,14 @@ def recording(n_keyframes: int, rate: float, seed: int = 0) -> Recording:
     rec = Recording(camera_pose=captures[0].camera_pose)
     rec.commands += [(START_NS, "let's begin the experiment"), (START_NS + 1_000_000, "let's learn a new skill")]
     n_keyframes -= n_keyframes % 3
-    span = n_keyframes + 1.0
+    span = n_keyframes * spacing + 1.0
     for j in range(int(span * rate)):
         t = START_NS + int(j / rate * 1e9)
         rec.frames.append((t, captures[j % len(captures)]))
     for j in range(int(span * 30)):
         rec.ee.append((START_NS + int(j / 30 * 1e9), ee))
     for k in range(n_keyframes):
-        t = START_NS + int((k + 0.54) * 1e9)  # off the frame grid
+        t = START_NS + int((k * spacing + 0.54) * 1e9)  # off the frame grid
         rec.commands.append((t, ("start here", "go here", "end here")[k % 3]))
     return rec
 
@@ -66,17 +66,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keyframes", type=int, default=21)
     parser.add_argument("--rate", type=float, default=6.0, help="camera frame rate in the bag (Hz)")
+    parser.add_argument("--spacing", type=float, default=1.0, help="seconds between keyframes")
+    parser.add_argument("--formats", nargs="+", default=["ros1", "sqlite3", "mcap"], choices=("ros1", "sqlite3", "mcap"))
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
     console = Console(width=140)
-    rec = recording(args.keyframes, args.rate)
+    rec = recording(args.keyframes, args.rate, args.spacing)
     n_kf = sum(1 for _, c in rec.commands if c in ("start here", "go here", "end here"))
     table = Table("format", "bag size", "frames", "keyframes", "import (median)", "keyframes / s",
                   "keyframes / CPU s", "CPU per keyframe (perception)",
-                  title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz")
+                  title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz, keyframes {args.spacing:g} s apart")
     tmp = Path(tempfile.mkdtemp(prefix="bench-import-"))
     try:
-        for fmt in ("ros1", "sqlite3", "mcap"):
+        for fmt in args.formats:
             bag = write_bag(rec, tmp / f"rec.{'bag' if fmt == 'ros1' else fmt}", fmt,
                             Style(depth="16UC1", mask=False))
             size = sum(p.stat().st_size for p in ([bag] if bag.is_file() else bag.rglob("*")))
@@ -99,6 +101,7 @@ def main() -> None:
                 cpus.append(time.process_time() - c0)
                 shares.append(spent[0] / report.n_keyframes)
                 assert report.n_keyframes == n_kf
+            shutil.rmtree(bag, ignore_errors=True) if bag.is_dir() else bag.unlink()
             wall = float(np.median(walls))
             table.add_row(fmt, f"{size / 1e6:.0f} MB", str(len(rec.frames)), str(n_kf), f"{wall:.2f} s",
                           f"[bold]{n_kf / wall:.1f}[/bold]", f"{n_kf / float(np.median(cpus)):.1f}",
