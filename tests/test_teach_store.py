@@ -239,3 +239,30 @@ def test_a_damaged_store_is_one_format_error(tmp_path):
             failures += 1
         assert path.read_bytes() == bytes(damaged)
     assert failures > 0  # the damage is found (no sqlite3 or numpy exception escapes)
+
+
+def test_absorb_copies_sessions_in_one_transaction(tmp_path, monkeypatch):
+    staged = Store(":memory:")
+    teach(staged, FakeWorld(), teacher="cy", plan=(("kin", 3), ("goal", 2)))
+    db = tmp_path / "t.sqlite"
+    with Store(db) as target:
+        teach(target, FakeWorld(), plan=(("kin", 2), ("kin", 2)))
+        before = (target.list_demos(), len(target.events()))
+        calls = []
+
+        def failing(table, name, real=Store._id):
+            calls.append(table)
+            if len(calls) > 2:  # the session and events are in, the first demonstration is not
+                raise RuntimeError("disk full")
+            return real(target, table, name)
+
+        monkeypatch.setattr(target, "_id", failing)
+        with pytest.raises(RuntimeError):
+            target.absorb(staged)
+        assert (target.list_demos(), len(target.events())) == before  # rolled back whole
+        monkeypatch.undo()
+        ids = target.absorb(staged)
+        assert [d["id"] for d in target.list_demos()][-2:] == ids
+        np.testing.assert_array_equal(target.to_demoset(teacher="cy")[0].goals(),
+                                      staged.to_demoset(teacher="cy")[0].goals())
+        assert len(target.events()) == before[1] + len(staged.events())

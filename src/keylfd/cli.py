@@ -20,7 +20,8 @@ from collections.abc import Sequence
 from keylfd.errors import KeylfdError
 
 # Modules with a ``register(subparsers)`` function adding their sub-commands.
-_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands")
+_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands",
+                             "keylfd.ros.commands")
 
 
 class _Parser(argparse.ArgumentParser):
