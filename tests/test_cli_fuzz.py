@@ -19,6 +19,7 @@ import hashlib
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -46,7 +47,8 @@ def _limit_memory() -> None:
 
 
 def _digests(folder: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
 
 
 # -- corrupted files --------------------------------------------------------------------------------
@@ -89,7 +91,18 @@ def inputs(tmp_path_factory):
     (d / "session.txt").write_text("let's begin the experiment\nlet's learn a new skill\nstart here\n"
                                    "move 0.5 0.0 0.3 0 1 0 0\ngo here\nend here\nquit\n")
     _session_store(d / "store.sqlite", demos)
+    _session_bag(d / "store.sqlite", d / "session_bag")
     return d
+
+
+def _session_bag(store_path: Path, out: Path) -> None:
+    """The store's session as a ROS 2 bag (``keylfd sessions export --format bag``), the input of import cases."""
+    pytest.importorskip("rosbags")
+    from keylfd.ros.exporter import export_bag
+    from keylfd.teach.store import Store
+
+    with Store.open_readonly(store_path) as store:
+        export_bag(store, out, teacher="t1", skill="close_box")
 
 
 def _session_store(path: Path, demos) -> None:
@@ -162,6 +175,14 @@ def _cases() -> list[tuple[str, list[object]]]:
         argv = ["teach", "--script", _file("session.txt", rng, 1.0), "--db", "OUT/teach.sqlite", "--no-speak",
                 "--skill", "touch", *seed()]
         cases.append((f"teach{i}", argv))
+    for i in range(4 * SCALE):
+        argv = ["import", _file("session_bag", rng, 0.75), "-o", "OUT/imported.sqlite", "--teacher", "t1",
+                "--skill", "close_box"]
+        if rng.random() < 0.5:
+            argv += ["--tolerance", _value(rng, 1e-3, 1.0, 0.6)]
+        if rng.random() < 0.3:
+            argv += ["--keyframes-at", *[_value(rng, 0.0, 10.0, 0.7) for _ in range(int(rng.integers(1, 4)))]]
+        cases.append((f"import{i}", argv))
     for i in range(2 * SCALE):
         cases.append((f"sessions{i}", ["sessions", pick(["list", "export"]), _file("store.sqlite", rng, 1.0)]))
     for i in range(2 * SCALE):
@@ -190,7 +211,13 @@ def _materialise(argv: list[object], inputs: Path, work: Path, rng: np.random.Ge
                 out.append(str(inputs / name))
                 continue
             path = work / "in" / f"{kind}_{name}"
-            path.write_bytes(CORRUPTIONS[kind]((inputs / name).read_bytes(), rng))
+            if (inputs / name).is_dir():  # a ROS 2 bag: one of its files corrupted
+                shutil.copytree(inputs / name, path)
+                files = sorted(p for p in path.iterdir() if p.is_file())
+                victim = files[int(rng.integers(0, len(files)))]
+                victim.write_bytes(CORRUPTIONS[kind](victim.read_bytes(), rng))
+            else:
+                path.write_bytes(CORRUPTIONS[kind]((inputs / name).read_bytes(), rng))
             out.append(str(path))
         else:
             out.append(str(a).replace("OUT/", f"{work / 'out'}/"))

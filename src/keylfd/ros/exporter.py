@@ -98,7 +98,8 @@ def _timeline(demos: list[dict[str, Any]], data: dict[int, list[dict[str, Any]]]
 
     Keyframes keep their stored times; the commands that precede a keyframe ("let's begin ...",
     "I will guide you") go STEP apart just before it, and a time not after the previous one moves
-    to STEP after it (two sessions' demonstrations may overlap in time).
+    to STEP after it (two sessions' demonstrations may overlap in time).  A bag's times are unsigned:
+    nothing goes before 0 (a store written without clock times has every keyframe at 0).
     """
     events: list[tuple[str, Any]] = [("command", Command.BEGIN.phrase), ("command", Command.NEW_SKILL.phrase)]
     for d in demos:
@@ -107,7 +108,7 @@ def _timeline(demos: list[dict[str, Any]], data: dict[int, list[dict[str, Any]]]
     out: list[tuple[int, str, Any]] = []
     for i, (kind, payload) in enumerate(events):
         j = next(j for j in range(i, len(events)) if events[j][0] == "keyframe")
-        t = int(round(events[j][1]["time"] * 1e9)) - STEP * (j - i)
+        t = max(int(round(events[j][1]["time"] * 1e9)) - STEP * (j - i), 0)
         if out and t <= out[-1][0]:
             t = out[-1][0] + STEP
         out.append((t, kind, payload))
