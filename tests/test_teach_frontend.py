@@ -99,9 +99,11 @@ def test_scripted_session_and_its_mistakes(tmp_path, capsys, monkeypatch):
     script.write_text("\n".join(mistakes + ["# a comment", ""] + SESSION
                                 + ["start here", "reset", "go here", "end here", "quit", "end here"]) + "\n")
     db = tmp_path / "s.sqlite"
-    assert main(["teach", "--script", str(script), "--db", str(db), "--teacher", "bob", "--no-speak"]) == 0
-    out = capsys.readouterr().out
-    assert out.count("not done:") == len(mistakes) + 1  # + the reset during a demonstration
+    assert main(["teach", "--script", str(script), "--db", str(db), "--teacher", "bob", "--no-speak"]) == 1
+    captured = capsys.readouterr()
+    out = captured.out
+    assert out.count("✘ not done:") == len(mistakes) + 1  # + the reset during a demonstration
+    assert captured.err.count("\n") == 1 and f"{len(mistakes) + 1} lines not carried out: 1 (start here)" in captured.err
     assert "move: expected X Y Z QW QX QY QZ" in out and "lid: angle 200" in out
     assert "reset: a demonstration is in progress" in out
     assert "'dance' is not a command" in out
@@ -111,3 +113,82 @@ def test_scripted_session_and_its_mistakes(tmp_path, capsys, monkeypatch):
         kinds = [(d["kind"], d["n_keyframes"], d["status"]) for d in store.list_demos()]
     assert kinds[3:] == [("kinesthetic", 3, "complete")]
     assert main(["teach", "--script", str(tmp_path / "missing.txt"), "--db", str(db), "--no-speak"]) == 2
+
+
+def teach_script(tmp_path, lines, *extra, capsys):
+    script = tmp_path / "lesson.txt"
+    script.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    db = tmp_path / "lesson.sqlite"
+    status = main(["teach", "--script", str(script), "--db", str(db), "--no-speak", *extra])
+    captured = capsys.readouterr()
+    return status, captured.out, captured.err, db
+
+
+MOVE = "move {} 0 {} 0.1305 0 0.9914 0"
+BEGUN = ["let's begin the experiment", "let's learn a new skill", "close your hand", "release your arm"]
+
+
+def test_a_move_that_misses_its_pose_fails_and_marks_no_keyframe(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    lines = BEGUN + ["move 5 5 5 1 0 0 0",  # out of reach: the 7964 mm "ok"
+                     "start here",  # refused: it would record where the failed move left the arm
+                     MOVE.format(-0.28, 0.375), "start here",
+                     MOVE.format(0.0, 0.05),  # into the box: blocked about 45 mm short
+                     "go here",  # refused
+                     MOVE.format(-0.26, 0.125), "go here", MOVE.format(-0.08, 0.185), "end here"]
+    status, out, err, db = teach_script(tmp_path, lines, capsys=capsys)
+    assert status == 1
+    misses = [line for line in out.splitlines() if line.startswith("✘ not done: move: the arm stopped")]
+    assert len(misses) == 2 and all("tolerance 20 mm" in m and "back where it was" in m for m in misses)
+    assert 7900 < int(misses[0].split("stopped ")[1].split(" mm")[0]) < 8000
+    assert out.count("marks no keyframe: the last move missed its pose") == 2
+    assert "ok: demonstration saved with 3 keyframes" in out
+    assert err.count("\n") == 1 and "4 lines not carried out: 5 (move 5 5 5 1 0 0 0), 6 (start here), 9 (" in err
+    with Store(db, recover=False) as store:
+        (demo,) = store.to_demoset()
+    # The keyframes are where the successful moves put the arm (the failed ones left no trace).
+    np.testing.assert_allclose(demo.actions()[:, [0, 2]], [[-0.28, 0.375], [-0.26, 0.125], [-0.08, 0.185]],
+                               atol=0.03)
+
+
+def test_a_script_ending_in_a_demonstration_exits_1_and_says_why(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    status, out, err, db = teach_script(tmp_path, BEGUN + [MOVE.format(-0.28, 0.375), "start here", "go here"],
+                                        capsys=capsys)
+    assert status == 1 and "✘" not in out
+    assert err.strip().endswith("the demonstration started at line 6 was not ended (say 'end here'); it is "
+                                "recorded as abandoned") and err.count("\n") == 1
+    with Store(db, recover=False) as store:
+        assert [d["status"] for d in store.list_demos()] == ["abandoned"]
+
+
+def test_learn_with_one_kinesthetic_demonstration_fails_the_script(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    lines = BEGUN + [MOVE.format(-0.28, 0.375), "start here", MOVE.format(-0.26, 0.125), "end here",
+                     "hold your arm", "reset"] + GOAL_ONLY + ["learn"]
+    status, out, err, _ = teach_script(tmp_path, lines, capsys=capsys)
+    assert status == 1
+    assert "✘ not done: 'learn' failed: Skill.learn: the action model needs at least 2 kinesthetic" in out
+    assert f"1 line not carried out: {len(lines)} (learn)" in err and "at least 2 kinesthetic" in err
+
+
+def test_refusals_are_printed_once_with_a_suggestion(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    status, out, err, _ = teach_script(tmp_path, ["let's begin the experiment", "start her", "end here", "mvoe 1"],
+                                       capsys=capsys)
+    assert status == 1
+    assert "✘ not done: 'start her' is not a command; did you mean 'start here'?" in out
+    assert "✘ not done: 'mvoe 1' is not a command; did you mean 'move'?" in out
+    assert out.count("no demonstration is in progress") == 1
+    assert err.count("\n") == 1 and "->" not in err  # the session's log line is not printed as well
+
+
+def test_a_script_that_is_not_utf8_is_one_error(tmp_path, capsys):
+    script = tmp_path / "latin1.txt"
+    script.write_bytes("let's begin the experiment\n# café\n".encode("latin-1"))
+    db = tmp_path / "s.sqlite"
+    assert main(["teach", "--script", str(script), "--db", str(db), "--no-speak"]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"keylfd teach: error: {script}: not UTF-8 text: byte 0xe9 at byte offset 32 (line 2); "
+                   "save the script as UTF-8\n")
+    assert not db.exists()

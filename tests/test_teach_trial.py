@@ -16,7 +16,7 @@ from keylfd.perception.features import CENTROID, YAW
 from keylfd.robot import STOP
 from keylfd.skill import Skill
 from keylfd.teach.store import Store
-from keylfd.teach.trial import MIN_EARLY_STOP_DEMOS, learn_progress, try_skill
+from keylfd.teach.trial import MIN_EARLY_STOP_DEMOS, TrialResult, TryOutcome, learn_progress, try_skill
 
 
 class FakeSkill:
@@ -199,7 +199,7 @@ def test_retry_tries_other_plans_until_a_success(learned):
     assert result.tries[0].kind == "most_likely" and result.tries[1].kind in ("next_best", "sampled")
     a, b = (t.poses() for t in world.followed)
     assert a.shape != b.shape or not np.allclose(a, b, atol=1e-4)  # another plan
-    assert "success after 2 of at most 3 tries" in str(result)
+    assert "success on try 2 of at most 3" in str(result)
 
 
 @pytest.mark.parametrize("k", [2, 4])
@@ -215,7 +215,18 @@ def test_retry_respects_the_number_of_tries_and_resets_the_arm(learned, k):
     # Every try is another plan: planned keyframes pairwise different.
     keys = [t.trajectory.keyframe_poses().round(5).tobytes() for t in result.tries]
     assert len(set(keys)) == k
-    assert f"failure after {k} of at most {k} tries" in str(result)
+    assert f"no success in {k} of at most {k} tries ({k} failed)" in str(result)
+
+
+def test_the_headline_counts_every_verdict_not_only_the_last():
+    # The case: two tries judged failures, the third unobservable; not "no verdict after 3 tries".
+    failed = TrialResult(True, False, -900.0, -500.0, 4, 0)
+    unseen = TrialResult(True, None, None, None, 4, 4, kind="sampled")
+    text = str(TryOutcome((failed, failed, unseen), 3, True))
+    assert text.startswith("no success in 3 of at most 3 tries (2 failed, 1 without a verdict) — ")
+    assert text.count("failure (log-likelihood -900.0") == 2 and "no keyframe could be observed" in text
+    assert str(TryOutcome((failed, TrialResult(True, True, -300.0, -500.0, 4, 0)), 3, True)).startswith(
+        "success on try 2 of at most 3 — try 1 (most likely plan): failure")
 
 
 def test_bad_tries_are_refused(learned):
@@ -255,7 +266,7 @@ def test_session_try_it_gives_feedback_on_each_try(learned):
     fb = session.handle("learn")
     assert fb.ok and "early stop on" in fb.message and seen_demos == [1]
     fb = session.handle("try it")
-    assert fb.ok and "tried close_box: success after 3 of at most 3 tries" in fb.message
+    assert fb.ok and "tried close_box: success on try 3 of at most 3" in fb.message
     assert len(told) == 3 and told[0].startswith("try 1 of 3: stopped early") and "resetting" in told[0]
     assert told[2].startswith("try 3 of 3: success")
     assert len(world.moves) == 2  # no reset_scene given: the arm went back to its start pose

@@ -6,11 +6,13 @@ import argparse
 import json
 import math
 import os
+import sys
 from typing import Any
 
 import numpy as np
 
 from keylfd.errors import FormatError
+from keylfd.teach.names import MAX_NAME_LENGTH, check_name, printable
 
 
 def _open_existing(path: str, recover: bool = False) -> Any:
@@ -31,8 +33,9 @@ def _sessions_list(args: argparse.Namespace) -> int:
         return 0
     print(f"{'id':>4}  {'teacher':<14} {'skill':<12} {'kind':<12} {'keyframes':>9}  status")
     for d in demos:
-        print(f"{d['id']:>4}  {d['teacher']:<14} {d['skill']:<12} {d['kind']:<12} {d['n_keyframes']:>9}  "
-              f"{d['status']}")
+        # Stores written before names were checked may hold newlines and terminal escapes: print them escaped.
+        teacher, skill = (printable(d[k], MAX_NAME_LENGTH) for k in ("teacher", "skill"))
+        print(f"{d['id']:>4}  {teacher:<14} {skill:<12} {d['kind']:<12} {d['n_keyframes']:>9}  {d['status']}")
     return 0
 
 
@@ -65,6 +68,7 @@ def _recognize(args: argparse.Namespace) -> int:
 
 
 def _teach(args: argparse.Namespace) -> int:
+    check_name(args.teacher, "--teacher")  # before anything is opened or written
     if args.web:
         from keylfd.teach.web import serve
 
@@ -76,13 +80,7 @@ def _teach(args: argparse.Namespace) -> int:
     from keylfd.teach.store import Store
     from keylfd.teach.voice import Speaker
 
-    script = None
-    if args.script is not None:
-        try:
-            with open(args.script, encoding="utf-8") as f:
-                script = f.read().splitlines()
-        except OSError as err:
-            raise FormatError(f"{args.script}: cannot read the script ({err.strerror or err})") from None
+    script = None if args.script is None else _read_script(args.script)
     sim = SimulatedWorld(args.skill, seed=args.seed, pose=args.pose)
     store = Store(args.db)
     near = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])
@@ -91,9 +89,10 @@ def _teach(args: argparse.Namespace) -> int:
                       speaker=Speaker(enabled=args.speak), tries=args.tries, early_stop=args.early_stop,
                       reset_scene=sim.reset_for_retry, random_state=args.seed)
     frontend = Frontend(session, sim)
+    problem = None
     try:
         if script is not None:
-            frontend.run_script(script)
+            problem = frontend.run_script(script)
         elif args.listen:
             from keylfd.teach.speech import Recognizer
 
@@ -104,7 +103,24 @@ def _teach(args: argparse.Namespace) -> int:
         session.close()
         store.close()
         sim.world.close()
+    if problem is not None:
+        print(f"keylfd teach: {args.script}: {problem}", file=sys.stderr)
+        return 1
     return 0
+
+
+def _read_script(path: str) -> list[str]:
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError as err:
+        raise FormatError(f"{path}: cannot read the script ({err.strerror or err})") from None
+    try:
+        return data.decode("utf-8").splitlines()
+    except UnicodeDecodeError as err:
+        line = data.count(b"\n", 0, err.start) + 1
+        raise FormatError(f"{path}: not UTF-8 text: byte 0x{data[err.start]:02x} at byte offset {err.start} "
+                          f"(line {line}); save the script as UTF-8") from None
 
 
 def _learn(demos: Any, seed: int) -> Any:
@@ -133,10 +149,12 @@ def register(subparsers: Any) -> None:
     t.add_argument("--skill", default="close_box", choices=("touch", "close_box", "pour"),
                    help="the skill (scene) to teach")
     t.add_argument("--db", default="session.sqlite", help="session store (SQLite; created if missing)")
-    t.add_argument("--teacher", default="teacher", help="the teacher's name")
+    t.add_argument("--teacher", default="teacher", help=f"the teacher's name (1 to {MAX_NAME_LENGTH} characters, no control characters)")
     t.add_argument("--seed", type=int, default=0, help="simulator and learning seed")
     t.add_argument("--pose", type=int, default=1, choices=(1, 2, 3), help="initial object pose")
-    t.add_argument("--script", default=None, metavar="FILE", help="run the lines of FILE instead of a terminal")
+    t.add_argument("--script", default=None, metavar="FILE",
+                   help="run the lines of FILE (UTF-8) instead of a terminal; exit status 1 when a line was not "
+                        "carried out or a demonstration is left open at the end (2 for a bad file or option)")
     t.add_argument("--no-speak", dest="speak", action="store_false",
                    help="do not speak feedback (it is spoken with espeak-ng when installed)")
     t.add_argument("--listen", action="store_true",

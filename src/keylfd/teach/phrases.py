@@ -7,6 +7,7 @@ any other punctuation dropped and runs of whitespace collapsed.
 
 from __future__ import annotations
 
+import difflib
 import enum
 import re
 
@@ -68,6 +69,18 @@ def parse_command(text: str) -> Command:
     if cmd is None:
         raise InvalidChoiceError("command", text, [c.phrase for c in Command])
     return cmd
+
+
+def suggest(text: str, extra: tuple[str, ...] = ()) -> str | None:
+    """The phrase (of the 13, or of ``extra``) closest to a mistyped ``text``, None if none is close.
+
+    ``difflib``'s ratio >= 0.75 on the normalised text: "start her" -> "start here",
+    "lets begin" -> "let's begin the experiment" is too far and gives None.
+    """
+    phrases = [c.phrase for c in Command] + list(extra)
+    by_key = {normalize(p): p for p in phrases}
+    hits = difflib.get_close_matches(normalize(text), list(by_key), n=1, cutoff=0.75)
+    return by_key[hits[0]] if hits else None
 
 
 def speech_words(command: Command) -> list[str]:

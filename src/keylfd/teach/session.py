@@ -39,7 +39,8 @@ import numpy as np
 
 from keylfd.errors import CommandError, InvalidChoiceError, KeylfdError
 from keylfd.teach.capture import CapturedKeyframe, Perceive, capture_keyframe
-from keylfd.teach.phrases import Command, normalize, parse_command
+from keylfd.teach.names import check_name
+from keylfd.teach.phrases import Command, normalize, parse_command, suggest
 from keylfd.teach.voice import Speaker
 
 log = logging.getLogger(__name__)
@@ -184,8 +185,8 @@ class Session:
         if not skills:
             raise InvalidChoiceError("skills", skills, ["a non-empty list of skill names"])
         self.robot, self.camera, self.store = robot, camera, store
-        self.teacher = teacher
-        self.skills = tuple(skills)
+        self.teacher = check_name(teacher, "teacher")
+        self.skills = tuple(check_name(s, "skill") for s in skills)
         self._perceive = perceive
         self._learner = learner
         self._trier = trier
@@ -223,7 +224,8 @@ class Session:
         try:
             cmd = parse_command(text)
         except InvalidChoiceError:
-            return self._reply(False, f"{normalize(text)!r} is not a command", None, self.state)
+            hint = f"; did you mean {near!r}?" if (near := suggest(text)) else ""
+            return self._reply(False, f"{normalize(text)!r} is not a command{hint}", None, self.state)
         before = self.state
         after = TRANSITIONS.get((before, cmd))
         if after is None:
@@ -237,8 +239,8 @@ class Session:
 
     def _reply(self, ok: bool, message: str, cmd: Command | None, before: State) -> Feedback:
         fb = Feedback(ok, message, self.valid_phrases(), self.state.value, cmd.phrase if cmd else None)
-        (log.info if ok else log.warning)("%s -> %s [%s] %s", before.value, self.state.value,
-                                          fb.command, message)
+        # Info, refusals too: the front end shows the feedback; a warning would print it again on stderr.
+        log.info("%s -> %s [%s] %s", before.value, self.state.value, fb.command, message)
         self.store.log_event(self.session_id, before.value, self.state.value, fb.command, ok, message)
         self.speaker.say(message)
         return fb

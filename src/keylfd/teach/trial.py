@@ -130,9 +130,16 @@ class TryOutcome:
         if self.max_tries == 1:
             text = str(self.final)
         else:
-            word = {True: "success", False: "failure", None: "no verdict"}[self.final.success]
+            # The headline counts every try's verdict: the last one alone hides the failures before it.
+            if self.success:
+                head = f"success on try {n} of at most {self.max_tries}"
+            else:
+                verdicts = [t.success for t in self.tries]
+                counts = [f"{k} {what}" for k, what in ((verdicts.count(False), "failed"),
+                                                        (verdicts.count(None), "without a verdict")) if k]
+                head = f"no success in {n} of at most {self.max_tries} tries ({', '.join(counts)})"
             each = "; ".join(f"try {i + 1} ({PLAN_NAMES.get(t.kind, t.kind)}): {t}" for i, t in enumerate(self.tries))
-            text = f"{word} after {n} of at most {self.max_tries} tries — {each}"
+            text = f"{head} — {each}"
         return text + (f" [{self.note}]" if self.note else "")
 
 
