@@ -251,3 +251,29 @@ def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
         assert fb.command == "release your arm" and not fb.ok and "not begun" in fb.message
         page.get_by_text("cannot 'release your arm' now").wait_for(timeout=30_000)
         page.close()
+
+
+@pytest.mark.timeout(180)
+def test_buttons_follow_the_state_and_enter_sends_the_typed_command(browser, tmp_path):
+    from keylfd.teach.web import WebTeacher
+
+    with WebTeacher(tmp_path / "e.sqlite", skills=["touch"], port=0) as app:
+        page = browser.new_page(**PAGE)
+        page.goto(app.url)
+
+        def button(phrase):
+            return page.get_by_role("button", name=phrase, exact=True)
+
+        wait(lambda: button("start here").is_disabled(), "'start here' to be disabled before the experiment")
+        assert button("let's begin the experiment").is_enabled() and button("try it").is_disabled()
+        box = page.locator("label").filter(has_text="typed command").first.locator(
+            "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]").locator("textarea")
+        box.click()
+        box.press_sequentially("let's begin the experiment", delay=10)
+        box.press("Enter")
+        fb = wait(lambda: app.last_feedback, "the typed command to be carried out")
+        assert fb.ok and fb.command == "let's begin the experiment"
+        wait(lambda: box.input_value() == "", "the box to be emptied")
+        wait(lambda: button("let's begin the experiment").is_disabled(), "'let's begin' to be disabled once done")
+        assert button("let's learn a new skill").is_enabled() and button("start here").is_disabled()
+        page.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import time
+import urllib.error
 import urllib.request
 from types import SimpleNamespace
 
@@ -239,3 +240,74 @@ def test_try_it_options_and_the_reset_between_tries(tmp_path):
         assert lid(app) == pytest.approx(start_lid, abs=1.0) and "box_hinge" not in app.held
         np.testing.assert_allclose(ee(app)[:3], start_ee[:3], atol=2e-3)
         assert app.world.hand_opening() < app.world.arm.hand_open
+
+
+def test_labels_at_one_spot_are_merged_not_drawn_over_each_other():
+    from keylfd.teach.web_scene import merged_labels
+
+    spots = merged_labels([("1 start here", [0.5, 0.0, 0.2]), ("2 go here", [0.6, 0.0, 0.2]),
+                           ("3 close your hand", [0.6, 0.004, 0.2]), ("4 end here", [0.5, 0.0, 0.2])])
+    assert [t for t, _ in spots] == ["1 start here · 4 end here", "2 go here · 3 close your hand"]
+    np.testing.assert_allclose(spots[1][1], [0.6, 0.0, 0.2])
+    assert len(merged_labels([("a", [0, 0, 0]), ("b", [0.02, 0, 0])])) == 2
+
+
+@pytest.mark.parametrize("wildcard", ["0.0.0.0", "::"])
+def test_a_wildcard_address_prints_addresses_one_can_open(wildcard):
+    import socket
+
+    from keylfd.teach.web_serve import page_urls
+
+    urls = page_urls(wildcard, 8123, "tok-12345678")
+    assert urls[0] == f"http://{socket.gethostname()}:8123/?token=tok-12345678"
+    assert all("0.0.0.0" not in u and "[::]" not in u and "127." not in u and u.endswith(":8123/?token=tok-12345678")
+               for u in urls)
+    assert page_urls("10.1.2.3", 80, None) == ["http://10.1.2.3:80/"]
+
+
+@pytest.mark.timeout(120)
+def test_viser_loopback_port_is_closed_without_the_gate_and_not_printed(tmp_path, capfd):
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    import viser
+    from keylfd.teach.web import WebTeacher
+
+    with WebTeacher(tmp_path / "r.sqlite", skills=["touch"], host="127.0.0.2", port=0, allow_remote=True,
+                    token="let-me-in") as app:
+        inner = app.server.get_port()
+        # Another account on this machine, straight to viser's loopback port: refused, page and websocket.
+        with pytest.raises(urllib.error.HTTPError) as err:
+            urllib.request.urlopen(f"http://127.0.0.1:{inner}/", timeout=20)
+        assert err.value.code == 403
+        with pytest.raises(InvalidStatus) as err:
+            connect(f"ws://127.0.0.1:{inner}/", subprotocols=[f"viser-v{viser.__version__}"], open_timeout=20)
+        assert err.value.response.status_code == 403
+        # Through the gate with the token: the page.
+        with urllib.request.urlopen(app.url, timeout=20) as page:
+            assert page.status == 200 and b"<html" in page.read(2000).lower()
+        out = capfd.readouterr().out
+    assert f":{inner}" not in out and "viser" not in out.lower()  # no banner naming the loopback port
+
+
+@pytest.mark.timeout(120)
+def test_command_buttons_are_enabled_only_when_valid(tmp_path):
+    from keylfd.teach.web import WebTeacher
+
+    def enabled(app):
+        with app.lock:
+            return {p for p, b in app.panel.buttons.items() if not b.disabled}
+
+    with WebTeacher(tmp_path / "b.sqlite", skills=["touch"], port=0) as app:
+        assert len(app.panel.buttons) == 13
+        # Written out from Table 1's order of things, independently of the session's transition table.
+        assert enabled(app) == {"let's begin the experiment"}
+        app.command("let's begin the experiment")
+        assert enabled(app) == {"release your arm", "hold your arm", "close your hand", "open your hand",
+                                "let's learn a new skill"}
+        app.command("let's learn a new skill")
+        assert {"start here", "learn", "try it", "watch me do it"} <= enabled(app)
+        assert not {"go here", "end here", "let's begin the experiment"} & enabled(app)
+        app.command("start here")
+        assert enabled(app) == {"release your arm", "hold your arm", "close your hand", "open your hand",
+                                "go here", "end here"}

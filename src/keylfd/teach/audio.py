@@ -35,6 +35,36 @@ def _to_float(frames: bytes, width: int, path: str) -> np.ndarray:
     raise FormatError(f"{path}: {8 * width}-bit samples are not supported (expected 8/16/24/32-bit PCM)")
 
 
+#: Leading bytes of formats people record speech in, and their names.
+_MAGIC = ((b"ID3", "an MP3 file"), (b"\xff\xfb", "an MP3 file"), (b"\xff\xf3", "an MP3 file"),
+          (b"OggS", "an Ogg (Vorbis/Opus) file"), (b"fLaC", "a FLAC file"), (b"\x1aE\xdf\xa3", "a WebM/Matroska file"),
+          (b"FORM", "an AIFF file"), (b"#!AMR", "an AMR file"))
+
+
+def _describe(path: str, err: BaseException) -> str:
+    """What the file that is no PCM WAV looks like, from its first bytes (and the wave module's complaint)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(64)
+    except OSError:
+        head = b""
+    if not head:
+        return "the file is empty"
+    if head[:4] == b"RIFF" and head[8:12] == b"WAVE":
+        if "unknown format" in str(err):
+            return f"a WAV file of {err} (compressed or floating-point samples, not PCM)"
+        return f"a WAV file, but {err}" if str(err) else "a WAV file cut short"
+    for magic, name in _MAGIC:
+        if head.startswith(magic):
+            return name
+    if head[4:8] == b"ftyp":
+        return "an MP4/M4A file"
+    text = head.decode("utf-8", errors="replace")
+    if "\ufffd" not in text[:-3] and all(c.isprintable() or c in "\t\r\n\ufffd" for c in text):
+        return "a text file"  # (the last 3 bytes may be a character cut at byte 64)
+    return f"unknown binary data starting with {head[:8].hex(' ')}"
+
+
 def read_wav(path: str | os.PathLike) -> np.ndarray:
     """Samples of a PCM WAV file as 16 kHz mono int16, shape (n,).
 
@@ -49,7 +79,8 @@ def read_wav(path: str | os.PathLike) -> np.ndarray:
             channels, width, rate, n = w.getnchannels(), w.getsampwidth(), w.getframerate(), w.getnframes()
             frames = w.readframes(n)
     except (wave.Error, EOFError) as err:
-        raise FormatError(f"{path}: not a PCM WAV file ({err})") from None
+        raise FormatError(f"{path}: not a PCM WAV file: {_describe(path, err)}; expected a RIFF/WAVE file of "
+                          "8/16/24/32-bit PCM samples (e.g. ffmpeg -i IN -ac 1 -ar 16000 OUT.wav)") from None
     except OSError as err:
         raise FormatError(f"{path}: cannot read ({err.strerror or err})") from None
     if n == 0 or not frames:

@@ -79,7 +79,13 @@ def serve(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     app.start()
     try:
-        print(f"keylfd teaching UI: {app.url}", flush=True)
+        urls = app.urls
+        print(f"keylfd teaching UI: {urls[0]}", flush=True)
+        if len(urls) > 1:
+            print("  or: " + "  ".join(urls[1:]), flush=True)
+        if app.host in ("0.0.0.0", "::"):
+            print("  (served on every address of this machine: from elsewhere use one of these, or another "
+                  "address of this machine)", flush=True)
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:

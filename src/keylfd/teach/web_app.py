@@ -2,8 +2,8 @@
 
 The scene (:mod:`~keylfd.teach.web_scene`), the controls (:mod:`~keylfd.teach.web_gui`),
 what the teacher moves by hand (:mod:`~keylfd.teach.web_objects`), uploaded speech
-(:mod:`~keylfd.teach.web_speech`) and serving (:mod:`~keylfd.teach.web`, the token gate
-:mod:`~keylfd.teach.web_gate`) live in their own modules.  A gizmo on the hand guides the
+(:mod:`~keylfd.teach.web_speech`) and serving (:mod:`~keylfd.teach.web`, :mod:`~keylfd.teach.web_serve`,
+the token gate :mod:`~keylfd.teach.web_gate`) live in their own modules.  A gizmo on the hand guides the
 released arm with ``World.guide``; goal-only demonstrations move the objects themselves.
 
 Threads
@@ -31,15 +31,17 @@ from typing import Any
 import numpy as np
 
 from keylfd import poses
-from keylfd.errors import InvalidChoiceError, KeylfdError, SimulationError
+from keylfd.errors import InvalidChoiceError, SimulationError
 from keylfd.sim import layout
 from keylfd.teach import web_objects as objects
 from keylfd.teach.frontend import reset_world_for_retry
+from keylfd.teach.names import check_name
 from keylfd.teach.phrases import Command
 from keylfd.teach.session import Feedback, Session, State
 from keylfd.teach.web import DEFAULT_PORT
 from keylfd.teach.web_gate import check_host
-from keylfd.teach.web_scene import learned_state_frames
+from keylfd.teach.web_scene import learned_frames_seen
+from keylfd.teach.web_serve import open_server, page_urls
 from keylfd.teach.web_speech import UploadedSpeech
 
 log = logging.getLogger(__name__)
@@ -94,6 +96,7 @@ class WebTeacher:
             if s not in SCENES:
                 raise InvalidChoiceError("skill of the web teaching UI", s, list(SCENES))
         token = check_host(host, allow_remote, token)
+        check_name(teacher, "teacher")
         self.db, self.teacher, self.skills, self.store, self.n_saved = str(db), teacher, tuple(skills), None, 0
         self.pose, self.seed, self.n_resets = int(pose), int(seed), 0
         self.host, self.port, self.allow_remote, self.token = host, int(port), allow_remote, token
@@ -122,32 +125,20 @@ class WebTeacher:
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> WebTeacher:
         """Build the world and the session, start serving and refreshing; returns self."""
-        import viser
-
         from keylfd.teach.web_gui import TeachingPanel
         from keylfd.teach.web_scene import SceneMirror
 
         try:
-            self._start(viser, TeachingPanel, SceneMirror)
+            self._start(TeachingPanel, SceneMirror)
         except BaseException:
             self.stop()
             raise
         return self
 
-    def _start(self, viser: Any, panel: type, mirror: type) -> None:
+    def _start(self, panel: type, mirror: type) -> None:
         self.world = self._make_world(self.skills[0])
         self._in_session_thread(self._open_session)
-        remote = self.token is not None
-        self.server = viser.ViserServer(host="127.0.0.1", port=0 if remote else self.port,
-                                        label="keylfd teaching", verbose=False)
-        if remote:
-            from keylfd.teach.web_gate import TokenGate
-
-            self.gate = TokenGate(self.host, self.port, self.server.get_port(), self.token)
-            self.gate.start()
-            self.port = self.gate.port
-        else:
-            self.port = self.server.get_port()
+        self.server, self.gate, self.port = open_server(self.host, self.port, self.token)
         # viser's share button would open a public tunnel through viser's relay server: never for a robot UI.
         self.server.gui.configure_theme(show_share_button=False)
         self.server.request_share_url = lambda verbose=True: None
@@ -161,9 +152,13 @@ class WebTeacher:
         self._thread.start()
 
     @property
+    def urls(self) -> list[str]:
+        """Where to open the page (for a wildcard address: each name and address of this machine)."""
+        return page_urls(self.host, self.port, self.token)
+
+    @property
     def url(self) -> str:
-        base = f"http://{self.host}:{self.port}/"
-        return base if self.token is None else f"{base}?token={self.token}"
+        return self.urls[0]
 
     def stop(self) -> None:
         """Stop refreshing and serving; a demonstration in progress is recorded as abandoned."""
@@ -304,16 +299,9 @@ class WebTeacher:
         skill = self.session.learned.get(self.session.skill)
         if skill is None:
             return []
-        perceive = self.session_options.get("perceive")
-        if perceive is None:
-            from keylfd.perception import perceive
-        try:
-            obj = poses.check_pose(perceive(self.world.capture().cloud, near=self.session.near).box_pose,
-                                   "perceived object pose")
-        except KeylfdError as err:
-            self.notice = f"learned states shown at the true object pose (perception: {err})"
-            obj = self.world.object_pose()
-        return learned_state_frames(skill, obj)
+        frames, note = learned_frames_seen(skill, self.world, self.session_options.get("perceive"), self.session.near)
+        self.notice = note or self.notice
+        return frames
 
     def spoken(self, content: bytes, name: str) -> Feedback | None:
         """Carry out the command spoken in an uploaded WAV file; None (and a notice) when none is recognised."""

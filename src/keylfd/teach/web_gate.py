@@ -17,9 +17,10 @@ address and forwards to it:
 
 Tokens are compared with :func:`hmac.compare_digest`.  The gate runs on the
 ``websockets`` library that viser itself is built on (a dependency of viser),
-in a daemon thread with its own event loop.  Local users of the machine can
-still reach the loopback viser port directly; the gate protects against the
-network, not against other accounts on the same host.
+in a daemon thread with its own event loop.  The gate sends ``upstream_headers``
+with every request it forwards: :mod:`keylfd.teach.web_serve` gives it a
+per-run secret that viser's loopback port requires, so other accounts on the
+same host cannot reach the page around the token either.
 """
 
 from __future__ import annotations
@@ -93,12 +94,16 @@ class TokenGate:
         Port of the viser server on 127.0.0.1.
     token : str
         The secret a client must present.
+    upstream_headers : dict, optional
+        Headers added to every request forwarded to the loopback server.
     """
 
-    def __init__(self, host: str, port: int, target_port: int, token: str):
+    def __init__(self, host: str, port: int, target_port: int, token: str,
+                 upstream_headers: dict[str, str] | None = None):
         if not token:
             raise CommandError("the web UI's token must not be empty")
         self.host, self.port, self.target_port, self.token = host, int(port), int(target_port), token
+        self.upstream_headers = dict(upstream_headers or {})
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
         self._thread: threading.Thread | None = None
@@ -113,7 +118,7 @@ class TokenGate:
         conn = http.client.HTTPConnection("127.0.0.1", self.target_port, timeout=30)
         try:
             enc = headers.get("Accept-Encoding")
-            conn.request("GET", path, headers={"Accept-Encoding": enc} if enc else {})
+            conn.request("GET", path, headers={**({"Accept-Encoding": enc} if enc else {}), **self.upstream_headers})
             resp = conn.getresponse()
             return resp.status, resp.reason, resp.getheaders(), resp.read()
         finally:
@@ -144,7 +149,8 @@ class TokenGate:
     async def _relay(self, client: ServerConnection) -> None:
         protocols = [client.subprotocol] if client.subprotocol else None
         async with connect(f"ws://127.0.0.1:{self.target_port}/", subprotocols=protocols, compression=None,
-                           max_size=MAX_MESSAGE, open_timeout=30) as upstream:
+                           max_size=MAX_MESSAGE, open_timeout=30,
+                           additional_headers=self.upstream_headers or None) as upstream:
 
             async def pump(src: Any, dst: Any) -> None:
                 async for message in src:

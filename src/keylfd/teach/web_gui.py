@@ -2,8 +2,9 @@
 
 Panel, top to bottom: the state, the skill, the next demonstration's mode, the
 arm (released / held) and the valid commands; the last feedback; a button per
-command of Table 1 plus ``learn`` and ``try it`` (with how many tries and
-whether to stop early), and a text box for typed commands; the hand target (numeric twin of the hand gizmo); the object
+command of Table 1 plus ``learn`` and ``try it`` (enabled only while the
+session accepts that command; with how many tries and whether to stop early),
+and a text box for typed commands (Enter sends); the hand target (numeric twin of the hand gizmo); the object
 controls for goal-only demonstrations; the scene (object pose, reset, point
 cloud); the keyframes so far; the learned action states and the last verdict.
 Spoken commands come as uploaded WAV files (:mod:`keylfd.teach.web_speech`).
@@ -58,15 +59,20 @@ class TeachingPanel:
         self.status = gui.add_markdown("")
         self.feedback = gui.add_markdown("")
         with gui.add_folder("Commands"):
-            for cmd in Command:
-                gui.add_button(cmd.phrase).on_click(lambda _e, c=cmd.phrase: self._safe(self.app.command, c))
+            # Enabled only while the session's state machine accepts the command (see refresh).
+            self.buttons = {cmd.phrase: gui.add_button(cmd.phrase) for cmd in Command}
+            for phrase, button in self.buttons.items():
+                button.on_click(lambda _e, c=phrase: self._safe(self.app.command, c))
             self.tries = gui.add_number("tries of try it", app.session.tries, min=1, max=10, step=1,
                                         hint="after a failure the scene is reset and another plan tried")
             self.early = gui.add_checkbox("early stop", app.session.early_stop,
                                           hint="stop the arm as soon as the goal model's score is too low")
             for w in (self.tries, self.early):
                 w.on_update(lambda _e: self._safe(self._try_options))
-            self.typed = gui.add_text("typed command", "")
+            # Multi-line so that Enter reaches the server: as a newline in the value, which sends the line.
+            self.typed = gui.add_text("typed command", "", multiline=True, hint="Enter sends it")
+            self.typed.on_update(lambda e: self._send() if e.client is not None and "\n" in self.typed.value
+                                 else None)
             gui.add_button("send").on_click(lambda _e: self._send())
             upload = gui.add_upload_button("spoken command (WAV file)", mime_type="audio/*",
                                            hint="a recorded utterance of one of the 11 commands")
@@ -111,10 +117,10 @@ class TeachingPanel:
             self.app.refresh_panel()
 
     def _send(self) -> None:
-        text = self.typed.value.strip()
+        text = " ".join(self.typed.value.split())
+        self.typed.value = ""
         if text:
             self._safe(self.app.command, text)
-            self.typed.value = ""
 
     def _guide_from_inputs(self) -> None:
         target = _pose(self.hand_xyz.value, self.hand_rot.value)
@@ -250,7 +256,10 @@ class TeachingPanel:
         app, s = self.app, self.app.session
         arm = "released" if app.world.controller.compliant else "held"
         mode = "goal-only" if s.mode is Mode.GOAL_ONLY else "kinesthetic"
-        valid = ", ".join(f"`{p}`" for p in s.valid_phrases())
+        phrases = s.valid_phrases()
+        valid = ", ".join(f"`{p}`" for p in phrases)
+        for phrase, button in self.buttons.items():
+            button.disabled = phrase not in phrases
         self.status.content = (f"**State:** {s.state.value} · **skill:** {s.skill or '(none yet)'} · "
                                f"**next demonstration:** {mode} · **arm:** {arm} · "
                                f"**demonstrations saved:** {app.n_saved}"

@@ -24,6 +24,7 @@ import numpy as np
 import trimesh
 
 from keylfd import poses
+from keylfd.errors import KeylfdError
 
 #: A body is re-sent when it moved more than this (metres) or turned more than ANGLE_EPS (radians).
 POSITION_EPS = 2e-4
@@ -81,6 +82,42 @@ def learned_state_frames(skill: Any, object_pose: np.ndarray) -> list[tuple[str,
     """Labelled robot-frame poses, shape (7,) each, of a Skill's action-model state means at ``object_pose`` (7,)."""
     means = poses.project_to_se3(np.asarray(skill.action_model.means_, dtype=float), "action model means")
     return [(f"s{i}", p) for i, p in enumerate(poses.object_to_robot(poses.check_pose(object_pose), means))]
+
+
+#: Frames closer than this share one label.
+LABEL_MERGE_M = 0.01
+
+
+def merged_labels(points: list[tuple[str, np.ndarray]], within: float = LABEL_MERGE_M) -> list[tuple[str, np.ndarray]]:
+    """(text, position (3,)) of one label per spot: labels whose positions lie within ``within`` of a
+    spot's first are joined with " · " and shown at that first position (greedy, in order)."""
+    spots: list[tuple[list[str], np.ndarray]] = []
+    for label, xyz in points:
+        xyz = np.asarray(xyz, dtype=np.float64)
+        for texts, where in spots:
+            if np.linalg.norm(xyz - where) < within:
+                texts.append(label)
+                break
+        else:
+            spots.append(([label], xyz))
+    return [(" · ".join(texts), where) for texts, where in spots]
+
+
+def learned_frames_seen(skill: Any, world: Any, perceive: Any, near: np.ndarray | None
+                        ) -> tuple[list[tuple[str, np.ndarray]], str]:
+    """:func:`learned_state_frames` at the object pose perception gives now, and a note ("" if none).
+
+    Where perception finds no object the true pose (the simulator's) stands in, and the note says so.
+    """
+    if perceive is None:
+        from keylfd.perception import perceive
+    try:
+        obj = poses.check_pose(perceive(world.capture().cloud, near=near).box_pose, "perceived object pose")
+        note = ""
+    except KeylfdError as err:
+        note = f"learned states shown at the true object pose (perception: {err})"
+        obj = world.object_pose()
+    return learned_state_frames(skill, obj), note
 
 
 class SceneMirror:
@@ -188,14 +225,19 @@ class SceneMirror:
 
     def show_frames(self, group: str, frames: list[tuple[str, np.ndarray]], colour: tuple[int, int, int],
                     axes_length: float = 0.05) -> None:
-        """Replace the frames of ``group``: one labelled coordinate frame per (label, pose (7,)) pair."""
+        """Replace the frames of ``group``: one coordinate frame per (label, pose (7,)) pair.
+
+        Frames at the same spot (within :data:`LABEL_MERGE_M`, e.g. "go here" then "close your
+        hand" without moving) get one label listing them all, instead of labels drawn over each other.
+        """
         self.clear(group)
         handles = []
-        for i, (label, pose) in enumerate(frames):
-            p = poses.check_pose(pose, f"{group} frame {i}")
+        checked = [(label, poses.check_pose(pose, f"{group} frame {i}")) for i, (label, pose) in enumerate(frames)]
+        for i, (_, p) in enumerate(checked):
             handles.append(self.scene.add_frame(f"/overlay/{group}/f{i}", axes_length=axes_length,
                                                 axes_radius=axes_length / 12, origin_radius=axes_length / 6,
                                                 origin_color=colour, position=p[:3], wxyz=p[3:]))
-            handles.append(self.scene.add_label(f"/overlay/{group}/l{i}", label,
-                                                position=p[:3] + np.array([0.0, 0.0, 0.02])))
+        for i, (text, where) in enumerate(merged_labels([(label, p[:3]) for label, p in checked])):
+            handles.append(self.scene.add_label(f"/overlay/{group}/l{i}", text,
+                                                position=where + np.array([0.0, 0.0, 0.02])))
         self._overlays[group] = handles
