@@ -58,6 +58,12 @@ def _inputs(page, label: str):
     return row.locator("xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]").locator("input")
 
 
+def _typed_box(page):
+    """The typed-command box: a text area, so that Enter reaches the server (and sends)."""
+    row = page.locator("label").filter(has_text="typed command").first
+    return row.locator("xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]").locator("textarea")
+
+
 def _set_vector(page, label: str, values) -> None:
     inputs = _inputs(page, label)
     for i, v in enumerate(values):
@@ -130,7 +136,7 @@ def test_teaching_in_the_browser(browser, tmp_path):
         page.get_by_text("3 end here", exact=False).wait_for(timeout=30_000)  # the keyframe list
 
         # Typed commands; learning and trying with stand-ins (real learning needs more demonstrations).
-        _inputs(page, "typed command").first.fill("Learn")
+        _typed_box(page).fill("Learn")
         before = app.last_feedback
         page.get_by_role("button", name="send", exact=True).click()
         fb = wait(lambda: app.last_feedback if app.last_feedback is not before else None, "feedback to 'learn'")
@@ -266,8 +272,7 @@ def test_buttons_follow_the_state_and_enter_sends_the_typed_command(browser, tmp
 
         wait(lambda: button("start here").is_disabled(), "'start here' to be disabled before the experiment")
         assert button("let's begin the experiment").is_enabled() and button("try it").is_disabled()
-        box = page.locator("label").filter(has_text="typed command").first.locator(
-            "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]").locator("textarea")
+        box = _typed_box(page)
         box.click()
         box.press_sequentially("let's begin the experiment", delay=10)
         box.press("Enter")
