@@ -8,6 +8,11 @@ factor.  The kept weight is the largest (most rejecting) one with >= 95 %
 of commands exact.
 
     .venv/bin/python benchmarks/teach_speech_rejection.py [--weights 1e-20,1e-25,1e-30,1e-40]
+    .venv/bin/python benchmarks/teach_speech_rejection.py --weights 1e-30 --short-weights 1,1e-15,1e-18,1e-22
+
+``--short-weights`` varies the prior weight of the two-word commands
+(``keylfd.teach.speech.SHORT_COMMAND_WEIGHT``) at each garbage weight; the kept one
+is the smallest (most rejecting) with >= 95 % of commands exact.
 """
 
 from __future__ import annotations
@@ -29,7 +34,9 @@ NON_COMMANDS = (
     "the coffee is too hot", "can you help me", "close the door please", "open the box", "my arm is tired",
     "it is raining outside", "put it on the table", "I need a new phone", "we will see", "end of the story",
     "here it is", "watch out", "guide me home", "learn to swim", "begin again", "the dog is barking",
-    "turn left at the corner", "what did you say", "thank you very much")
+    "turn left at the corner", "what did you say", "thank you very much",
+    # Near misses of the short commands (the tests' "start over" is not among them).
+    "start again", "go there", "and here")
 
 
 def synthesise(directory: Path) -> list[tuple[Path, str, bool]]:
@@ -56,13 +63,16 @@ def synthesise(directory: Path) -> list[tuple[Path, str, bool]]:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights", default="1e-10,1e-20,1e-25,1e-30,1e-40")
+    p.add_argument("--short-weights", default="1e-18", help="prior weights of the two-word commands")
     args = p.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         items = synthesise(Path(tmp))
         print(f"{len(items)} utterances; voices {', '.join(VOICES)}; speeds {SPEEDS}")
-        print(f"{'weight':>8}  {'commands exact':>14}  {'non-commands rejected':>21}  {'x real time':>11}")
-        for w in (float(x) for x in args.weights.split(",")):
-            rec = Recognizer(garbage_weight=w)
+        print(f"{'weight':>8}  {'short':>8}  {'commands exact':>14}  {'non-commands rejected':>21}  "
+              f"{'x real time':>11}")
+        for w, sw in itertools.product((float(x) for x in args.weights.split(",")),
+                                       [float(x) for x in args.short_weights.split(",")]):
+            rec = Recognizer(garbage_weight=w, short_weight=sw)
             res = [(text, is_cmd, rec.decode_file(path)) for path, text, is_cmd in items]
             rec.close()
             cmds = [(t, r) for t, c, r in res if c]
@@ -70,7 +80,7 @@ def main() -> None:
             exact = sum(r.command is not None and r.command.phrase == t for t, r in cmds) / len(cmds)
             rejected = sum(r.command is None for r in non) / len(non)
             rtf = sum(r.decode_time for *_, r in res) / sum(r.duration for *_, r in res)
-            print(f"{w:>8g}  {exact:>14.1%}  {rejected:>21.1%}  {rtf:>11.3f}")
+            print(f"{w:>8g}  {sw:>8g}  {exact:>14.1%}  {rejected:>21.1%}  {rtf:>11.3f}")
 
 
 if __name__ == "__main__":

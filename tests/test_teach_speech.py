@@ -33,7 +33,9 @@ NON_COMMANDS = (
     "the weather is nice today", "can you hear me", "turn on the lights", "please sit down", "open the window",
     "my hand hurts", "where is the kitchen", "we need more coffee", "the meeting starts at noon",
     "call me tomorrow", "this is a test", "do you want to dance", "the cat is sleeping", "read me a story",
-    "let's go home", "release the hounds", "here we go again", "I will be back soon")
+    "let's go home", "release the hounds", "here we go again", "I will be back soon",
+    # A false accept the issue found: heard as "go here", which would mark a keyframe.
+    "start over")
 
 
 def say(text: str, voice: str, speed: int, path, rate: int = 16000, channels: int = 1) -> None:
@@ -71,6 +73,7 @@ def test_grammar_lists_the_eleven_commands_and_a_garbage_loop():
     g = grammar()
     for c in TABLE1:
         assert f"( {c.phrase.lower()} )" in g
+    assert "/1e-18/ ( go here )" in g and "/1/ ( close your hand )" in g
     assert "<garbage> = <phone>+;" in g and "ph_zh" in g
 
 
@@ -88,6 +91,9 @@ def test_commands_recognised_and_other_speech_rejected(corpus, recognizer):
     print("missed commands:", [(t, r.hypothesis) for t, r in commands if r.command is None or r.command.phrase != t])
     assert exact >= 0.95, [(t, r.hypothesis) for t, r in commands if r.command is None or r.command.phrase != t]
     assert rejected >= 0.80, [(t, r.hypothesis) for t, r in others if r.command is not None]
+    # "start over" must not move a demonstration on (start / go / end here) in any voice.
+    assert all(r.command is None or r.command.phrase not in ("start here", "go here", "end here")
+               for t, r in others if t == "start over"), [r.hypothesis for t, r in others if t == "start over"]
     # Never a wrong command for a command: a miss is a rejection, not a substitution.
     assert sum(r.command is not None and r.command.phrase != t for t, r in commands) <= 1
 

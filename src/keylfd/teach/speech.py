@@ -23,6 +23,17 @@ exact was kept: 1e-30 (96% of commands exact, 85% of non-commands rejected;
 1e-25: 93% / 91%).  Measured on other voices and other sentences in
 ``tests/test_teach_speech.py``.
 
+Short utterances such as "start over" were still taken for "go here" or
+"start here": a two-word command needs little acoustic evidence to beat the
+phone loop.  The three two-word commands (:data:`SHORT_COMMANDS`), which mark
+keyframes and so move a demonstration on, get a lower prior weight
+(:data:`SHORT_COMMAND_WEIGHT`), calibrated the same way (the benchmark's
+``--short-weights``; the smallest weight keeping >= 95 % of commands exact):
+1 -> 96.4 % of commands exact, 78.2 % of non-commands rejected; 1e-15 -> 96.4 %
+/ 83.6 %; 1e-18 -> 95.5 % / 84.3 % (kept); 1e-20 -> 94.5 % / 84.6 %; 1e-22 ->
+93.6 % / 85.0 % (the calibration sentences then included the near misses
+"start again", "go there", "and here").
+
 The dictionary holds only the grammar's words, from the model's CMU
 dictionary, except "experiment", said ``IH K S P EH R IH M AH N T`` or ``EH K
 S ...`` (as espeak-ng and many speakers say it): with CMU's ``... R AH M
@@ -50,6 +61,11 @@ PHONES = ("AA AE AH AO AW AY B CH D DH EH ER EY F G HH IH IY JH K L M N NG OW OY
           "UH UW V W Y Z ZH").split()
 #: Prior weight of the garbage branch relative to the command branch (calibrated, see module doc).
 GARBAGE_WEIGHT = 1e-30
+#: The two-word commands, which mark keyframes and move the session on: short, so other short speech
+#: ("start over", "go there") matches them nearly as well as the phone loop does.
+SHORT_COMMANDS = (Command.START, Command.GO, Command.END)
+#: Their prior weight within the command branch (the others have 1): a stricter rejection for them.
+SHORT_COMMAND_WEIGHT = 1e-18
 #: Word insertion penalty (pocketsphinx ``wip``).
 WORD_PENALTY = 1e-3
 #: Silence insertion probability (pocketsphinx ``silprob``).
@@ -62,9 +78,14 @@ PRONUNCIATIONS = {"experiment": ("IH K S P EH R IH M AH N T", "EH K S P EH R IH 
 _GARBAGE_PREFIX = "ph_"
 
 
-def grammar(garbage_weight: float = GARBAGE_WEIGHT) -> str:
-    """The JSGF grammar: one of the 11 commands, or a phone loop that means "not a command"."""
-    commands = " | ".join(f"( {' '.join(c.phrase.lower().split())} )" for c in TABLE1)
+def grammar(garbage_weight: float = GARBAGE_WEIGHT, short_weight: float = SHORT_COMMAND_WEIGHT) -> str:
+    """The JSGF grammar: one of the 11 commands, or a phone loop that means "not a command".
+
+    The commands of :data:`SHORT_COMMANDS` have the prior weight ``short_weight`` within the
+    command branch, the others 1.
+    """
+    commands = " | ".join(f"/{short_weight if c in SHORT_COMMANDS else 1:g}/ ( {' '.join(c.phrase.lower().split())} )"
+                          for c in TABLE1)
     phones = " | ".join(_GARBAGE_PREFIX + p.lower() for p in PHONES)
     return ("#JSGF V1.0;\ngrammar keylfd;\n"
             f"public <utterance> = /1/ <command> | /{garbage_weight:g}/ <garbage>;\n"
@@ -133,14 +154,18 @@ class Recognizer:
     ----------
     garbage_weight : float
         Prior weight of the "not a command" branch; larger rejects more.
+    short_weight : float
+        Prior weight of the two-word commands (:data:`SHORT_COMMANDS`) in the command branch;
+        smaller rejects more short speech.
     """
 
-    def __init__(self, garbage_weight: float = GARBAGE_WEIGHT, **decoder_options: object):
+    def __init__(self, garbage_weight: float = GARBAGE_WEIGHT, short_weight: float = SHORT_COMMAND_WEIGHT,
+                 **decoder_options: object):
         try:
             import pocketsphinx
         except ImportError as err:  # pragma: no cover - the speech extra is missing
             raise FormatError("speech recognition needs the 'speech' extra (pip install keylfd[speech])") from err
-        self.garbage_weight = garbage_weight
+        self.garbage_weight, self.short_weight = garbage_weight, short_weight
         model = _model_dir()
         self._tmp = tempfile.TemporaryDirectory(prefix="keylfd-speech-")
         dict_path = os.path.join(self._tmp.name, "commands.dict")
@@ -149,7 +174,7 @@ class Recognizer:
         self.decoder = pocketsphinx.Decoder(hmm=os.path.join(model, "en-us"), dict=dict_path, bestpath=False,
                                             wip=WORD_PENALTY, silprob=SILENCE_PROB, loglevel="FATAL",
                                             **{**BEAMS, **decoder_options})
-        self.decoder.add_jsgf_string("commands", grammar(garbage_weight))
+        self.decoder.add_jsgf_string("commands", grammar(garbage_weight, short_weight))
         self.decoder.activate_search("commands")
         # pocketsphinx's FSG search sometimes ends without reaching the grammar's final state
         # ("Final result does not match the grammar") when it inserts silence / filler words
@@ -157,7 +182,7 @@ class Recognizer:
         self._fallback = pocketsphinx.Decoder(hmm=os.path.join(model, "en-us"), dict=dict_path, bestpath=False,
                                               wip=WORD_PENALTY, silprob=SILENCE_PROB, loglevel="FATAL",
                                               fsgusefiller=False, **{**BEAMS, **decoder_options})
-        self._fallback.add_jsgf_string("commands", grammar(garbage_weight))
+        self._fallback.add_jsgf_string("commands", grammar(garbage_weight, short_weight))
         self._fallback.activate_search("commands")
 
     def _result(self, n_samples: int, started: float, decoder: object = None) -> Recognition:
