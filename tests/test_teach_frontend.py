@@ -192,3 +192,20 @@ def test_a_script_that_is_not_utf8_is_one_error(tmp_path, capsys):
     assert err == (f"keylfd teach: error: {script}: not UTF-8 text: byte 0xe9 at byte offset 32 (line 2); "
                    "save the script as UTF-8\n")
     assert not db.exists()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_the_readmes_first_skill_script_works_as_written(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    monkeypatch.chdir(tmp_path)  # as in the README: the store is session.sqlite in the working directory
+    script = Path(__file__).parents[1] / "examples" / "first_skill.txt"
+    assert f"keylfd teach --script examples/{script.name}" in (script.parents[1] / "README.md").read_text()
+    assert main(["teach", "--script", str(script), "--no-speak"]) == 0
+    captured = capsys.readouterr()
+    assert "✘" not in captured.out and captured.err == ""
+    assert "ok: learned close_box from 3 demonstrations" in captured.out
+    assert "ok: tried close_box: " in captured.out and "simulator: " in captured.out
+    with Store(tmp_path / "session.sqlite", recover=False) as store:
+        assert [(d["kind"], d["status"]) for d in store.list_demos()] == [
+            ("kinesthetic", "complete"), ("kinesthetic", "complete"), ("goal_only", "complete")]
