@@ -77,6 +77,7 @@ def test_demo_command_runs_in_a_subprocess():
     assert "Action model" in out.stdout and "Goal model" in out.stdout and "BIC" in out.stdout
     assert "good execution (lid closes): SUCCESS" in out.stdout
     assert "bad execution (lid falls back open): FAILURE" in out.stdout
+    assert "select_bic:" not in out.stderr  # the BIC tables are printed once, on stdout
 
 
 def test_learn_from_a_session_store(tmp_path, capsys):

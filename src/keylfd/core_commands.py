@@ -77,7 +77,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     demos = synthetic_demoset(seed=args.seed)
     _console.print(f"[bold]Demonstrations[/bold]: {demos!r}, keyframes per demonstration "
                    f"{[d.n_keyframes for d in demos]}, goal space {demos.goal_dim}-D")
-    skill = _skill_cls().learn(demos, restarts=args.restarts, random_state=args.seed, progress=True)
+    # No per-N progress lines on stderr: print_skill shows the same BIC tables right after.
+    skill = _skill_cls().learn(demos, restarts=args.restarts, random_state=args.seed)
     print_skill(skill)
     object_pose = np.array([0.55, 0.0, 0.075, 1.0, 0.0, 0.0, 0.0])
     traj = skill.plan(object_pose)
