@@ -113,6 +113,17 @@ def test_garbage_text_changes_nothing():
     assert s.state.value == "not started"
 
 
+def test_a_near_miss_gets_a_suggestion_and_refusals_are_not_warnings(caplog):
+    _, _, s = make()
+    with caplog.at_level("INFO", logger="keylfd.teach.session"):
+        fb = s.handle("Start her")
+        assert not fb.ok and fb.message == "'start her' is not a command; did you mean 'start here'?"
+        assert "did you mean" not in s.handle("please do a backflip").message
+        assert not s.handle(END).ok
+    # Front ends show the feedback; a warning would print every refusal a second time on stderr.
+    assert len(caplog.records) == 3 and all(r.levelname == "INFO" for r in caplog.records)
+
+
 def test_kinesthetic_keyframes_are_in_the_object_frame():
     world, store, s = make()
     run(s, [BEGIN, NEW, RELEASE, START])
