@@ -117,7 +117,8 @@ class TeachingPanel:
             self.app.refresh_panel()
 
     def _send(self) -> None:
-        text = " ".join(self.typed.value.split())
+        # The first line typed (Enter ends it; pasted lines after it are dropped with it).
+        text = next((line.strip() for line in self.typed.value.splitlines() if line.strip()), "")
         self.typed.value = ""
         if text:
             self._safe(self.app.command, text)
