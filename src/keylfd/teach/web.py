@@ -84,8 +84,8 @@ def serve(args: argparse.Namespace) -> int:
         if len(urls) > 1:
             print("  or: " + "  ".join(urls[1:]), flush=True)
         if app.host in ("0.0.0.0", "::"):
-            print("  (served on every address of this machine: from elsewhere use one of these, or another "
-                  "address of this machine)", flush=True)
+            print("  (listening on every address of this machine: from another machine use its host name "
+                  "or any of its addresses with this port and token)", flush=True)
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
