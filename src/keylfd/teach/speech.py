@@ -31,8 +31,9 @@ keyframes and so move a demonstration on, get a lower prior weight
 ``--short-weights``; the smallest weight keeping >= 95 % of commands exact):
 1 -> 96.4 % of commands exact, 78.2 % of non-commands rejected; 1e-15 -> 96.4 %
 / 83.6 %; 1e-18 -> 95.5 % / 84.3 % (kept); 1e-20 -> 94.5 % / 84.6 %; 1e-22 ->
-93.6 % / 85.0 % (the calibration sentences then included the near misses
-"start again", "go there", "and here").
+93.6 % / 85.0 % (non-commands: the benchmark's sentences and the near misses
+"start again", "go there", "and here", which the benchmark now has, and "start
+over", which is left to the tests; the choice depends on the commands only).
 
 The dictionary holds only the grammar's words, from the model's CMU
 dictionary, except "experiment", said ``IH K S P EH R IH M AH N T`` or ``EH K
