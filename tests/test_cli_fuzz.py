@@ -193,14 +193,6 @@ def _cases() -> list[tuple[str, list[object]]]:
 CASES = _cases()
 
 
-def _is_utf8(path: Path) -> bool:
-    try:
-        path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError:
-        return False
-    return True
-
-
 def _materialise(argv: list[object], inputs: Path, work: Path, rng: np.random.Generator) -> list[str]:
     """Command-line strings; a (name, corruption) pair becomes a corrupted copy in ``work``'s inputs."""
     out = []
@@ -228,16 +220,11 @@ def _materialise(argv: list[object], inputs: Path, work: Path, rng: np.random.Ge
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("case", range(len(CASES)), ids=[name for name, _ in CASES])
-def test_cli_fuzz_case(case, inputs, tmp_path, request):
+def test_cli_fuzz_case(case, inputs, tmp_path):
     name, argv = CASES[case]
     (tmp_path / "in").mkdir()
     (tmp_path / "out").mkdir()
     args = _materialise(argv, inputs, tmp_path, np.random.default_rng([SEED, case]))
-    if name.startswith("teach") and not _is_utf8(Path(args[args.index("--script") + 1])):
-        # Known: the teaching worktree makes a non-UTF-8 script one line and status 2 (issue 13);
-        # remove this marker when that is merged.
-        request.applymarker(pytest.mark.xfail(reason="teach --script reads the script as UTF-8 without a check",
-                                              strict=False))
     before = {"inputs": _digests(inputs), "corrupted": _digests(tmp_path / "in")}
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1"}
