@@ -227,11 +227,11 @@ Q = "0.1305 0 0.9914 0"  # fingers down, pitched 15 deg towards the box's front 
 
 
 def kinesthetic(dy: float) -> list[str]:
-    """Behind the lid, under it, over it: three keyframes, the arm guided between them."""
-    path = [(-0.28, 0.375), (-0.08, 0.185), (0.06, 0.135)]
+    """Behind the lid, (unmarked) down under it, over it pushing it, on it: three keyframes, the arm guided between."""
+    path = [(-0.28, 0.375, "start here"), (-0.26, 0.125, None), (-0.08, 0.185, "go here"), (0.06, 0.135, "end here")]
     lines = ["close your hand", "release your arm"]
-    for i, (x, z) in enumerate(path):
-        lines += [f"move {x} {dy} {z} {Q}", "start here" if i == 0 else "end here" if i == 2 else "go here"]
+    for x, z, mark in path:
+        lines += [f"move {x} {dy} {z} {Q}"] + ([mark] if mark else [])
     return lines + ["hold your arm", "reset"]
 
 
@@ -249,7 +249,7 @@ def live_session() -> tuple[Recording, Any, Path]:
     from keylfd.teach.session import Session
     from keylfd.teach.store import Store
 
-    sim = SimulatedWorld("close_box", seed=3, pose=1)
+    sim = SimulatedWorld("close_box", seed=0, pose=1)
     rec = Recorder(sim)
     tmp = Path(tempfile.mkdtemp(prefix="keylfd-live-"))
     atexit.register(shutil.rmtree, tmp, True)

@@ -86,7 +86,7 @@ def test_imported_session_learns_what_the_live_one_did(live, tmp_path, fmt):
 def test_millimetre_depth_changes_the_goals_only_within_its_quantisation(live, tmp_path):
     """16UC1 depth rounds every point by up to 0.5 mm along its ray; the goals move by about that much.
 
-    Tolerances per feature group (measured at seed 3: centroid / sides / z <= 0.45 mm, yaw 0.0007 rad,
+    Tolerances per feature group (measured when written, at another seed: centroid / sides / z <= 0.45 mm, yaw 0.0007 rad,
     histogram bins <= 3.8 points):
 
     * centroid, box sides, volume-like geometry: 1.5 mm / matching units -- boxes fitted to points
