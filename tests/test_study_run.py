@@ -73,7 +73,9 @@ def test_same_seed_same_results(study, tmp_path):
 
 
 def test_cli_rejects_a_study_of_one_teacher(tmp_path, capsys):
-    assert cli.main(["study", "--teachers", "1", "--out", str(tmp_path), "--no-progress"]) == 2
+    with pytest.raises(SystemExit) as exit_:  # an option out of its range is a usage error (argparse)
+        cli.main(["study", "--teachers", "1", "--out", str(tmp_path), "--no-progress"])
+    assert exit_.value.code == 2
     assert "teachers" in capsys.readouterr().err
     with pytest.raises(Exception):
         StudyConfig(n_trials=0)
