@@ -111,3 +111,13 @@ def test_plan_without_output_prints_the_csv(skill_file, tmp_path, capsys, monkey
     (tmp_path / "p.csv").write_text(out)
     assert Trajectory.read_csv(tmp_path / "p.csv").n_samples == out.count("\n") - 3
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]  # nothing else written
+
+
+def test_plan_with_each_planner_and_a_bad_name(skill_file, tmp_path, capsys):
+    for name in ("alg1", "viterbi", "coverage"):
+        assert main(["plan", str(skill_file), "--planner", name, "-o", str(tmp_path / f"{name}.csv")]) == 0
+        assert Trajectory.read_csv(tmp_path / f"{name}.csv").frame == "object"
+    capsys.readouterr()
+    assert main(["plan", str(skill_file), "--planner", "fastest"]) == 2
+    err = capsys.readouterr().err
+    assert "planner" in err and "'viterbi'" in err and "Traceback" not in err

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 
-from keylfd import poses
+from keylfd import action, poses
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.skill import Skill
@@ -108,3 +108,27 @@ def test_degenerate_but_valid_data_learns():
     v = s.monitor(np.ones((1, 43)))
     assert np.isfinite(v.log_likelihood)
     assert s.plan().n_samples >= 1
+
+
+def test_every_planner_plans_and_names_are_validated(skill):
+    from keylfd.planners import PLANNERS
+
+    n_demo = sorted(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
+    assert skill.info["action_lengths"] == [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]
+    assert len(skill.info["action_paths"]) == len(n_demo)
+    for name in PLANNERS:
+        traj = skill.plan(planner=name)
+        assert len(traj.keyframe_index) == len(skill.state_path(planner=name))
+    assert skill.state_path(planner="alg1") == action.state_path(skill.action_model)
+    with pytest.raises(InvalidChoiceError, match="planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage'"):
+        skill.plan(planner="fastest")
+
+
+def test_a_skill_saved_without_the_demonstrations_structure_still_plans(skill, tmp_path):
+    import dataclasses
+
+    old = dataclasses.replace(skill, info={k: v for k, v in skill.info.items()
+                                           if k not in ("action_lengths", "action_paths")})
+    back = Skill.load(old.save(tmp_path / "old.npz"))
+    for name in ("alg1", "viterbi", "coverage"):
+        assert len(back.plan(planner=name).keyframe_index) >= 2

@@ -14,6 +14,7 @@ from rich.table import Table
 
 from keylfd.errors import DataError, FormatError
 from keylfd.monitor import Verdict
+from keylfd.planners import DEFAULT_PLANNER, PLANNERS
 
 _console = Console(highlight=False)
 
@@ -45,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("plan", help="plan a trajectory (Alg. 1)", description="Plan the skill's trajectory for an "
+    p = sub.add_parser("plan", help="plan a trajectory", description="Plan the skill's trajectory for an "
                        "object pose and write it as CSV (t,x,y,z,qw,qx,qy,qz).")
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("--object-pose", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
@@ -53,6 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--v-avg", type=float, default=0.1, help="average speed in m/s (default 0.1)")
     p.add_argument("--dt", type=float, default=0.01, help="sampling period in s (default 0.01)")
     p.add_argument("--angular-speed", type=float, default=0.5, help="rad/s for rotations (default 0.5)")
+    p.add_argument("--planner", default=DEFAULT_PLANNER, metavar="NAME",
+                   help=f"state-path planner: {', '.join(PLANNERS)} (alg1 = the paper's Alg. 1; "
+                        f"default {DEFAULT_PLANNER})")
     p.add_argument("-o", "--output", help="CSV file to write (default: print to stdout)")
     p.set_defaults(func=cmd_plan)
 
@@ -135,7 +139,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_plan(args: argparse.Namespace) -> int:
     skill = _skill_cls().load(args.skill)
     pose = None if args.object_pose is None else np.array(args.object_pose)
-    traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed)
+    traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed, planner=args.planner)
     if args.output:
         traj.write_csv(args.output)
         print(f"wrote {traj.n_samples} samples ({traj.duration:.2f} s, {len(traj.keyframe_index)} keyframes, "

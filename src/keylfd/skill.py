@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import __version__, action, poses
+from keylfd import __version__, action, planners, poses
 from keylfd._io import read_container, write_container
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
@@ -87,7 +87,8 @@ class Skill:
         if len(goals) < 2:
             raise DataError(f"Skill.learn: the goal model needs at least 2 goal demonstrations, got {len(goals)}")
         seeds = np.random.SeedSequence(random_state).generate_state(2)
-        action_model, action_bic = select_bic(prepare_actions(actions), restarts=restarts, covariance=covariance,
+        prepared = prepare_actions(actions)
+        action_model, action_bic = select_bic(prepared, restarts=restarts, covariance=covariance,
                                               random_state=int(seeds[0]), progress=progress, **hmm_kwargs)
         goal_model, goal_bic = select_bic(goals, restarts=restarts, covariance=covariance,
                                           random_state=int(seeds[1]), progress=progress, **hmm_kwargs)
@@ -96,14 +97,15 @@ class Skill:
             "n_action_demonstrations": len(actions), "n_goal_demonstrations": len(goals),
             "goal_from": goal_from, "restarts": restarts, "covariance": covariance,
             "random_state": random_state, "keylfd_version": __version__,
+            **planners.action_structure(action_model, prepared),
         }
         return cls(action_model, goal_model, tuple(action_bic), tuple(goal_bic),
                    float(goal_threshold), float(action_threshold), info)
 
     def plan(self, object_pose: np.ndarray | None = None, v_avg: float = 0.1, dt: float = 0.01,
              angular_speed: float = 0.5, start_pose: np.ndarray | None = None,
-             path: action.StatePath | None = None) -> Trajectory:
-        """Alg. 1: a trajectory through the action model's most likely state path.
+             path: action.StatePath | None = None, planner: str = planners.DEFAULT_PLANNER) -> Trajectory:
+        """A trajectory through the state path of ``planner`` (:mod:`keylfd.planners`).
 
         Parameters
         ----------
@@ -114,14 +116,20 @@ class Skill:
             Current end-effector pose in the object frame: only paths from the
             nearest prior state are considered.
         path : StatePath, optional
-            A path to execute instead of the most likely one (e.g. the next best).
+            A path to execute instead of the planner's (e.g. Alg. 1's next best).
+        planner : {"alg1", "viterbi", "coverage"}
+            ``"alg1"`` is the paper's Algorithm 1.
         """
-        chosen = path if path is not None else action.state_path(self.action_model, start_pose)
+        chosen = path if path is not None else self.state_path(start_pose, planner)
         return action.trajectory(self.action_model, chosen, object_pose, v_avg=v_avg, dt=dt,
                                  angular_speed=angular_speed)
 
-    def state_path(self, start_pose: np.ndarray | None = None) -> action.StatePath:
-        return action.state_path(self.action_model, start_pose)
+    def state_path(self, start_pose: np.ndarray | None = None,
+                   planner: str = planners.DEFAULT_PLANNER) -> action.StatePath:
+        """The state path ``planner`` chooses (from the prior state nearest ``start_pose`` if given)."""
+        planners.check_planner(planner)
+        start = None if start_pose is None else action.nearest_prior_state(self.action_model, start_pose)
+        return planners.plan_path(self.action_model, self.info, planner, start)
 
     def monitor(self, observations: np.ndarray, threshold: float | None = None) -> Verdict:
         """The goal model's verdict on observation keyframes, shape (p, D)."""

@@ -1,0 +1,185 @@
+"""State-path planners of the action model: the paper's Algorithm 1 and two that keep the demonstrated structure.
+
+Alg. 1 (:func:`keylfd.action.state_path`) takes the most likely *path* from a
+prior to a terminal state; the shortest chain of likely transitions wins, so a
+state that the demonstrations visit between two visits of another one (above
+the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
+
+``"viterbi"``
+    The most probable state sequence of the demonstrations' typical length L
+    (the median number of kinesthetic keyframes) under pi, T and zeta with no
+    observations: argmax over s_1..s_L of log pi_s1 + sum log T + log zeta_sL,
+    the Viterbi recursion with zero emission scores
+    (:func:`keylfd.hmm_em.viterbi`).  Revisits are allowed (the demonstrations
+    make them); a state repeated at consecutive keyframes is one keyframe (the
+    same pose twice is no motion), so the plan may have fewer than L keyframes.
+``"coverage"``
+    The most probable path (log pi + sum log T + log zeta, no self-transitions)
+    that visits every state that most demonstrations visit (more than half of
+    the kinesthetic demonstrations' Viterbi paths, :data:`COMMON`): Dijkstra on
+    the graph of (state, set of required states visited so far) with edge
+    weights -log T.  Without required states it is Alg. 1 with revisits allowed.
+
+Both need what the demonstrations did -- their lengths and their Viterbi
+paths under the action model -- which :func:`action_structure` computes and
+:class:`keylfd.skill.Skill` stores in ``info``.  A skill saved before that was
+stored plans with L = N (the number of states) and no required states.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from keylfd import action
+from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.hmm_em import viterbi
+
+__all__ = ["COMMON", "DEFAULT_PLANNER", "PLANNERS", "action_structure", "common_states", "coverage_path",
+           "plan_path", "typical_length", "viterbi_path"]
+
+#: Planner names: the paper's Alg. 1 and the two of this module.
+PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage")
+#: The planner :meth:`keylfd.skill.Skill.plan` uses unless told (chosen by measurement, see the README).
+DEFAULT_PLANNER = "viterbi"
+#: A state is "common" when more than this fraction of the demonstrations visit it.
+COMMON = 0.5
+#: Most required states :func:`coverage_path` accepts (its graph has N * 2**k nodes).
+MAX_REQUIRED = 12
+
+
+def check_planner(name: str) -> str:
+    if name not in PLANNERS:
+        raise InvalidChoiceError("planner", name, PLANNERS)
+    return name
+
+
+def action_structure(model: Any, sequences: Sequence[np.ndarray]) -> dict[str, list]:
+    """What the demonstrations did under the fitted action model (JSON-serialisable, for ``Skill.info``).
+
+    ``sequences``: the prepared kinesthetic keyframes, shape (T_k, 7) each.  Returns
+    ``{"action_lengths": [T_k], "action_paths": [[Viterbi states]]}``.
+    """
+    return {"action_lengths": [int(len(s)) for s in sequences],
+            "action_paths": [[int(v) for v in model.predict(np.asarray(s))] for s in sequences]}
+
+
+def typical_length(info: Mapping[str, Any], n_states: int) -> int:
+    """The median demonstration length (rounded up), or ``n_states`` when ``info`` has no lengths."""
+    lengths = info.get("action_lengths") or []
+    return max(1, int(np.ceil(np.median(lengths)))) if lengths else int(n_states)
+
+
+def common_states(info: Mapping[str, Any], n_states: int, fraction: float = COMMON) -> tuple[int, ...]:
+    """States visited by more than ``fraction`` of the demonstrations' Viterbi paths (none without paths)."""
+    paths = info.get("action_paths") or []
+    if not paths:
+        return ()
+    counts = np.zeros(n_states)
+    for p in paths:
+        counts[sorted({int(s) for s in p if 0 <= int(s) < n_states})] += 1
+    return tuple(int(s) for s in np.flatnonzero(counts > fraction * len(paths)))
+
+
+def _start_mask(log_pi: np.ndarray, start_state: int | None) -> np.ndarray:
+    if start_state is None:
+        return log_pi
+    if not 0 <= start_state < log_pi.size:
+        raise DataError(f"start_state: expected a state in 0..{log_pi.size - 1}, got {start_state}")
+    out = np.full_like(log_pi, -np.inf)
+    out[start_state] = log_pi[start_state]
+    return out
+
+
+def viterbi_path(model: Any, length: int, start_state: int | None = None) -> action.StatePath:
+    """The most probable state sequence of ``length`` keyframes under pi, T, zeta (no observations).
+
+    Consecutive repeats are merged (one keyframe); ``log_prob`` is that of the full
+    ``length``-state sequence.  ``start_state`` fixes the first state.
+    """
+    if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length < 1:
+        raise DataError(f"length: expected an integer >= 1, got {length!r}")
+    log_pi, log_t, log_zeta = action._parameters(model)
+    log_pi = _start_mask(log_pi, start_state)
+    states, score = viterbi(np.zeros((int(length), log_pi.size)), log_pi, log_t, log_zeta)
+    if not np.isfinite(score):
+        raise DataError(f"viterbi planner: no state sequence of {length} keyframes has a positive probability")
+    merged = [int(states[0])] + [int(b) for a, b in zip(states, states[1:]) if b != a]
+    return action.StatePath(tuple(merged), score)
+
+
+def coverage_path(model: Any, required: Sequence[int], start_state: int | None = None) -> action.StatePath:
+    """The most probable path (no self-transitions) from a prior to a terminal state through every ``required`` state.
+
+    Dijkstra over (state, visited subset of ``required``); the path score is
+    log pi + sum log T + log zeta.  ``start_state`` fixes the first state.  In a model
+    with two or more states the path has at least two keyframes (as Alg. 1's).
+    """
+    log_pi, log_t, log_zeta = action._parameters(model)
+    log_pi = _start_mask(log_pi, start_state)
+    n = log_pi.size
+    req = sorted({int(r) for r in required})
+    if any(not 0 <= r < n for r in req):
+        raise DataError(f"required: states must be in 0..{n - 1}, got {req}")
+    if len(req) > MAX_REQUIRED:
+        raise DataError(f"required: at most {MAX_REQUIRED} states, got {len(req)}")
+    bit = {s: 1 << i for i, s in enumerate(req)}
+    full = (1 << len(req)) - 1
+    # Costs are -log probabilities >= 0, so Dijkstra is exact; the terminal term is an edge to a sink.
+    # A node is (state, visited mask, moved): "moved" = the path has left its first state.
+    dist: dict[tuple[int, int, int], float] = {}
+    prev: dict[tuple[int, int, int], tuple[int, int, int] | None] = {}
+    heap: list[tuple[float, int, int, int]] = []
+    moved_needed = 1 if n > 1 else 0
+    for s in np.flatnonzero(np.isfinite(log_pi)):
+        node = (int(s), bit.get(int(s), 0), 0)
+        cost = -float(log_pi[s])
+        if cost < dist.get(node, np.inf):
+            dist[node], prev[node] = cost, None
+            heapq.heappush(heap, (cost, *node))
+    best, best_node = np.inf, None
+    done: set[tuple[int, int, int]] = set()
+    while heap:
+        cost, s, mask, moved = heapq.heappop(heap)
+        node = (s, mask, moved)
+        if node in done or cost > dist[node]:
+            continue
+        done.add(node)
+        if cost >= best:
+            break
+        if mask == full and moved >= moved_needed and np.isfinite(log_zeta[s]) and cost - log_zeta[s] < best:
+            best, best_node = cost - float(log_zeta[s]), node
+        for t in np.flatnonzero(np.isfinite(log_t[s])):
+            if t == s:
+                continue
+            nxt = (int(t), mask | bit.get(int(t), 0), 1)
+            c = cost - float(log_t[s, t])
+            if c < dist.get(nxt, np.inf):
+                dist[nxt], prev[nxt] = c, node
+                heapq.heappush(heap, (c, *nxt))
+    if best_node is None:
+        raise DataError(f"coverage planner: no path from a prior to a terminal state visits the states {req}")
+    states = []
+    node: tuple[int, int, int] | None = best_node
+    while node is not None:
+        states.append(node[0])
+        node = prev[node]
+    return action.StatePath(tuple(reversed(states)), -best)
+
+
+def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNER,
+              start_state: int | None = None) -> action.StatePath:
+    """The state path of ``planner`` (one of :data:`PLANNERS`) for an action model and its skill's ``info``."""
+    check_planner(planner)
+    n = int(np.asarray(model.startprob_).size)
+    if planner == "alg1":
+        paths = action.state_paths(model, start_state)
+        if not paths:
+            raise DataError("state_path: no prior state connects to a terminal state in the action model")
+        return paths[0]
+    if planner == "viterbi":
+        return viterbi_path(model, typical_length(info, n), start_state)
+    return coverage_path(model, common_states(info, n), start_state)
