@@ -19,17 +19,13 @@ def _score(model, states):
     return lp[states[0]] + sum(lt[a, b] for a, b in zip(states, states[1:])) + lz[states[-1]]
 
 
-def _merged(seq):
-    return tuple(s for i, s in enumerate(seq) if i == 0 or seq[i - 1] != s)
-
-
 def brute_viterbi(model, length, start=None):
-    """The best score over all state sequences of ``length`` and every (merged) sequence reaching it."""
+    """The best score over all state sequences of ``length`` without self-transitions, and all reaching it."""
     n = len(model.startprob_)
     scored = [(_score(model, seq), seq) for seq in itertools.product(range(n), repeat=length)
-              if start is None or seq[0] == start]
+              if (start is None or seq[0] == start) and all(a != b for a, b in zip(seq, seq[1:]))]
     best = max(s for s, _ in scored)
-    return {_merged(seq) for s, seq in scored if s >= best - 1e-9}, best
+    return {seq for s, seq in scored if s >= best - 1e-9}, best
 
 
 def brute_coverage(model, required, max_len):
@@ -52,8 +48,11 @@ def test_viterbi_path_equals_brute_force(seed):
     model = random_model(n, seed, sparsity=0.3 if seed % 2 else 0.0)
     optimal, best = brute_viterbi(model, length)
     got = planners.viterbi_path(model, length)
-    assert got.log_prob == pytest.approx(best, abs=1e-9)
-    assert got.states in optimal
+    if np.isfinite(best):
+        assert got.log_prob == pytest.approx(best, abs=1e-9)
+        assert got.states in optimal
+    else:  # no sequence of that length: the longest shorter one
+        assert len(got) < length and np.isfinite(got.log_prob)
 
 
 @pytest.mark.parametrize("seed", range(5))
@@ -92,10 +91,10 @@ def test_coverage_keeps_the_tilt_that_alg1_cuts_out():
     info = {"action_lengths": [4, 4, 4], "action_paths": [[0, 1, 0, 2]] * 3}
     assert planners.plan_path(model, info, "alg1").states == (0, 2)
     assert planners.plan_path(model, info, "coverage").states == (0, 1, 0, 2)
-    # The fixed-length Viterbi spends the length in the absorbing retreat state instead (0.5 > 0.25).
-    assert planners.plan_path(model, info, "viterbi").states == (0, 2)
-    t[2] = [0.6, 0.0, 0.4]  # retreat not absorbing: 0 1 0 2 (0.25) beats 0 2 0 2 (0.15) and 0 2 2 2 (0.08)
+    # Four keyframes without self-transitions: 0 1 0 2 is the only one that ends in the retreat.
     assert planners.plan_path(model, info, "viterbi").states == (0, 1, 0, 2)
+    # With the retreat absorbing and self-transitions allowed, 0 2 2 2 (0.5) would beat 0 1 0 2 (0.25).
+    assert planners.plan_path(model, {**info, "action_lengths": [2]}, "viterbi").states == (0, 2)
 
 
 def test_structure_defaults_for_skills_saved_without_it():

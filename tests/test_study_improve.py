@@ -99,10 +99,15 @@ def test_sampled_planner_without_noise_follows_a_candidate_path_of_means(model):
     traj = planner(model, obj)
     means = poses.project_to_se3(np.asarray(model.action_model.means_)[list(planner.states_)], "means")
     np.testing.assert_allclose(planner.keyframes_[:, :3], means[:, :3], atol=1e-12)
-    assert planner.states_ in [p.states for p in improve.action.state_paths(model.action_model)]
+    assert planner.states_ == model.state_path().states  # the default planner's path
     np.testing.assert_allclose(traj.keyframe_poses()[:, :3], poses.object_to_robot(obj, means)[:, :3], atol=1e-9)
+    paper = SampledPlanner(random_state=3, scale=0.0, planner="alg1")
+    paper(model, obj)
+    assert paper.states_ in [p.states for p in improve.action.state_paths(model.action_model)]
     with pytest.raises(DataError, match="scale"):
         SampledPlanner(0, scale=-1.0)
+    with pytest.raises(InvalidChoiceError, match="planner"):
+        SampledPlanner(0, planner="shortest")
 
 
 def test_refit_adds_kept_executions_with_their_weight(model, demos):

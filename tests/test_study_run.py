@@ -49,6 +49,20 @@ def test_results_have_every_table_field(study):
         physical = q["lid_angle_deg"] < 5 and q["box_tilt_deg"] < 5 and q["box_shift_m"] < 0.03
         assert e["success"] == physical
     assert [e["pose"] for e in entry["executions"] if e["teacher"] == "T1"] == [1, 2]
+    # Every planner on the same scenes; Alg. 1's is Table 3; a failure has a cause, a success none.
+    from keylfd.planners import DEFAULT_PLANNER, PLANNERS
+    from keylfd.study.causes import CAUSES
+
+    assert set(entry["execution_by_planner"]) == set(PLANNERS) and entry["default_planner"] == DEFAULT_PLANNER
+    assert entry["execution_by_planner"]["alg1"]["overall"] == entry["execution"]["overall"]
+    for name, block in entry["execution_by_planner"].items():
+        assert entry["execution_planner"][name] == block["overall"]["rate"]
+        assert sum(r["trials"] for r in block["per_teacher"].values()) == 4
+        for e in block["executions"]:
+            assert (e["failure_cause"] is None) == e["success"] and (e["failure_cause"] in CAUSES or e["success"])
+        assert sum(entry["failure_causes"][name]["overall"].values()) == 4 - block["overall"]["successes"]
+    for e in entry["executions"]:
+        assert (e["failure_cause"] is None) == e["success"]
     for name in ("report.md", "report.html", "table3.csv", "executions.csv"):
         assert (out / name).is_file()
 

@@ -11,9 +11,13 @@ demonstrations keyframe by keyframe.  In-sample scores would be optimistic and
 raise false alarms on every new execution.
 
 *Retry.*  :func:`retry_plans` yields different plans of one skill, best first:
-the most likely state path of Alg. 1, then the next-best state paths, then
-trajectories whose keyframes are drawn from the states' emission Gaussians
-along the most likely path.
+the state path of the skill's planner (:mod:`keylfd.planners`, the library's
+default unless told), then the other planners' paths where they differ and
+keep every state most demonstrations visit, then trajectories whose keyframes
+are drawn from the states' emission Gaussians along the first path.  A path
+that leaves out a demonstrated step (Alg. 1's shortest chains often do) is
+not worth a try of its own: resampling the keyframes of a complete path
+varies what most often goes wrong (how far, how low, how much tilt).
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import action
+from keylfd import action, planners
 from keylfd.errors import DataError
 from keylfd.bic import inner_folds
 from keylfd.hmm import select_bic
@@ -99,26 +103,37 @@ class Plan:
 
 def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 3,
                 random_state: int | np.random.Generator | None = None, v_avg: float = 0.1, dt: float = 0.01,
-                angular_speed: float = 0.5) -> Iterator[Plan]:
+                angular_speed: float = 0.5, planner: str = planners.DEFAULT_PLANNER) -> Iterator[Plan]:
     """Up to ``tries`` different plans of ``skill`` (a :class:`keylfd.skill.Skill`), best first.
 
-    The most likely state path (Alg. 1); then the next-best state paths over
-    other states; then, when those run out, keyframes sampled from the emission
-    Gaussians along the most likely path (``random_state`` seeds them).
+    ``planner``'s state path (kind ``"most_likely"``); then the other planners' paths
+    (``"next_best"``) that differ from those and skip no state most demonstrations
+    visit (:func:`keylfd.planners.common_states`); then keyframes sampled from the
+    emission Gaussians along the first path (``"sampled"``, ``random_state`` seeds them).
     ``object_pose`` (shape (7,), robot frame) puts the trajectories in the robot frame.
     """
     if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
         raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    planners.check_planner(planner)
     model = skill.action_model
-    paths = action.state_paths(model)
-    if not paths:
-        raise DataError("retry_plans: no prior state connects to a terminal state in the action model")
+    info = getattr(skill, "info", {}) or {}
+    best = planners.plan_path(model, info, planner)
+    common = set(planners.common_states(info, model.n_states))
+    candidates = [best]
+    for other in planners.PLANNERS:
+        if other != planner:
+            try:
+                path = planners.plan_path(model, info, other)
+            except DataError:
+                continue
+            if common <= set(path.states):
+                candidates.append(path)
     kw = dict(v_avg=v_avg, dt=dt, angular_speed=angular_speed)
     rng = np.random.default_rng(random_state)
     means = np.asarray(model.means_, dtype=np.float64)
     seen: set[tuple[int, ...]] = set()
     made = 0
-    for i, path in enumerate(paths):
+    for i, path in enumerate(candidates):
         if made == tries:
             return
         if path.states in seen:
@@ -127,10 +142,8 @@ def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 
         traj = action.trajectory(model, path, object_pose, **kw)
         made += 1
         yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(means[list(path.states)]))
-    best = paths[0]
     while made < tries:
         drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
         traj = action.trajectory_through(drawn, object_pose, **kw)
         made += 1
         yield Plan("sampled", best, traj, action.keyframe_poses(drawn))
-

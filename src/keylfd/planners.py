@@ -11,8 +11,10 @@ the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
     observations: argmax over s_1..s_L of log pi_s1 + sum log T + log zeta_sL,
     the Viterbi recursion with zero emission scores
     (:func:`keylfd.hmm_em.viterbi`).  Revisits are allowed (the demonstrations
-    make them); a state repeated at consecutive keyframes is one keyframe (the
-    same pose twice is no motion), so the plan may have fewer than L keyframes.
+    make them), self-transitions are not: the same pose twice is no motion, and
+    with them the recursion spends the length in a state of large
+    self-probability (measured: one-keyframe pour plans).  When no sequence of
+    L keyframes has a positive probability, the longest shorter one is taken.
 ``"coverage"``
     The most probable path (log pi + sum log T + log zeta, no self-transitions)
     that visits every state that most demonstrations visit (more than half of
@@ -95,20 +97,24 @@ def _start_mask(log_pi: np.ndarray, start_state: int | None) -> np.ndarray:
 
 
 def viterbi_path(model: Any, length: int, start_state: int | None = None) -> action.StatePath:
-    """The most probable state sequence of ``length`` keyframes under pi, T, zeta (no observations).
+    """The most probable sequence of ``length`` states, no state twice in a row, under pi, T, zeta (no observations).
 
-    Consecutive repeats are merged (one keyframe); ``log_prob`` is that of the full
-    ``length``-state sequence.  ``start_state`` fixes the first state.
+    ``log_prob`` is log pi + sum log T + log zeta of the returned sequence.  If no sequence of
+    ``length`` states has a positive probability, the longest shorter one that has (at least two
+    states in a model of two or more).  ``start_state`` fixes the first state.
     """
     if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length < 1:
         raise DataError(f"length: expected an integer >= 1, got {length!r}")
     log_pi, log_t, log_zeta = action._parameters(model)
     log_pi = _start_mask(log_pi, start_state)
-    states, score = viterbi(np.zeros((int(length), log_pi.size)), log_pi, log_t, log_zeta)
-    if not np.isfinite(score):
-        raise DataError(f"viterbi planner: no state sequence of {length} keyframes has a positive probability")
-    merged = [int(states[0])] + [int(b) for a, b in zip(states, states[1:]) if b != a]
-    return action.StatePath(tuple(merged), score)
+    n = log_pi.size
+    log_t = log_t.copy()
+    np.fill_diagonal(log_t, -np.inf)
+    for k in range(int(length) if n > 1 else 1, 1 if n > 1 else 0, -1):
+        states, score = viterbi(np.zeros((k, n)), log_pi, log_t, log_zeta)
+        if np.isfinite(score):
+            return action.StatePath(tuple(int(v) for v in states), score)
+    raise DataError(f"viterbi planner: no state sequence of 2..{length} keyframes has a positive probability")
 
 
 def coverage_path(model: Any, required: Sequence[int], start_state: int | None = None) -> action.StatePath:

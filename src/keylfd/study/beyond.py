@@ -27,6 +27,7 @@ from typing import Any
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD
+from keylfd.planners import DEFAULT_PLANNER
 from keylfd.study import improve, improve_report, online, precondition
 from keylfd.study.parallel import Backend, map_tasks
 from keylfd.study.trials import quiet_worker
@@ -109,6 +110,9 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     seed, restarts, n_trials = int(conf["seed"]), int(conf["restarts"]), int(conf["n_trials"])
     skills = list(results["skills"])
     executions, calibrated = online.executions_from_results(results)
+    # Retry and self-improvement start from the default planner's plan: its Table-3 scenes are their "one try".
+    by_planner = all("execution_by_planner" in e for e in results["skills"].values())
+    planned = online.executions_from_results(results, DEFAULT_PLANNER)[0] if by_planner else executions
     pairs = [(t, i, s, demoset.filter(teacher=t, skill=s)) for s in skills for i, t in enumerate(teachers)]
     seconds: dict[str, float] = {}
 
@@ -124,12 +128,12 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule, final[(t, s)],
                                    thresholds[(t, s)]) for t, i, s, d in pairs], jobs,
                          "retry episodes (teacher x skill)", progress, backend)
-    retry = online.retry_stats(episodes, executions)
+    retry = online.retry_stats(episodes, planned)
     seconds["retry"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    table3 = {(e.teacher, e.skill): [] for e in executions}
-    for e in executions:
+    table3 = {(e.teacher, e.skill): [] for e in planned}
+    for e in planned:
         table3[(e.teacher, e.skill)].append({"trial": e.trial, "pose": e.pose, "success": e.success,
                                              "log_likelihood": None if e.log_likelihood == float("-inf")
                                              else e.log_likelihood})

@@ -9,15 +9,12 @@ The physics predicate never enters the loop: executions run with
 afterwards, to score fresh evaluation trials and to audit what the judge kept.
 
 Exploration (:class:`SampledPlanner`)
-    A state path is drawn among Alg. 1's candidate paths
-    (:func:`keylfd.action.state_paths`, one per prior/terminal pair) with
-    probability proportional to exp(log pi + sum log T + log zeta) -- so every
-    path starts in a prior state and ends in a terminal one, unlike a free
-    :meth:`~keylfd.hmm.GaussianHMM.sample_path` walk that may loop or stop early.
-    Keyframes are drawn from the states' emission Gaussians along it (the
-    deviation from the mean scaled by ``scale``), projected onto SE(3) and
-    splined at the study's trial speeds.  The planner records the object-frame
-    keyframes it drew; they are what the arm was commanded to pass through.
+    The state path is the skill's planner's (:mod:`keylfd.planners`, the default;
+    ``planner="alg1"`` draws among Alg. 1's candidate paths with probability
+    proportional to exp(log pi + sum log T + log zeta)).  Keyframes are drawn from
+    the states' emission Gaussians along it (deviations scaled by ``scale``),
+    projected onto SE(3) and splined at the study's trial speeds; the planner
+    records the object-frame keyframes the arm was commanded to pass through.
 
 Judge
     An execution is eligible when it ran (reachable, not stopped), the object
@@ -72,7 +69,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from keylfd import action, poses
+from keylfd import action, planners, poses
 from keylfd.demo import Demonstration, DemoSet
 from keylfd.errors import DataError, InvalidChoiceError, KeylfdError
 from keylfd.hmm import select_bic
@@ -80,7 +77,7 @@ from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.skill import Skill, prepare_actions
 from keylfd.study.thresholds import calibrate_threshold, json_float
 from keylfd.study.trials import (ANGULAR_SPEED, SKILL_CODES, V_AVG, TrialOutcome, derived_seed, learn_skill,
-                                 plan_most_likely, run_trial, trial_pose)
+                                 plan_default, run_trial, trial_pose)
 from keylfd.trajectory import Trajectory, spline
 
 #: Threshold rules of the judge (or pass a number).
@@ -97,6 +94,8 @@ class SampledPlanner:
     random_state : int or numpy Generator
     scale : float
         Factor on the emission deviations (1 = the states' Gaussians, 0 = their means).
+    planner : str
+        Whose state path to follow (:data:`keylfd.planners.PLANNERS`).
 
     Attributes
     ----------
@@ -106,9 +105,11 @@ class SampledPlanner:
         The last plan's state path.
     """
 
-    def __init__(self, random_state: int | np.random.Generator, scale: float = 1.0):
+    def __init__(self, random_state: int | np.random.Generator, scale: float = 1.0,
+                 planner: str = planners.DEFAULT_PLANNER):
         if not (np.isfinite(scale) and scale >= 0):
             raise DataError(f"scale: expected a finite number >= 0, got {scale!r}")
+        self.planner = planners.check_planner(planner)
         self.rng = np.random.default_rng(random_state)
         self.scale = float(scale)
         self.keyframes_: np.ndarray | None = None
@@ -116,12 +117,11 @@ class SampledPlanner:
 
     def __call__(self, model: Skill, object_pose: np.ndarray) -> Trajectory:
         am = model.action_model
-        paths = action.state_paths(am)
-        if not paths:
-            raise DataError("SampledPlanner: no prior state connects to a terminal state in the action model")
-        logp = np.array([p.log_prob for p in paths])
-        prob = np.exp(logp - logp.max())
-        path = paths[int(self.rng.choice(len(paths), p=prob / prob.sum()))]
+        path = model.state_path(planner=self.planner)  # raises when no path connects
+        if self.planner == "alg1":
+            paths = action.state_paths(am)
+            prob = np.exp(np.array([p.log_prob for p in paths]) - path.log_prob)
+            path = paths[int(self.rng.choice(len(paths), p=prob / prob.sum()))]
         states = np.asarray(path.states, dtype=np.intp)
         drawn, _ = am.sample(random_state=self.rng, path=states)
         means = np.asarray(am.means_)[states]
@@ -242,10 +242,11 @@ def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts:
     if isinstance(weight, bool) or not isinstance(weight, (int, np.integer)) or weight < 1:
         raise DataError(f"weight: expected an integer >= 1, got {weight!r}")
     seqs = demos.action_sequences() + [d.actions() for d in kept for _ in range(int(weight))]
-    model, table = select_bic(prepare_actions([np.array(s) for s in seqs]), restarts=restarts,
-                              covariance=skill.info.get("covariance", "full"), random_state=seed)
-    info = {**skill.info, "n_action_demonstrations": len(demos.action_sequences()),
-            "n_self_demonstrations": len(kept), "self_weight": int(weight)}
+    prepared = prepare_actions([np.array(s) for s in seqs])
+    model, table = select_bic(prepared, restarts=restarts, covariance=skill.info.get("covariance", "full"),
+                              random_state=seed)
+    info = {**skill.info, "n_action_demonstrations": len(demos.action_sequences()), "n_self_demonstrations": len(kept),
+            "self_weight": int(weight), **planners.action_structure(model, prepared)}  # what the planners read
     return dataclasses.replace(skill, action_model=model, action_bic=tuple(table), info=info)
 
 
@@ -339,7 +340,7 @@ def _trials(model: Skill, skill: str, teacher_index: int, seed: int, n: int, off
     rows = []
     for k in range(n):
         t = run_trial(model, skill, trial_pose(k), derived_seed(seed, teacher_index, code, offset + k),
-                      plan=plan_most_likely, judge=True)
+                      plan=plan_default, judge=True)
         rows.append({"trial": k, "pose": trial_pose(k), "success": bool(t.success),
                      "log_likelihood": json_float(t.log_likelihood)})
     return rows

@@ -16,11 +16,11 @@ perceived gives no observation, the monitor skips it (as the Table-3 monitor
 does), so "keyframes before the end" counts the observations still to come.
 
 *Retry.*  :func:`retry_batch` executes each Table-3 scene with the early
-monitor watching; when the robot's own monitoring says "failed" (an alarm, or
+monitor watching, first with the library's default planner (:mod:`keylfd.planners`); when the robot's own monitoring says "failed" (an alarm, or
 the end-of-execution verdict below log tau) the scene is reset as a person
 would reset it (a new seeded jitter of the same object pose: the box re-opened,
 the beans back in the cup) and the next plan of :func:`keylfd.early.retry_plans`
-is tried: next-best state paths, then keyframes sampled from the action
+is tried: the other planners' complete paths, then keyframes sampled from the action
 model's emission Gaussians.  The physics predicate is read after every try
 only to score it; the robot's decision never sees it.
 """
@@ -72,14 +72,19 @@ def progress_thresholds(demoset: DemoSet, teachers: Sequence[str], skills: Seque
             for s in skills for i, t in enumerate(teachers)}
 
 
-def executions_from_results(results: Mapping[str, Any]) -> tuple[list[Execution], dict[tuple[str, str], float]]:
-    """The Table-3 executions of a results dict and each (teacher, skill)'s calibrated goal log tau."""
+def executions_from_results(results: Mapping[str, Any], planner: str | None = None
+                            ) -> tuple[list[Execution], dict[tuple[str, str], float]]:
+    """The Table-3 executions of a results dict and each (teacher, skill)'s calibrated goal log tau.
+
+    ``planner``: the same scenes executed with that planner (``execution_by_planner``) instead of Alg. 1.
+    """
     executions: list[Execution] = []
     calibrated: dict[tuple[str, str], float] = {}
     for skill, entry in results["skills"].items():
         for t, c in entry.get("calibrations", {}).items():
             calibrated[(t, skill)] = float(c["threshold"])
-        for e in entry["executions"]:
+        rows = entry["executions"] if planner is None else entry["execution_by_planner"][planner]["executions"]
+        for e in rows:
             def num(v: float | None) -> float:
                 return -math.inf if v is None else float(v)  # results.json stores -inf as null
             executions.append(Execution(e["teacher"], skill, e["trial"], e["pose"], e["success"],

@@ -122,10 +122,12 @@ def table3(results: Mapping[str, Any], skill: str) -> TextTable:
 
 
 def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
+    from keylfd.study.planner_tables import planner_tables  # it builds on this module's TextTable
+
     out = []
     for skill in results["skills"]:
         out += [aggregate_table(results, skill), table2(results, skill, "table2a"),
-                table2(results, skill, "table2b"), table3(results, skill)]
+                table2(results, skill, "table2b"), table3(results, skill), *planner_tables(results, skill)]
     return out
 
 

@@ -27,6 +27,7 @@ from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.beyond import BeyondConfig, run_beyond
 from keylfd.study.beyond_report import split_timings
 from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
+from keylfd.study.planner_results import add_beyond_figures, add_planner_results
 from keylfd.study.protocol import TeacherLog, collect_teacher
 from keylfd.study.results import assemble_results
 from keylfd.study.teachers import PROFILES, TeacherProfile, teachers
@@ -151,11 +152,13 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     dropped = [d for lg in logs for d in lg.dropped]
     results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
                                config=config.as_dict())
+    add_planner_results(results, batches)
     beyond_timings: dict[str, Any] = {}
     if beyond is not None:
         t3 = time.perf_counter()
         extra = run_beyond(results, demoset, [p.name for p in profiles], beyond, jobs, progress, backend)
         results["beyond"], beyond_timings = split_timings(extra)
+        add_beyond_figures(results)
         seconds["beyond"] = time.perf_counter() - t3
     seconds["total"] = time.perf_counter() - t0
     return StudyRun(results, demoset, logs, batches, seconds, beyond_timings)

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from keylfd import poses
+from keylfd import planners, poses
 from keylfd.demo import DemoSet
 from keylfd.errors import KeylfdError, ObjectNotFound
 from keylfd.perception import perceive
@@ -178,6 +178,9 @@ class TrialBatch:
     learn_seconds: float = 0.0
     #: Per execution, array shape (n, 43): what the goal model was given (for re-analysis, not in results.json).
     observations: list[np.ndarray] = field(default_factory=list)
+    #: The same scenes executed with every planner of :data:`keylfd.planners.PLANNERS` (``"alg1"`` is
+    #: ``executions``); a planner whose state path equals another's shares its execution (same physics).
+    by_planner: dict[str, list[Execution]] = field(default_factory=dict)
 
 
 def learn_skill(demos: DemoSet, restarts: int, seed: int) -> Skill:
@@ -194,7 +197,20 @@ Watcher = Callable[[int, "np.ndarray | None"], bool]
 def plan_most_likely(model: Skill, object_pose: np.ndarray) -> Trajectory:
     """Alg. 1 over every prior state: where the arm waits does not matter for these skills
     (the paper's optional nearest-prior-state rule picks a final state for some poses)."""
-    return model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED)
+    return model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, planner="alg1")
+
+
+def planner_named(name: str) -> Planner:
+    """``plan(model, object_pose)`` with :mod:`keylfd.planners`' ``name`` over every prior state, at trial speeds."""
+    planners.check_planner(name)
+
+    def plan(model: Skill, object_pose: np.ndarray) -> Trajectory:
+        return model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, planner=name)
+    return plan
+
+
+#: The study's robot plans with the library's default planner (Table 3's paper column keeps Alg. 1).
+plan_default = planner_named(planners.DEFAULT_PLANNER)
 
 
 @dataclass(frozen=True)
@@ -220,6 +236,9 @@ class TrialOutcome:
         What was planned (robot frame).
     stopped_at : int or None
         The keyframe after which ``watch`` stopped the execution.
+    true_object_pose : array, shape (7,) or None
+        The simulator's object pose before the arm moved (read only with ``judge=True``, for the
+        report's failure causes; the robot never sees it).
     """
 
     success: bool | None
@@ -230,6 +249,7 @@ class TrialOutcome:
     object_pose: np.ndarray | None = None
     trajectory: Trajectory | None = None
     stopped_at: int | None = None
+    true_object_pose: np.ndarray | None = None
 
 
 def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
@@ -246,6 +266,7 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
         prepare_hand(world)
         perceiver = TrackingPerceiver()
         perceiver.expect_placement(skill, pose)
+        truth = np.asarray(world.object_pose(), dtype=np.float64) if judge else None
         obs: list[np.ndarray | None] = []
         try:
             object_pose = perceiver(world.capture().cloud).box_pose
@@ -282,16 +303,41 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
         q = dict(outcome.quantities) if outcome is not None else {}
         q.update(executed=float(bool(report is not None and report.executed)), n_keyframes=float(len(obs)),
                  n_unobserved=float(len(obs) - len(seen)))
+        if truth is not None and object_pose is not None:
+            q.update(pose_error_quantities(object_pose, truth))
         return TrialOutcome(None if outcome is None else bool(outcome.success), ll, running, q,
-                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped)
+                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped, truth)
     finally:
         world.close()
 
 
-def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
-               restarts: int = 10) -> TrialBatch:
-    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times.
+def pose_error_quantities(perceived: np.ndarray, true: np.ndarray) -> dict[str, float]:
+    """Perceived minus true object pose (robot frame): x, y in m, yaw in degrees wrapped to (-180, 180]."""
+    dyaw = float(np.degrees(wrap_full_turn(_yaw(perceived) - _yaw(true))))
+    return {"pose_error_x_m": float(perceived[0] - true[0]), "pose_error_y_m": float(perceived[1] - true[1]),
+            "pose_error_yaw_deg": dyaw}
 
+
+def wrap_full_turn(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
+def plan_quantities(model: Skill, states: tuple[int, ...]) -> dict[str, float]:
+    """How a plan relates to the demonstrations: common states it skips, its length (for the failure causes)."""
+    n = model.action_model.n_states
+    common = planners.common_states(model.info, n)
+    return {"plan_n_keyframes": float(len(states)),
+            "plan_skipped_common_states": float(len(set(common) - set(states))),
+            "demo_typical_length": float(planners.typical_length(model.info, n))}
+
+
+def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
+               restarts: int = 10, planner_names: tuple[str, ...] = planners.PLANNERS) -> TrialBatch:
+    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with every planner.
+
+    ``executions`` are Alg. 1's (the paper's Table 3); ``by_planner`` holds every planner's, each trial k
+    in the same scene (seed) for all planners.  Planners whose state paths coincide share one execution:
+    the same scene and trajectory give the same physics.
     Seeds depend on (seed, teacher_index, skill, trial) only, never on the order work is done in.
     """
     batch = TrialBatch(teacher, skill)
@@ -304,18 +350,38 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
                             "error": f"learning failed: {err}"})
         model = None
     batch.learn_seconds = time.perf_counter() - t0
+    names = tuple(dict.fromkeys(("alg1", *planner_names)))
+    batch.by_planner = {name: [] for name in names}
     for k in range(n_trials):
         pose = trial_pose(k)
         t1 = time.perf_counter()
-        if model is None:  # nothing learned: nothing moves, the physics judges the untouched scene
-            success, ll, running, q = _untouched(skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
-            seen = np.zeros((0, N_FEATURES))
-        else:
-            t = run_trial(model, skill, pose, derived_seed(seed, teacher_index, code, 100 + k))
-            success, ll, running, q, seen = t.success, t.log_likelihood, t.running, t.quantities, t.observations
-        batch.observations.append(seen)
-        batch.executions.append(Execution(teacher, skill, k, pose, success, ll, running, q))
-        batch.notes.append({"trial": k, "pose": pose, "success": success, "seconds": time.perf_counter() - t1})
+        trial_seed = derived_seed(seed, teacher_index, code, 100 + k)
+        done: dict[tuple[int, ...] | None, tuple] = {}
+        for name in names:
+            if model is None:  # nothing learned: nothing moves, the physics judges the untouched scene
+                key = None
+                if key not in done:
+                    success, ll, running, q = _untouched(skill, pose, trial_seed)
+                    done[key] = (success, ll, running, {**q, "learned": 0.0}, np.zeros((0, N_FEATURES)))
+            else:
+                try:
+                    key = model.state_path(planner=name).states
+                except KeylfdError:  # this planner finds no path: nothing moves for it
+                    key = ("no path", name)
+                    if key not in done:
+                        success, ll, running, q = _untouched(skill, pose, trial_seed)
+                        done[key] = (success, ll, running, {**q, "planned": 0.0}, np.zeros((0, N_FEATURES)))
+                if key not in done:
+                    t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
+                    q = {**t.quantities, **plan_quantities(model, key)}
+                    done[key] = (t.success, t.log_likelihood, t.running, q, t.observations)
+            success, ll, running, q, seen = done[key]
+            batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q)))
+            if name == "alg1":
+                batch.observations.append(seen)
+                batch.executions.append(batch.by_planner[name][-1])
+        batch.notes.append({"trial": k, "pose": pose, "success": batch.executions[-1].success,
+                            "seconds": time.perf_counter() - t1})
     return batch
 
 

@@ -1,0 +1,59 @@
+"""Execution success of every planner on a finished study's demonstrations (run by hand).
+
+Re-learns each teacher's skills from ``DIR/sessions/*.sqlite`` exactly as the study does and executes the
+Table-3 scenes with every planner of :data:`keylfd.planners.PLANNERS` (:func:`keylfd.study.trials.run_trials`),
+then prints success per planner and skill and the failure causes.  Usage::
+
+    MUJOCO_GL=egl python benchmarks/planners.py DIR [--trials 3] [--seed 0] [--restarts 10] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from keylfd.demo import DemoSet
+from keylfd.study.parallel import map_tasks
+from keylfd.study.planner_results import planner_block
+from keylfd.study.run import _trials
+from keylfd.teach.store import Store
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("dir")
+    ap.add_argument("--trials", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--restarts", type=int, default=10)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--skills", nargs="+", default=["close_box", "pour"])
+    ap.add_argument("--json", help="write the per-planner blocks here")
+    args = ap.parse_args()
+    stores = sorted(Path(args.dir, "sessions").glob("*.sqlite"), key=lambda p: int(p.stem.lstrip("T") or 0))
+    demos = []
+    for path in stores:
+        with Store(path, recover=False) as store:
+            demos.extend(store.to_demoset(teacher=path.stem))
+    demoset = DemoSet(demos)
+    work = [(p.stem, i, skill, demoset.filter(teacher=p.stem, skill=skill), args.trials, args.seed, args.restarts)
+            for skill in args.skills for i, p in enumerate(stores)]
+    batches = map_tasks(_trials, work, args.jobs, "trials (teacher x skill)", True)
+    out = {}
+    for skill in args.skills:
+        names = batches[0].by_planner.keys()
+        out[skill] = {n: planner_block([e for b in batches if b.skill == skill for e in b.by_planner[n]]) for n in names}
+        for n, block in out[skill].items():
+            o = block["overall"]
+            per = " ".join(f"{t}:{r['successes']}/{r['trials']}" for t, r in block["per_teacher"].items())
+            causes = {}
+            for e in block["executions"]:
+                if e["failure_cause"]:
+                    causes[e["failure_cause"]] = causes.get(e["failure_cause"], 0) + 1
+            print(f"{skill:9s} {n:9s} {o['successes']}/{o['trials']} = {o['rate']:.3f}  [{per}]  causes {causes}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()

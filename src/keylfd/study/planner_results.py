@@ -1,0 +1,72 @@
+"""Table 3's execution success with every planner, and why each execution failed, into the results dict.
+
+Adds to ``results["skills"][skill]``:
+
+- ``execution_by_planner.<name>``: ``{"per_teacher": {t: {successes, trials, rate}}, "overall": {...},
+  "executions": [Execution.as_dict() + failure_cause, failure_causes]}`` for every planner of
+  :data:`keylfd.planners.PLANNERS` (``alg1`` is the paper's Table 3, the same scenes as ``execution``);
+- ``execution_planner.<name>``: the overall rate of each planner (a fraction; for the summary block);
+- ``default_planner``: the planner the library (and the study's retry and self-improvement) use;
+- ``failure_causes.<name>``: counts of failure causes per teacher and overall (:mod:`keylfd.study.causes`);
+- ``failure_cause`` and ``failure_causes`` on every entry of ``executions`` (Table 3, Alg. 1);
+- with ``--improve``, ``planned_beyond``: retry and self-improvement figures (:func:`add_beyond_figures`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, MutableMapping
+from typing import Any
+
+from keylfd.planners import DEFAULT_PLANNER
+from keylfd.study.causes import add_causes, cause_table
+from keylfd.study.monitoring import Execution, _execution
+from keylfd.study.trials import TrialBatch
+
+
+def planner_block(executions: list[Execution]) -> dict[str, Any]:
+    """Execution success per teacher and overall, with the executions and their failure causes."""
+    teachers = sorted({e.teacher for e in executions})
+    rows = [e.as_dict() for e in sorted(executions, key=lambda e: (e.teacher, e.trial))]
+    if rows:
+        add_causes(rows, rows[0]["skill"])
+    return {"per_teacher": {t: _execution([e for e in executions if e.teacher == t]) for t in teachers},
+            "overall": _execution(executions), "executions": rows}
+
+
+def add_planner_results(results: MutableMapping[str, Any], batches: Iterable[TrialBatch]) -> None:
+    """Add the blocks of the module docstring to ``results`` in place."""
+    grouped: dict[str, dict[str, list[Execution]]] = {}
+    for b in batches:
+        for name, execs in b.by_planner.items():
+            grouped.setdefault(b.skill, {}).setdefault(name, []).extend(execs)
+    for skill, by_name in grouped.items():
+        entry = results["skills"].get(skill)
+        if entry is None:
+            continue
+        blocks = {name: planner_block(execs) for name, execs in by_name.items()}
+        entry["execution_by_planner"] = blocks
+        entry["execution_planner"] = {name: b["overall"]["rate"] for name, b in blocks.items()}
+        entry["default_planner"] = DEFAULT_PLANNER
+        entry["failure_causes"] = {name: cause_table(b["executions"]) for name, b in blocks.items()}
+        add_causes(entry["executions"], skill)
+
+
+def add_beyond_figures(results: MutableMapping[str, Any]) -> None:
+    """``skills.<skill>.planned_beyond`` from ``results["beyond"]`` (after ``keylfd study --improve``), in place.
+
+    ``{"planner": the default planner retry and self-improvement start from, "tries": k,
+    "retry": success within k tries (the try the robot's own monitor stopped at; a fraction),
+    "improvement": {"before", "after"}: the default planner's success on Table 3's scenes before and
+    after self-improvement (fractions)}``.
+    """
+    beyond = results.get("beyond") or {}
+    for skill, entry in results["skills"].items():
+        retry = beyond.get("retry", {}).get(skill, {}).get("overall", {})
+        imp = beyond.get("improvement", {}).get("skills", {}).get(skill, {}).get("overall", {})
+        if not retry and not imp:
+            continue
+        entry["planned_beyond"] = {
+            "planner": DEFAULT_PLANNER, "tries": beyond.get("settings", {}).get("tries"),
+            "retry": retry.get("success_within_k"),
+            "improvement": {"before": imp.get("before", {}).get("rate"), "after": imp.get("after", {}).get("rate")},
+        }
