@@ -1,7 +1,8 @@
 """Execution success of every planner on a finished study's demonstrations (run by hand).
 
 Re-learns each teacher's skills from ``DIR/sessions/*.sqlite`` exactly as the study does and executes the
-Table-3 scenes with every planner of :data:`keylfd.planners.PLANNERS` (:func:`keylfd.study.trials.run_trials`),
+Table-3 scenes with every planner of :data:`keylfd.planners.PLANNERS` (:func:`keylfd.study.trials.run_trials`;
+the study itself runs Alg. 1 and the default only),
 then prints success per planner and skill and the failure causes.  Usage::
 
     MUJOCO_GL=egl python benchmarks/planners.py DIR [--trials 3] [--seed 0] [--restarts 10] [--jobs 2]
@@ -14,10 +15,16 @@ import json
 from pathlib import Path
 
 from keylfd.demo import DemoSet
+from keylfd.planners import PLANNERS
 from keylfd.study.parallel import map_tasks
 from keylfd.study.planner_results import planner_block
-from keylfd.study.run import _trials
+from keylfd.study.trials import TrialBatch, quiet_worker, run_trials
 from keylfd.teach.store import Store
+
+
+def _trials(args: tuple) -> TrialBatch:
+    quiet_worker()
+    return run_trials(*args, planner_names=PLANNERS)
 
 
 def main() -> None:

@@ -203,3 +203,32 @@ def test_executions_from_results_reads_null_as_minus_infinity():
     assert execs[0].log_likelihood == -math.inf and execs[1].running == (-1.0, -math.inf)
     d = early_decision(execs[1].running, execs[1].log_likelihood, ProgressThreshold((-5.0,)), -500.0)
     assert d.alarm_at == 1 and not d.early and d.lead == 0
+
+
+def test_try_one_from_table3_is_the_executed_try_one(learned):
+    from keylfd.study.trials import run_trials
+
+    _, demos, _, progress = learned
+    # The default planner's Table-3 execution of trial 0 (same learning seed and scene as retry_batch's).
+    batch = run_trials("expert", SKILL, demos, 1, seed=5, teacher_index=0, restarts=2)
+    from keylfd.planners import DEFAULT_PLANNER
+
+    table3 = batch.by_planner[DEFAULT_PLANNER]
+    low = ProgressThreshold((-1e300,))  # never alarms: try 1 would run to the end
+    for final in (-math.inf, math.inf):  # accepted (one try) / rejected (the robot tries again)
+        ran = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=2,
+                          final_threshold=final, progress=low)
+        reused = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=2,
+                             final_threshold=final, progress=low, table3=table3)
+        a, b = ran["episodes"][0], reused["episodes"][0]
+        assert b["tries"][0].pop("from_table3") is True
+        assert a["n_tries"] == b["n_tries"] == (1 if final < 0 else 2)
+        for key in ("kind", "states", "keyframes", "stopped_at", "alarm_at", "success", "judged_success", "seed"):
+            assert a["tries"][0][key] == b["tries"][0][key], key
+        np.testing.assert_allclose(a["tries"][0]["running"], b["tries"][0]["running"], rtol=1e-9)
+        assert a["tries"][-1] == b["tries"][-1] or a["n_tries"] == 1
+    # An execution whose recorded scores alarm is executed again (online, the arm would have stopped).
+    high = ProgressThreshold((1e300,))
+    again = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=1,
+                        final_threshold=-math.inf, progress=high, table3=table3)
+    assert "from_table3" not in again["episodes"][0]["tries"][0]

@@ -53,7 +53,8 @@ def test_results_have_every_table_field(study):
     from keylfd.planners import DEFAULT_PLANNER, PLANNERS
     from keylfd.study.causes import CAUSES
 
-    assert set(entry["execution_by_planner"]) == set(PLANNERS) and entry["default_planner"] == DEFAULT_PLANNER
+    assert set(entry["execution_by_planner"]) == {"alg1", DEFAULT_PLANNER} <= set(PLANNERS)
+    assert entry["default_planner"] == DEFAULT_PLANNER
     assert entry["execution_by_planner"]["alg1"]["overall"] == entry["execution"]["overall"]
     for name, block in entry["execution_by_planner"].items():
         assert entry["execution_planner"][name] == block["overall"]["rate"]

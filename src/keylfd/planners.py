@@ -46,7 +46,7 @@ __all__ = ["COMMON", "DEFAULT_PLANNER", "PLANNERS", "action_structure", "common_
 #: Planner names: the paper's Alg. 1 and the two of this module.
 PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage")
 #: The planner :meth:`keylfd.skill.Skill.plan` uses unless told (chosen by measurement, see the README).
-DEFAULT_PLANNER = "viterbi"
+DEFAULT_PLANNER = "coverage"
 #: A state is "common" when more than this fraction of the demonstrations visit it.
 COMMON = 0.5
 #: Most required states :func:`coverage_path` accepts (its graph has N * 2**k nodes).

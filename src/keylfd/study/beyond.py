@@ -71,8 +71,9 @@ class BeyondConfig:
 
 def _retry(args: tuple) -> dict:
     quiet_worker()
-    teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress = args
-    return online.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress)
+    teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress, table3 = args
+    return online.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress,
+                              table3)
 
 
 def _improve(args: tuple) -> dict:
@@ -125,8 +126,10 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
 
     t0 = time.perf_counter()
     final = {key: (GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in thresholds}
+    mine = {key: [e for e in planned if (e.teacher, e.skill) == key] for key in thresholds}
     episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule, final[(t, s)],
-                                   thresholds[(t, s)]) for t, i, s, d in pairs], jobs,
+                                   thresholds[(t, s)], mine[(t, s)] if by_planner else [])
+                                  for t, i, s, d in pairs], jobs,
                          "retry episodes (teacher x skill)", progress, backend)
     retry = online.retry_stats(episodes, planned)
     seconds["retry"] = time.perf_counter() - t0

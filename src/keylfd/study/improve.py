@@ -387,7 +387,9 @@ def improvement_batch(teacher: str, teacher_index: int, skill: str, demos: DemoS
         "n_states": res.n_states, "improve_seconds": res.seconds,
         "before": [dict(r) for r in before] if before is not None else
         _trials(model, skill, teacher_index, seed, n_trials, TRIAL_SEED),
-        "after": _trials(res.skill, skill, teacher_index, seed, n_trials, TRIAL_SEED),
+        # Nothing kept: the same model on the same scenes gives the same executions as before.
+        "after": [dict(r) for r in before] if before is not None and not res.kept else
+        _trials(res.skill, skill, teacher_index, seed, n_trials, TRIAL_SEED),
     }
     if n_fresh:
         out["fresh_before"] = _trials(model, skill, teacher_index, seed, n_fresh, FRESH_SEED)

@@ -40,6 +40,7 @@ from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD, EarlyMonitor, ProgressThreshold
 from keylfd.skill import Skill
 from keylfd.study.monitoring import Execution, Thresholds, threshold_for
+from keylfd.study.retry_first import first_try
 from keylfd.study.thresholds import json_float
 from keylfd.study.trials import ANGULAR_SPEED, SKILL_CODES, V_AVG, derived_seed, learn_skill, run_trial, trial_pose
 
@@ -255,7 +256,7 @@ def _watcher(monitor: EarlyMonitor, record: dict):
 
 
 def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int], progress: ProgressThreshold,
-                  threshold: float, plan_seed: int, tries: int = 3) -> dict[str, object]:
+                  threshold: float, plan_seed: int, tries: int = 3, first: dict | None = None) -> dict[str, object]:
     """Up to ``tries`` executions of ``skill`` at ``pose``, the t-th in the scene of ``scene_seeds[t]``.
 
     The robot goes on to the next plan only when its own monitoring says the try failed (an
@@ -265,13 +266,15 @@ def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int
     the robot stopped at, "any_success", "n_tries"}``.  ``stopped_at`` is the action keyframe after which
     the arm stopped, ``alarm_at`` the observation index of the alarm (they differ when a keyframe was
     unobservable); ``kind`` is None when the object was not found and nothing was planned.
+    ``first``: try 1's record when it is known without executing (:mod:`keylfd.study.retry_first`).
     """
     if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
         raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
     if len(scene_seeds) < tries:
         raise DataError(f"scene_seeds: expected {tries} seeds (one per try), got {len(scene_seeds)}")
-    records: list[dict[str, object]] = []
-    for t in range(int(tries)):
+    records: list[dict[str, object]] = [] if first is None else [dict(first)]
+    accepted = bool(records and records[0]["judged_success"])  # the robot's own verdict on a known try 1
+    for t in range(int(tries) if accepted else len(records), int(tries)):
         record: dict[str, Any] = {"try": t + 1, "seed": int(scene_seeds[t]), "kind": None, "states": [],
                                   "keyframes": [], "alarm_at": None, "running": [], "progress": []}
         monitor = EarlyMonitor(model.goal_model, progress, threshold)
@@ -290,15 +293,16 @@ def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int
 
 def retry_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_trials: int, seed: int,
                 restarts: int = 10, tries: int = 3, threshold_rule: str = "calibrated",
-                final_threshold: float | None = None, progress: ProgressThreshold | None = None
-                ) -> dict[str, object]:
+                final_threshold: float | None = None, progress: ProgressThreshold | None = None,
+                table3: Sequence[Execution] = ()) -> dict[str, object]:
     """Every Table-3 trial of one teacher's skill as a retry episode (see the module docstring).
 
     Try 1 of trial k is the Table-3 scene (seed ``derived_seed(seed, teacher_index, code, 100 + k)``)
     with the Table-3 model and plan; try t > 1 a scene reset by a person,
     ``derived_seed(seed, teacher_index, code, 400 + 10 k + t)``.  ``final_threshold`` overrides the
     rule's log tau ("paper": -500; "calibrated": the teacher's inner-CV calibration, computed here
-    unless given); ``progress`` overrides the progress threshold fitted here.
+    unless given); ``progress`` overrides the progress threshold fitted here.  ``table3``: the
+    default planner's executions of these scenes (by trial), whose try 1 is reused where exact.
     """
     if threshold_rule not in THRESHOLD_RULES:
         raise InvalidChoiceError("threshold rule", threshold_rule, THRESHOLD_RULES)
@@ -322,8 +326,10 @@ def retry_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_
     for k in range(int(n_trials)):
         seeds = [derived_seed(seed, teacher_index, code, 100 + k)]
         seeds += [derived_seed(seed, teacher_index, code, RESET_SEED + 10 * k + t) for t in range(2, tries + 1)]
-        ep = retry_episode(model, skill, trial_pose(k), seeds, progress, tau,
-                           derived_seed(seed, teacher_index, code, PLAN_SEED + k), tries)
+        plan_seed = derived_seed(seed, teacher_index, code, PLAN_SEED + k)
+        known = next((e for e in table3 if e.trial == k), None)
+        ep = retry_episode(model, skill, trial_pose(k), seeds, progress, tau, plan_seed, tries,
+                           first_try(model, known, seeds[0], progress, tau, tries, plan_seed))
         episodes.append({"trial": k, "pose": trial_pose(k), **ep})
     return {"teacher": teacher, "skill": skill, "tries": int(tries), "threshold_rule": threshold_rule,
             "threshold": json_float(tau), "progress": [json_float(v) for v in progress.thresholds],

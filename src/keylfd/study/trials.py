@@ -331,9 +331,13 @@ def plan_quantities(model: Skill, states: tuple[int, ...]) -> dict[str, float]:
             "demo_typical_length": float(planners.typical_length(model.info, n))}
 
 
+#: The study's planners: the paper's Alg. 1 (Table 3) and the library's default (the others: benchmarks/planners.py).
+STUDY_PLANNERS: tuple[str, ...] = tuple(dict.fromkeys(("alg1", planners.DEFAULT_PLANNER)))
+
+
 def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
-               restarts: int = 10, planner_names: tuple[str, ...] = planners.PLANNERS) -> TrialBatch:
-    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with every planner.
+               restarts: int = 10, planner_names: tuple[str, ...] = STUDY_PLANNERS) -> TrialBatch:
+    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with each of ``planner_names``.
 
     ``executions`` are Alg. 1's (the paper's Table 3); ``by_planner`` holds every planner's, each trial k
     in the same scene (seed) for all planners.  Planners whose state paths coincide share one execution:

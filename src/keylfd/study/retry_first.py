@@ -1,0 +1,45 @@
+"""A retry episode's first try taken from the Table-3 execution of the same scene and plan, when that is exact.
+
+Try 1 of a retry episode is the Table-3 scene (same seed) with the same plan (the default
+planner's path, the trajectory :meth:`keylfd.skill.Skill.plan` gives).  Online early stop only
+*reads* the observations; as long as it raises no alarm the arm and the physics do exactly what
+they did in the Table-3 execution, and the decision after keyframe k depends only on observations
+up to k.  So when the recorded running scores of that execution raise no alarm, try 1 is that
+execution and need not be run again (a third of the retry experiment's simulation); when they
+do, the arm would have stopped early and try 1 is executed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from keylfd.early import retry_plans
+from keylfd.monitor import ProgressThreshold
+from keylfd.skill import Skill
+from keylfd.study.monitoring import Execution
+from keylfd.study.thresholds import json_float
+
+
+def first_try(model: Skill, execution: Execution | None, seed: int, progress: ProgressThreshold,
+              threshold: float, tries: int, plan_seed: int) -> dict | None:
+    """The try-1 record of :func:`keylfd.study.online.retry_episode` from ``execution``, or None to execute it.
+
+    None when there is no execution, it did not run (nothing perceived or planned, unreachable),
+    or its running scores raise an alarm (online, the arm would have stopped there).
+    """
+    if execution is None or not execution.quantities.get("executed", 0.0):
+        return None
+    running = [float(v) for v in execution.running]
+    if any(v < progress.at(k) for k, v in enumerate(running)):
+        return None
+    plan = next(iter(retry_plans(model, None, tries=tries, random_state=plan_seed)))
+    ll = float(execution.log_likelihood)
+    return {"try": 1, "seed": int(seed), "kind": plan.kind, "states": list(plan.path.states),
+            "keyframes": np.round(plan.keyframes, 6).tolist(), "alarm_at": None,
+            "running": [json_float(v) for v in running],
+            "progress": [json_float(progress.at(k)) for k in range(len(running))],
+            "stopped_at": None, "log_likelihood": json_float(ll),
+            "judged_success": bool(math.isfinite(ll) and ll >= threshold), "success": bool(execution.success),
+            "n_keyframes": int(execution.quantities.get("n_keyframes", 0)), "from_table3": True}
