@@ -70,9 +70,9 @@ def retry_markdown(retry: Mapping[str, Any], tries: int | None = None) -> str:
     k = "k" if tries is None else str(tries)
     lines = ["## Retry on failure", "",
              f"After a failure the robot's own monitoring reports (alarm, or end verdict below log tau), the "
-             f"scene is reset as a person would and the next plan is tried (next-best state path, then "
-             f"keyframes sampled from the emission Gaussians), at most {k} tries.  *1 try*: the Table-3 result "
-             f"of the same scene and plan; *try 1 online*: try 1 as executed with early stop; *within {k}*: "
+             f"scene is reset as a person would and the next plan is tried (the default planner's path first, "
+             f"then the other planners' complete paths, then keyframes sampled from the emission Gaussians), at "
+             f"most {k} tries.  *1 try*: the Table-3 result of the same scene with the default planner; *try 1 online*: try 1 as executed with early stop; *within {k}*: "
              f"physics success of the try the robot stopped at; *any*: some try succeeded.", ""]
     head = ["teacher", "episodes", "1 try", "try 1 online", f"within {k}", "any try", "mean tries",
             "try 1 stopped early"]

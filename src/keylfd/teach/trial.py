@@ -1,8 +1,8 @@
 """Trying a learned skill: plan from the perceived object, execute, monitor; stop early and retry.
 
 The object pose comes from perceiving the scene now; the first plan is the
-action model's most likely state path from the state nearest the arm's
-current pose (``Skill.plan``); at every keyframe of the executed trajectory
+default planner's state path (:mod:`keylfd.planners`) from the state nearest
+the arm's current pose (``Skill.plan``); at every keyframe of the executed trajectory
 the camera is read and perception's feature vector becomes one observation
 for the goal model.  A keyframe where perception finds no object (e.g. the
 arm occludes it) gives no observation and is counted as missing rather than
@@ -153,9 +153,9 @@ def _plans(skill: Any, start: np.ndarray, tries: int, random_state: Any, v_avg: 
         if made == tries:
             return
         if p.kind != "sampled" and p.path.states == first:
-            continue  # already tried as Alg. 1's plan from the arm's nearest prior state
+            continue  # already tried as the planner's path from the arm's nearest prior state
         made += 1
-        # The overall most likely path, from another prior state than the arm's nearest: a next-best plan here.
+        # The planner's path over every prior state (not only the arm's nearest): a next-best plan here.
         yield ("next_best" if p.kind == "most_likely" else p.kind), lambda obj, kf=p.keyframes: action.trajectory_through(kf, obj, v_avg=v_avg, dt=dt)
 
 
