@@ -24,7 +24,8 @@ from keylfd.teach.store import Store
 
 def _trials(args: tuple) -> TrialBatch:
     quiet_worker()
-    return run_trials(*args, planner_names=PLANNERS)
+    teacher, index, skill, demos, n_trials, seed, restarts = args
+    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts, planner_names=PLANNERS)
 
 
 def main() -> None:
