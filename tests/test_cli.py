@@ -247,3 +247,13 @@ def test_observation_width_error_names_the_file(skill_file, tmp_path):
     np.savetxt(obs, np.zeros((3, 12)), delimiter=",")
     res = _cli("monitor", skill_file, obs)
     _one_line_exit_2(res, "narrow_obs.csv", "(p, 43)", "got (3, 12)")
+
+
+def test_plan_with_each_planner_and_a_bad_name(skill_file, tmp_path, capsys):
+    for name in ("alg1", "viterbi", "coverage"):
+        assert main(["plan", str(skill_file), "--planner", name, "-o", str(tmp_path / f"{name}.csv")]) == 0
+        assert Trajectory.read_csv(tmp_path / f"{name}.csv").frame == "object"
+    capsys.readouterr()
+    assert main(["plan", str(skill_file), "--planner", "fastest"]) == 2
+    err = capsys.readouterr().err
+    assert "planner" in err and "'viterbi'" in err and "Traceback" not in err

@@ -25,6 +25,7 @@ V_AVG = float_arg(1e-3, 0.5)  # m/s: the arm's speed limit is 1 m/s and a quinti
 DT = float_arg(1e-3, 0.1)  # s: 1 kHz (a real arm's control rate) .. 10 Hz
 ANGULAR_SPEED = float_arg(1e-3, 1.3)  # rad/s: peak 1.875x, under the arm's 2.5 rad/s
 THRESHOLD = float_arg(-1e12, 0.0)  # log tau: a log-likelihood threshold is <= 0
+from keylfd.planners import DEFAULT_PLANNER, PLANNERS
 
 _console = Console(highlight=False)
 
@@ -58,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("plan", help="plan a trajectory (Alg. 1)", description="Plan the skill's trajectory for an "
+    p = sub.add_parser("plan", help="plan a trajectory", description="Plan the skill's trajectory for an "
                        "object pose and write it as CSV (t,x,y,z,qw,qx,qy,qz).")
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("--object-pose", type=float, nargs=7, metavar=("X", "Y", "Z", "QW", "QX", "QY", "QZ"),
@@ -67,6 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=DT, default=0.01, help="sampling period in s, 0.001..0.1 (default 0.01)")
     p.add_argument("--angular-speed", type=ANGULAR_SPEED, default=0.5,
                    help="rad/s for rotations, 0.001..1.3 (default 0.5)")
+    p.add_argument("--planner", default=DEFAULT_PLANNER, metavar="NAME",
+                   help=f"state-path planner: {', '.join(PLANNERS)} (alg1 = the paper's Alg. 1; "
+                        f"default {DEFAULT_PLANNER})")
     p.add_argument("-o", "--output", help="CSV file to write (default: print to stdout)")
     p.set_defaults(func=cmd_plan)
 
@@ -157,7 +161,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     skill = _skill_cls().load(args.skill)
     pose = None if args.object_pose is None else np.array(args.object_pose)
     try:
-        traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed)
+        traj = skill.plan(pose, v_avg=args.v_avg, dt=args.dt, angular_speed=args.angular_speed,
+                          planner=args.planner)
     except SampleBudgetError as err:
         option = {"v_avg": "--v-avg", "angular_speed": "--angular-speed"}.get(err.parameter or "", "--v-avg")
         raise SampleBudgetError(f"{err.detail}; raise {option} or --dt") from None
