@@ -162,3 +162,91 @@ def test_pour_cup_is_part_of_the_hand_in_the_self_mask():
         assert "bowl" not in names and not any(n.startswith("bean") for n in names)
     finally:
         w.close()
+
+
+# -- exposure: no object renders saturated, colours do not follow the room's brightness -------------
+
+#: Bodies of each default scene's object of attention (with everything hanging from them, e.g. the lid).
+_OBJECT_BODIES = {"touch": ("block0", "block1"), "close_box": ("box",), "pour": ("bowl",)}
+
+
+def _object_pixels(world, names) -> np.ndarray:
+    """Pixels (H, W) bool showing the object's geoms, from the simulator's segmentation image (ground truth)."""
+    m = world.model
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in names]
+    return world.camera.geom_pixels([g for g in range(m.ngeom) if int(m.body_rootid[m.geom_bodyid[g]]) in ids])
+
+
+def _scale_lights(world, factor: float) -> None:
+    m = world.model
+    for arr in (m.light_diffuse, m.light_ambient, m.light_specular):
+        arr *= factor
+    hl = m.vis.headlight
+    for arr in (hl.ambient, hl.diffuse, hl.specular):
+        arr *= factor
+
+
+@pytest.mark.parametrize("skill", ["touch", "close_box", "pour"])
+def test_no_object_renders_saturated_at_any_pose(skill):
+    """At most 1 % of the object's pixels have a channel at 255 (the white bowl at pose 2 was flat white)."""
+    from keylfd.sim.scenes import make_scene
+
+    for pose in (1, 2, 3):
+        w = World(make_scene(skill, pose, seed=pose), seed=pose)
+        try:
+            rgb, _ = w.camera.render()
+            obj = _object_pixels(w, _OBJECT_BODIES[skill])
+            assert obj.sum() > 300, (skill, pose)
+            saturated = (rgb[obj] == 255).any(axis=1).mean()
+            assert saturated <= 0.01, f"{skill} pose {pose}: {saturated:.1%} of the object's pixels saturated"
+        finally:
+            w.close()
+
+
+def test_exposure_undoes_a_uniform_change_of_brightness():
+    from keylfd.sim.camera import Exposure
+
+    rng = np.random.default_rng(0)
+    base = rng.integers(20, 160, (60, 80, 3)).astype(np.uint8)
+    e = Exposure()
+    out = e.apply(base)
+    lum = out.astype(float) @ [0.299, 0.587, 0.114]
+    assert np.median(lum[::2, ::2]) == pytest.approx(e.target, abs=1.0)
+    dim = np.rint(base * 0.7).astype(np.uint8)
+    # The same image at 70 % comes back to within the 8-bit rounding, 0.5 * gain + 0.5 per pixel (+ the median's).
+    assert np.abs(e.apply(dim).astype(float) - out).max() <= 0.5 * e.gain(dim) + 0.5 + 2.0
+    assert e.gain(np.zeros((4, 4, 3), np.uint8)) == e.max_gain
+
+
+@pytest.mark.parametrize("skill", ["touch", "close_box", "pour"])
+def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(skill):
+    """Mean object colour (perception's features 0-2) moves by at most 2.5 of 255 when every light is scaled by 0.7 or 1.3.
+
+    Why 2.5: MuJoCo renders linearly and nothing clips (the lights leave headroom), so the auto-exposure's gain
+    undoes the change exactly up to rounding -- the 8-bit render (0.5 of a unit times the gain, at most 1/0.7)
+    plus the exposed image's rounding (0.5), and the metered median's own rounding (0.5 of ~140, i.e.
+    0.4 % of a colour of up to ~230: 0.9), ~2.1 in the worst case where every error has the same sign.
+
+    The features are computed (:func:`keylfd.perception.percept.describe`) on the object's pixels from the
+    simulator's segmentation, so that only the colours can differ: which pixels the segmentation joins into
+    the object can itself change with the exposure (close_box's open lid, see the report).
+    """
+    from keylfd.perception import fit_table
+    from keylfd.perception.percept import describe
+    from keylfd.sim.scenes import make_scene
+
+    w = World(make_scene(skill, 2, seed=2), seed=2)
+    try:
+        feats = []
+        for factor in (1.0, 0.7, 1.3 / 0.7):  # default, 0.7 and 1.3 times the default light
+            _scale_lights(w, factor)
+            w.camera.reseed(w.seed)  # the same depth noise: only the light differs
+            cloud = w.capture().cloud
+            obj = _object_pixels(w, _OBJECT_BODIES[skill]) & np.isfinite(cloud.xyz[..., 2])
+            table = fit_table(cloud.xyz, cloud.viewpoint, random_state=0)
+            feats.append(describe(cloud, np.flatnonzero(obj.ravel()), table).features)
+        for f in feats[1:]:
+            np.testing.assert_allclose(f[:3], feats[0][:3], atol=2.5)
+            np.testing.assert_allclose(f[3:], feats[0][3:], atol=1e-9)  # geometry: the same points
+    finally:
+        w.close()

@@ -17,6 +17,13 @@ depth the way structured-light sensors do:
 
 The noise generator is seeded from the World's seed and re-seeded on reset, so
 the same seed gives the same noisy frames.
+
+Colour goes through an auto-exposure (:class:`Exposure`), as the Xtion's own
+does: the rendered image is scaled so that its median luminance sits at a
+mid-grey target.  The scene's lights (:mod:`keylfd.sim.workplace`) leave
+headroom below white, so that the brightest object (the white bowl, albedo
+0.92) is not clipped even with 30 % more light, and the exposure brings the
+image back: colours then depend on the objects, not on how bright the room is.
 """
 
 from __future__ import annotations
@@ -84,6 +91,44 @@ class DepthNoise:
         return np.where(keep, noisy.astype(np.float64), np.nan)
 
 
+@dataclass(frozen=True)
+class Exposure:
+    """Auto-exposure: one gain for the whole image, so that its median luminance is ``target``.
+
+    The median (not the mean) meters the scene the way a camera's matrix metering
+    does for a table top: the table and floor fill most of the view, so an arm or a
+    hand entering it hardly changes the gain.  MuJoCo renders linearly (no gamma), so
+    a gain undoes a change of the light's intensity exactly, up to the 8-bit
+    rounding of the rendered image (at most ``0.5 * gain + 0.5`` per channel).
+
+    Parameters
+    ----------
+    target : float
+        Median luminance (Rec. 601 weights, 0..255) of the exposed image.
+    min_gain, max_gain : float
+        Range of the gain (a real sensor's exposure time and analogue gain are bounded).
+    """
+
+    target: float = 140.0
+    min_gain: float = 0.25
+    max_gain: float = 4.0
+
+    def gain(self, rgb: np.ndarray) -> float:
+        """The gain for an image (H, W, 3) uint8."""
+        lum = rgb[::2, ::2].astype(np.float32) @ np.array([0.299, 0.587, 0.114], dtype=np.float32)
+        median = float(np.median(lum))
+        if median <= 0.0:
+            return self.max_gain
+        return float(np.clip(self.target / median, self.min_gain, self.max_gain))
+
+    def apply(self, rgb: np.ndarray) -> np.ndarray:
+        """The exposed image, uint8 (H, W, 3)."""
+        g = self.gain(rgb)
+        if abs(g - 1.0) < 1e-6:
+            return rgb
+        return np.clip(np.rint(rgb.astype(np.float32) * np.float32(g)), 0, 255).astype(np.uint8)
+
+
 def intrinsics_from_fovy(width: int, height: int, fovy_deg: float) -> np.ndarray:
     """Pinhole matrix K, shape (3, 3), of a square-pixel camera with vertical field of view ``fovy_deg``.
 
@@ -104,12 +149,16 @@ class OverheadCamera:
         Camera name in the model.
     noise : DepthNoise or None
         None gives the renderer's exact depth.
+    exposure : Exposure or None
+        None gives the renderer's colours as they are (fixed exposure).
     """
 
-    def __init__(self, world: World, name: str, noise: DepthNoise | None = DepthNoise()):
+    def __init__(self, world: World, name: str, noise: DepthNoise | None = DepthNoise(),
+                 exposure: Exposure | None = Exposure()):
         self.world = world
         self.name = name
         self.noise = noise
+        self.exposure = exposure
         self.width, self.height = layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT
         self.cam_id = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
         if self.cam_id < 0:
@@ -139,12 +188,14 @@ class OverheadCamera:
         return m
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """Exact RGB (H, W, 3) uint8 and depth (H, W) metres along the optical axis."""
+        """RGB (H, W, 3) uint8 after the auto-exposure, and exact depth (H, W) metres along the optical axis."""
         w, r = self.world, self.renderer
         mujoco.mj_kinematics(w.model, w.data)
         mujoco.mj_camlight(w.model, w.data)
         r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
         rgb = r.render().copy()
+        if self.exposure is not None:
+            rgb = self.exposure.apply(rgb)
         r.enable_depth_rendering()
         try:
             depth = r.render().astype(np.float64)
@@ -152,8 +203,8 @@ class OverheadCamera:
             r.disable_depth_rendering()
         return rgb, depth
 
-    def self_mask(self) -> np.ndarray:
-        """Pixels showing the robot's own links, bool (H, W): the simulator's stand-in for a self-filter."""
+    def geom_pixels(self, geoms: np.ndarray) -> np.ndarray:
+        """Pixels showing any of the geoms (ids), bool (H, W), from the renderer's segmentation image."""
         w, r = self.world, self.renderer
         r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
         r.enable_segmentation_rendering()
@@ -162,7 +213,11 @@ class OverheadCamera:
         finally:
             r.disable_segmentation_rendering()
         is_geom = seg[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM)
-        return is_geom & np.isin(seg[:, :, 0], w.robot_geoms)
+        return is_geom & np.isin(seg[:, :, 0], geoms)
+
+    def self_mask(self) -> np.ndarray:
+        """Pixels showing the robot's own links, bool (H, W): the simulator's stand-in for a self-filter."""
+        return self.geom_pixels(self.world.robot_geoms)
 
     def capture(self) -> Capture:
         """Render, add depth noise, back-project to a robot-frame :class:`PointCloud` with its ``self_mask``."""
