@@ -154,3 +154,27 @@ def test_ignored_pixels_are_never_the_object():
     np.testing.assert_allclose(perceive(masked).box_size, (0.1, 0.08, 0.06), atol=0.005)
     with pytest.raises(DataError, match="ignore"):
         perceive(cloud, ignore=robot[:-1])
+
+
+def test_a_hand_touching_a_block_from_the_border_does_not_take_the_blocks_with_it():
+    """The touch practice: a fingertip on the blue block, the arm reaching out of the view.
+
+    The hand is rejected as an intruder (it reaches the border); the blocks, of other colours, stay objects at
+    their full size even where the hand touches one (components are joined by colour, and intruders are never
+    merged with anything).  When the touch practice's last keyframe finds no object, it is because nothing of the
+    blocks is in view (tests/test_study_protocol.py), not because perception threw them away.
+    """
+    block = (0.04, 0.04, 0.04)
+    red, blue = solid_box(0.50, -0.06, block, color=(200, 40, 40)), solid_box(0.50, 0.06, block, color=(40, 70, 200))
+    # Fingertip resting on the blue block's top edge; the forearm rises from it out through the image border.
+    finger = Box((0.50, 0.08, 0.085), (0.02, 0.02, 0.09), 0.0, (220, 175, 140))  # z 0.04 (the block's top) .. 0.13
+    arm = Box((0.50, 0.45, 0.125), (0.06, 0.72, 0.05), 0.0, (220, 175, 140))
+    cloud = cloud_of(red + blue + [finger, arm], 640, 480)  # the simulated Xtion's resolution: blocks of ~400 points
+    seg = _segments(cloud)
+    assert len(seg.intruders) == 1
+    sizes = []
+    for idx in seg.objects:
+        p = perceive(cloud, near=cloud.xyz.reshape(-1, 3)[idx].mean(axis=0))
+        sizes.append(np.sort(p.box_size[:2]))
+    assert len(seg.objects) == 2, [len(o) for o in seg.objects]
+    np.testing.assert_allclose(sizes, [[0.04, 0.04]] * 2, atol=0.008)

@@ -153,3 +153,30 @@ def test_kill_9_loses_only_the_demonstration_in_progress(tmp_path):
         assert store.db.execute("SELECT count(*) FROM keyframes").fetchone()[0] == 8
         learnable = store.to_demoset()
         assert len(learnable) == 2 and all(d.n_keyframes == 4 for d in learnable)
+
+
+def test_outcome_and_reason_are_stored_and_old_stores_still_load(tmp_path):
+    """A store written before the outcome / reason columns opens, reads None, and takes them on when written."""
+    world = FakeWorld()
+    path = tmp_path / "s.sqlite"
+    with Store(path) as store:
+        teach(store, world, plan=(("kin", 2), ("kin", 2)))
+    db = sqlite3.connect(path)  # make it an old store: the demonstrations table without the two columns
+    db.executescript("ALTER TABLE demonstrations DROP COLUMN outcome; ALTER TABLE demonstrations DROP COLUMN reason;")
+    db.close()
+    with Store(path, recover=False) as store:
+        first, second = store.list_demos()
+        assert first["outcome"] is None and first["reason"] is None and first["complete"]
+        assert len(store.to_demoset()) == 2
+        store.set_outcome(first["id"], {"success": True, "quantities": {"lid_angle_deg": 1.5}})
+        store.retract_demo(second["id"], "redone: the teacher saw the lid still open")
+        with pytest.raises(DataError, match="only a complete one"):
+            store.retract_demo(second["id"], "again")
+        with pytest.raises(DataError, match="not JSON"):
+            store.set_outcome(first["id"], {"x": float("nan")})
+    with Store(path, recover=False) as store:
+        first, second = store.list_demos()
+        assert first["outcome"] == {"success": True, "quantities": {"lid_angle_deg": 1.5}}
+        assert second["status"] == "abandoned" and second["reason"].startswith("redone:")
+        (kept,) = store.to_demoset()
+        assert kept.meta["outcome"]["success"] is True

@@ -203,6 +203,8 @@ class Session:
         self.learned: dict[str, Any] = {}
         self.keyframes: list[CapturedKeyframe] = []
         self.demo_id: int | None = None
+        #: Store id of the demonstration the last "end here" saved (e.g. to record its outcome).
+        self.last_demo_id: int | None = None
         self.session_id = store.begin_session(teacher)
 
     # -- queries -------------------------------------------------------------------------
@@ -253,7 +255,7 @@ class Session:
         if before is not State.DEMONSTRATING:
             return self._reply(False, f"cannot abandon: no demonstration is in progress ({reason})", None, before)
         if self.demo_id is not None:
-            self.store.abandon_demo(self.demo_id)
+            self.store.abandon_demo(self.demo_id, reason)
         self.demo_id, self.keyframes = None, []
         self.state, self.mode = State.READY, Mode.KINESTHETIC
         return self._reply(True, f"demonstration abandoned: {reason}", None, before)
@@ -338,6 +340,7 @@ class Session:
             self.keyframes.pop()
             raise
         done = self.store.count_demos(self.teacher, self.skill)
+        self.last_demo_id = self.demo_id
         self.keyframes, self.demo_id = [], None
         self.mode = Mode.KINESTHETIC
         return f"demonstration saved with {n} keyframes ({done} for {self.skill})"

@@ -20,6 +20,16 @@ Keyframe data (goal vector, action pose, end-effector and box pose, box size,
 the raw object points and colours) is stored per keyframe as one
 ``np.savez_compressed`` BLOB and read back with ``allow_pickle=False``.
 The schema version is ``PRAGMA user_version``; another version is a FormatError.
+
+Outcomes and reasons
+--------------------
+Two nullable columns of ``demonstrations`` were added within schema version 1:
+``outcome`` (JSON: what happened physically, e.g. a simulated study's
+``{"success": ..., "quantities": {...}}``, written after the demonstration by
+whoever knows it) and ``reason`` (why a demonstration was abandoned or
+retracted).  A store written before them opens as it always did; writing
+an outcome or a reason adds the columns first (``ALTER TABLE ... ADD COLUMN``),
+and reading reports None while they are missing.
 """
 
 from __future__ import annotations
@@ -30,7 +40,7 @@ import os
 import socket
 import sqlite3
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -51,7 +61,8 @@ CREATE TABLE demonstrations (
     teacher_id INTEGER NOT NULL REFERENCES teachers(id), skill_id INTEGER NOT NULL REFERENCES skills(id),
     kind TEXT NOT NULL CHECK (kind IN ('kinesthetic', 'goal_only')),
     status TEXT NOT NULL CHECK (status IN ('pending', 'complete', 'abandoned')),
-    n_keyframes INTEGER NOT NULL DEFAULT 0, object_pose TEXT, started REAL NOT NULL, ended REAL);
+    n_keyframes INTEGER NOT NULL DEFAULT 0, object_pose TEXT, started REAL NOT NULL, ended REAL,
+    outcome TEXT, reason TEXT);
 CREATE TABLE keyframes (
     demo_id INTEGER NOT NULL REFERENCES demonstrations(id), idx INTEGER NOT NULL,
     command TEXT NOT NULL, time REAL NOT NULL, data BLOB NOT NULL, PRIMARY KEY (demo_id, idx));
@@ -192,10 +203,44 @@ class Store:
             self.db.execute("UPDATE demonstrations SET status = 'complete', n_keyframes = ?, object_pose = ?, "
                             "ended = ? WHERE id = ?", (len(keyframes), pose, time.time(), demo_id))
 
-    def abandon_demo(self, demo_id: int) -> None:
+    def abandon_demo(self, demo_id: int, reason: str | None = None) -> None:
         with self._transaction():
             self.db.execute("UPDATE demonstrations SET status = 'abandoned', ended = ? "
                             "WHERE id = ? AND status = 'pending'", (time.time(), demo_id))
+        if reason is not None:
+            self._set_column(demo_id, "reason", str(reason))
+
+    def retract_demo(self, demo_id: int, reason: str) -> None:
+        """Mark a complete demonstration abandoned after the fact (the teacher saw it fail), with the reason.
+
+        Its keyframes stay in the file; it is never returned for learning again.
+        """
+        with self._transaction():
+            row = self.db.execute("SELECT status FROM demonstrations WHERE id = ?", (demo_id,)).fetchone()
+            if row is None or row[0] != "complete":
+                raise DataError(f"demonstration {demo_id}: only a complete one can be retracted "
+                                f"(status {row and row[0]!r})")
+            self.db.execute("UPDATE demonstrations SET status = 'abandoned' WHERE id = ?", (demo_id,))
+        self._set_column(demo_id, "reason", str(reason))
+
+    def set_outcome(self, demo_id: int, outcome: Mapping[str, Any]) -> None:
+        """Record what physically happened in a demonstration (JSON-serialisable mapping)."""
+        try:
+            text = json.dumps(dict(outcome), allow_nan=False)
+        except (TypeError, ValueError) as err:
+            raise DataError(f"demonstration {demo_id}: outcome is not JSON ({err})") from None
+        self._set_column(demo_id, "outcome", text)
+
+    def _columns(self) -> set[str]:
+        return {r[1] for r in self.db.execute("PRAGMA table_info(demonstrations)").fetchall()}
+
+    def _set_column(self, demo_id: int, column: str, value: str) -> None:
+        with self._transaction():
+            if column not in self._columns():  # a store written before the column existed
+                self.db.execute(f"ALTER TABLE demonstrations ADD COLUMN {column} TEXT")
+            cur = self.db.execute(f"UPDATE demonstrations SET {column} = ? WHERE id = ?", (value, demo_id))
+            if cur.rowcount != 1:
+                raise DataError(f"demonstration {demo_id}: no such demonstration")
 
     def recover(self) -> int:
         """Mark pending demonstrations of teaching processes that no longer run abandoned; returns how many."""
@@ -208,14 +253,26 @@ class Store:
 
     # -- reading ---------------------------------------------------------------------------
     def list_demos(self) -> list[dict[str, Any]]:
-        """Every demonstration: id, teacher, skill, kind, status, complete, n_keyframes, started, ended."""
+        """Every demonstration: id, teacher, skill, kind, status, complete, n_keyframes, started, ended,
+        outcome (dict or None) and reason (str or None)."""
+        have = self._columns()
+        extra = "".join(f", d.{c}" if c in have else ", NULL" for c in ("outcome", "reason"))
         rows = self.db.execute(
-            "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.started, d.ended "
-            "FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id JOIN skills k ON d.skill_id = k.id "
+            "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.started, d.ended" + extra +
+            " FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id JOIN skills k ON d.skill_id = k.id "
             "ORDER BY d.id").fetchall()
         return [{"id": r[0], "teacher": r[1], "skill": r[2], "kind": r[3], "status": r[4],
-                 "complete": r[4] == "complete", "n_keyframes": r[5], "started": r[6], "ended": r[7]}
+                 "complete": r[4] == "complete", "n_keyframes": r[5], "started": r[6], "ended": r[7],
+                 "outcome": self._outcome(r[0], r[8]), "reason": r[9]}
                 for r in rows]
+
+    def _outcome(self, demo_id: int, text: str | None) -> dict[str, Any] | None:
+        if text is None:
+            return None
+        try:
+            return dict(json.loads(text))
+        except (ValueError, TypeError) as err:
+            raise FormatError(f"{self.path}: demonstration {demo_id}: outcome is not a JSON object ({err})") from None
 
     def count_demos(self, teacher: str | None = None, skill: str | None = None) -> int:
         return sum(1 for d in self.list_demos() if d["complete"] and teacher in (None, d["teacher"])
@@ -255,7 +312,8 @@ class Store:
                 kfs.append(Keyframe(action, k["goal"]))
             demos.append(Demonstration(tuple(kfs), kind=d["kind"], teacher=d["teacher"], skill=d["skill"],
                                        object_pose=None if pose is None else np.array(json.loads(pose)),
-                                       meta={"store_id": d["id"], "commands": [k["command"] for k in data]}))
+                                       meta={"store_id": d["id"], "commands": [k["command"] for k in data],
+                                             "outcome": d["outcome"]}))
         if not demos:
             raise DataError(f"{self.path}: no complete demonstration for teacher={teacher!r}, skill={skill!r}")
         return DemoSet(demos)
