@@ -228,16 +228,18 @@ def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(sk
     0.4 % of a colour of up to ~230: 0.9), ~2.1 in the worst case where every error has the same sign.
 
     The features are computed (:func:`keylfd.perception.percept.describe`) on the object's pixels from the
-    simulator's segmentation, so that only the colours can differ: which pixels the segmentation joins into
-    the object can itself change with the exposure (close_box's open lid, see the report).
+    simulator's segmentation, so that only the colours can differ; and perception's own segmentation finds the
+    same pixels under the three lights (its colour test is relative to brightness: the open lid of close_box
+    used to join the box or not depending on how dark its shaded faces came out).
     """
+    from keylfd.perception import perceive
     from keylfd.perception import fit_table
     from keylfd.perception.percept import describe
     from keylfd.sim.scenes import make_scene
 
     w = World(make_scene(skill, 2, seed=2), seed=2)
     try:
-        feats = []
+        feats, found = [], []
         for factor in (1.0, 0.7, 1.3 / 0.7):  # default, 0.7 and 1.3 times the default light
             _scale_lights(w, factor)
             w.camera.reseed(w.seed)  # the same depth noise: only the light differs
@@ -245,8 +247,11 @@ def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(sk
             obj = _object_pixels(w, _OBJECT_BODIES[skill]) & np.isfinite(cloud.xyz[..., 2])
             table = fit_table(cloud.xyz, cloud.viewpoint, random_state=0)
             feats.append(describe(cloud, np.flatnonzero(obj.ravel()), table).features)
+            found.append(perceive(cloud, near=w.object_pose()[:3]).indices)
         for f in feats[1:]:
             np.testing.assert_allclose(f[:3], feats[0][:3], atol=2.5)
             np.testing.assert_allclose(f[3:], feats[0][3:], atol=1e-9)  # geometry: the same points
+        for idx in found[1:]:
+            assert len(np.setxor1d(idx, found[0])) <= 0.01 * len(found[0])
     finally:
         w.close()
