@@ -108,9 +108,12 @@ def test_collect_teacher_nine_demonstrations_and_logs_drops(tmp_path):
     with Store(tmp_path / "T2.sqlite", recover=False) as store:
         demos = store.list_demos()
         kept = store.to_demoset(teacher="T2", skill="close_box")
-    assert len(demos) == 9
-    assert [d["kind"] for d in demos] == ["goal_only", "kinesthetic", "kinesthetic"] * 3
+    redone = [d for d in demos if (d["reason"] or "").startswith("redone")]
+    assert len(demos) == 9 + len(redone) == 9 + sum(not d["kept"] for d in log.demos)
+    final = [d for d in demos if d not in redone]
+    assert [d["kind"] for d in final] == ["goal_only", "kinesthetic", "kinesthetic"] * 3
     assert log.n_complete == len(kept) == 9 - len(log.dropped)
+    assert all(d["outcome"] is not None for d in demos if d["complete"] or d in redone)
     assert any(d.kind == "goal_only" and d.index == 3 for d in log.dropped), log.dropped
     assert all(d.reason for d in log.dropped)
     assert {d.kind for d in kept} == {"goal_only", "kinesthetic"}
@@ -135,5 +138,132 @@ def test_goal_only_pour_from_the_teachers_own_cup(tmp_path):
     (demo,) = store.to_demoset(teacher="T6", skill="pour")
     assert demo.kind == "goal_only" and demo.n_keyframes == n == len(sched.marked)
     assert np.all(demo.goals()[0, CENTROID] == 0)
+    world.close()
+    store.close()
+
+
+def test_goal_only_end_here_is_said_when_the_scene_is_still(tmp_path, monkeypatch):
+    """The teacher says "end here" once the beans have landed: nothing moves when the last keyframe is taken."""
+    import keylfd.study.goal_only as goal_only
+    from keylfd.sim.still import is_still
+
+    profile = teacher("T3")
+    store = Store(tmp_path / "T3.sqlite")
+    perc = TrackingPerceiver()
+    session = Session(None, None, store, teacher="T3", skills=("pour",), perceive=perc)
+    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    world = make_world("pour", 2, profile, seed=4)
+    session.robot = session.camera = world
+    perc.expect_placement("pour", 2)
+    seen = []
+    said = goal_only.mark
+
+    def mark(s, text):
+        seen.append((text, is_still(world)))
+        return said(s, text)
+
+    monkeypatch.setattr(goal_only, "mark", mark)
+    ok, why, _ = give_goal_only(session, world, profile, "pour", goal_schedule(profile, "pour", 2,
+                                                                               np.random.default_rng(4)))
+    assert ok, why
+    assert seen[-1] == ("end here", True), seen
+    world.close()
+    store.close()
+
+
+def test_a_teacher_redoes_a_pour_they_see_fail_and_keeps_the_last(tmp_path):
+    """Tipping the cup too little leaves the beans in it: seen, retracted with the reason, done again, then kept."""
+    from keylfd.study.protocol import TeacherLog, teach_until_satisfied
+    from keylfd.study.results import demonstration_counts
+
+    profile = with_profile(teacher("T6"), tilt_deg=25.0)
+    store = Store(tmp_path / "T6.sqlite")
+    perc = TrackingPerceiver()
+    session = Session(None, None, store, teacher="T6", skills=("pour",), perceive=perc)
+    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    log = TeacherLog("T6")
+    teach_until_satisfied(session, perc, log, profile, "pour", 1, "kinesthetic", 1, (0, 5, 2, 1, 1), max_redos=1)
+    rows = store.list_demos()
+    assert [r["status"] for r in rows] == ["abandoned", "complete"]
+    assert rows[0]["reason"].startswith("redone: the teacher saw") and "still in the cup" in rows[0]["reason"]
+    assert all(r["outcome"] is not None and r["outcome"]["success"] is False for r in rows)
+    assert rows[1]["outcome"]["quantities"]["beans_in_cup"] > 10
+    assert [(d["attempt"], d["kept"]) for d in log.demos] == [(0, False), (1, True)]
+    counts = demonstration_counts([{**d, "teacher": "T6"} for d in log.demos], "pour")
+    assert (counts["successful"], counts["failed_kept"], counts["redone"]) == (0, 1, 1)
+    assert counts["per_teacher"]["T6"]["redone"] == 1 and counts["by_kind"]["kinesthetic"]["failed_kept"] == 1
+    session.close()
+    store.close()
+
+
+def test_waiting_until_still_lets_a_dropped_lid_come_to_rest_within_the_cap():
+    from keylfd.sim.still import is_still, wait_until_still
+
+    world = make_world("close_box", 1, teacher("T1"), seed=6)
+    try:
+        scene = world.scene
+        adr = world.model.jnt_qposadr[world.model.joint("box_hinge").id]
+        world.data.qpos[adr] = np.radians(60.0)  # lifted past its rest: it falls shut
+        world.advance(0.05)
+        assert not is_still(world)
+        t = wait_until_still(world, 0.1)
+        assert t <= 0.1 + 0.05 + 1e-9 and not is_still(world), "the cap holds"
+        t = wait_until_still(world, 3.0)
+        assert 0.0 < t < 3.0 and is_still(world)
+        assert scene.lid_angle_deg(world) < 5.0
+    finally:
+        world.close()
+
+
+def test_an_execution_whose_object_is_never_seen_is_judged_failed_not_an_error(monkeypatch):
+    """The object hidden from the camera throughout: verdict "failed: object not observed", -inf, physics still judges."""
+    import math
+
+    from keylfd.errors import ObjectNotFound
+    from keylfd.study import trials
+
+    def hidden(self, cloud, near=None):
+        raise ObjectNotFound("no object on the table (hidden for the test)")
+
+    monkeypatch.setattr(trials.TrackingPerceiver, "__call__", hidden)
+    out = trials.run_trial(None, "close_box", 1, seed=3)  # no model needed: nothing is planned without an object
+    assert out.verdict == trials.NOT_OBSERVED == "failed: object not observed"
+    assert out.log_likelihood == -math.inf and out.observations.shape == (0, trials.N_FEATURES)
+    assert out.success is False and out.quantities["object_observed"] == 0.0
+
+
+def test_touch_practice_last_keyframe_finds_no_blocks_because_none_is_in_view(tmp_path, monkeypatch):
+    """Why every teacher's kinesthetic touch practice is dropped at "end here" (pose 1, blocks side by side along y).
+
+    Physics ground truth (the renderer's segmentation): at the last keyframe the robot's hand, 10 cm above the
+    blue block, hides it, and the teacher's forearm -- they stand on the robot's right (-y) and hold its wrist --
+    lies over the red one.  Perception does not throw visible blocks away (test_perception_segment.py); there are
+    none to see.
+    """
+    import keylfd.study.protocol as protocol
+
+    profile = teacher("T1")
+    store = Store(tmp_path / "T1.sqlite")
+    perc = TrackingPerceiver()
+    session = Session(None, None, store, teacher="T1", skills=("touch",), perceive=perc)
+    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    world = make_world("touch", 1, profile, seed=derived_seed(0, 0, 0, 1, 0))
+    session.robot = session.camera = world
+    perc.expect_placement("touch", 1)
+    m = world.model
+    blocks = [[g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(f"block{i}").id] for i in range(2)]
+    visible = {}
+    said = protocol._mark
+
+    def mark(s, text):
+        if text == "end here":
+            visible.update({i: int(world.camera.geom_pixels(g).sum()) for i, g in enumerate(blocks)})
+        return said(s, text)
+
+    monkeypatch.setattr(protocol, "_mark", mark)
+    path = kinesthetic_path(profile, "touch", np.random.default_rng(0))
+    ok, why, _ = give_kinesthetic(session, world, profile, "touch", path)
+    assert not ok and "no object" in why, why
+    assert visible[0] + visible[1] < 100, visible  # fewer pixels of both blocks than perception's smallest object
     world.close()
     store.close()

@@ -136,3 +136,40 @@ def test_pour_path_tips_partway_then_fully_and_early_markers_skip_the_full_tilt(
 def test_pour_keyframe_counts_follow_the_profile(profile):
     counts = {len(kinesthetic_path(profile, "pour", np.random.default_rng(s)).marked) for s in SEEDS}
     assert counts == set(range(profile.n_marks[0], profile.n_marks[1] + 1))
+
+
+def test_what_a_teacher_sees_of_the_result():
+    """The teacher's eye (simulator state an observer sees, not the predicate): coarser than the physics."""
+    pytest.importorskip("mujoco")
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from keylfd.sim.scenes import make_scene
+    from keylfd.sim.world import World
+    from keylfd.study.watching import Glance
+
+    for kwargs, seen in (({}, "still in the cup"), ({"filled": True}, None)):
+        w = World(make_scene("pour", 1, seed=1, **kwargs), seed=1, camera=False)
+        try:
+            got = Glance(w).failure(w)
+            assert (got is None) if seen is None else (seen in got), got
+        finally:
+            w.close()
+    w = World(make_scene("close_box", 1, seed=1, closed=True), seed=1, camera=False)
+    try:
+        eye = Glance(w)
+        assert eye.failure(w) is None
+        j = w.model.joint("box_free")
+        w.data.qpos[w.model.jnt_qposadr[j.id]] += 0.04  # pushed 4 cm: the predicate fails (3 cm), a person does not mind
+        import mujoco
+
+        mujoco.mj_forward(w.model, w.data)
+        assert eye.failure(w) is None and not w.outcome().success
+        w.data.qpos[w.model.jnt_qposadr[j.id]] += 0.04
+        mujoco.mj_forward(w.model, w.data)
+        assert "box pushed 8 cm" in eye.failure(w)
+        w.data.qpos[w.model.jnt_qposadr[w.model.joint("box_hinge").id]] = np.radians(40.0)
+        mujoco.mj_forward(w.model, w.data)
+        assert "lid still open (40 deg)" in eye.failure(w)
+    finally:
+        w.close()

@@ -13,6 +13,13 @@ A demonstration with an unusable keyframe (the object not found, or fewer than
 ``min_visible`` of the points seen before -- e.g. the teacher's hand over it)
 is abandoned and reported as a :class:`~keylfd.study.results.Dropped` entry.
 
+The teacher says "end here" when the result is there to see (they wait until
+the scene has come to rest, :mod:`keylfd.study.watching`), and redoes a
+kinesthetic demonstration they see fail (at most ``MAX_REDOS`` times; the
+failed one stays in the store, abandoned with what the teacher saw).  Every
+finished demonstration's physics outcome is stored with it.  Goal-only
+demonstrations are in :mod:`keylfd.study.goal_only`.
+
 Goal keyframes
 --------------
 The session's perceiver is a :class:`TrackingPerceiver`: within a
@@ -32,18 +39,18 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
 from keylfd import poses
 from keylfd.sim.scenes import close_box, make_scene
 from keylfd.sim.world import World
+from keylfd.study.goal_only import POUR_WAIT, give_goal_only, park as _park, mark as _mark
 from keylfd.study.results import Dropped
 from keylfd.study.hand import WithTeacherHand
-from keylfd.study.teachers import (BLOCK, PARKED, SPACING, GoalSchedule, TeacherPath, TeacherProfile, goal_schedule,
-                                   kinesthetic_path)
+from keylfd.study.teachers import TeacherPath, TeacherProfile, goal_schedule, kinesthetic_path
 from keylfd.study.trials import SKILL_CODES, TrackingPerceiver, derived_seed
-from keylfd.teach.session import Mode, Session, State
+from keylfd.study.watching import MAX_REDOS, Glance, wait_for_result
+from keylfd.teach.session import Session
 from keylfd.teach.store import Store
 
 log = logging.getLogger(__name__)
@@ -59,15 +66,9 @@ PER_POSE = ("goal_only", "kinesthetic", "kinesthetic")
 #: Guide steps along the teacher's path (m) and the teacher's hand speed (m/s).
 GUIDE_STEP = 0.04
 GUIDE_SPEED = 0.35
-#: Lid angle steps (deg) and physics steps per angle step while the hand closes the lid.
-LID_STEP_DEG = 6.0
-LID_SUBSTEPS = 10
 #: Pushes a teacher adds when the lid is still open at the end of their path.
 MAX_EXTRA_PUSHES = 2
-#: Seconds a teacher holds the cup fully tipped (pour).
-POUR_WAIT = 1.0
 _GRIP_YAW = -np.pi / 2  # kinesthetic: the teacher stands on the robot's right (-y); forearm that way
-_OPPOSITE_YAW = 0.0  # goal-only: the teacher stands across the table (+x)
 
 
 def _dense(placed: np.ndarray, step: float) -> tuple[np.ndarray, list[int]]:
@@ -92,17 +93,6 @@ def _hand_on_arm(world, profile: TeacherProfile) -> None:
     scene = world.scene
     if isinstance(scene, WithTeacherHand):
         scene.place_hand(world, world.ee_pose()[:3] + [0.0, 0.0, profile.grip_height], _GRIP_YAW)
-
-
-def _park(world) -> None:
-    if isinstance(world.scene, WithTeacherHand):
-        world.scene.place_hand(world, PARKED, 0.0)
-        world.scene.place_body(world, PARKED)
-
-
-def _mark(session, text: str) -> tuple[bool, str]:
-    fb = session.handle(text)
-    return fb.ok, fb.message
 
 
 def give_kinesthetic(session, world, profile: TeacherProfile, skill: str, path: TeacherPath
@@ -142,6 +132,8 @@ def give_kinesthetic(session, world, profile: TeacherProfile, skill: str, path: 
         if i in moment_names and moment_names[i] == "tilted":
             world.advance(POUR_WAIT)  # the teacher holds the cup tipped until the beans are out
         if i in marks:
+            if i == last:
+                wait_for_result(world)  # "end here" when the result is there to see
             ok, msg = _mark(session, "end here" if i == last else "go here")
             n += 1
             if not ok:
@@ -166,87 +158,23 @@ def _keep_pushing(world, obj: np.ndarray, kf: np.ndarray, profile: TeacherProfil
             _hand_on_arm(world, profile)
 
 
-def _hinge_adr(world) -> int:
-    j = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_JOINT, "box_hinge")
-    return int(world.model.jnt_qposadr[j]), int(world.model.jnt_dofadr[j])
-
-
-def _lid_edge(world, angle_deg: float) -> np.ndarray:
-    """Robot-frame position of the middle of the lid's front edge at ``angle_deg``."""
-    box = world.scene.box_pose(world)
-    a = np.radians(angle_deg)
-    local = np.array([-close_box.SIZE[0] / 2 + close_box.SIZE[0] * np.cos(a), 0.0,
-                      close_box.SIZE[2] + close_box.SIZE[0] * np.sin(a)])
-    return poses.object_to_robot(box, np.concatenate([local, [1.0, 0, 0, 0]]))[:3]
-
-
-def _place_goal_hand(world, profile: TeacherProfile, skill: str, value: float, lean: bool) -> None:
-    scene = world.scene
-    obj = world.object_pose()
-    if lean:  # leaning right over the object, upper body low above it
-        scene.place_body(world, obj[:3] + [-0.2, 0.0, 0.35])  # above the open lid, too
-        return
-    scene.place_body(world, PARKED)
-    if skill == "close_box":
-        where = _lid_edge(world, value) + [0.0, 0.0, profile.hand_height]
-    else:  # touch: the fingertip goes over the red block, down, over to the blue block, down
-        ends = poses.object_to_robot(obj, np.array([[-SPACING / 2, 0, 0, 1, 0, 0, 0], [SPACING / 2, 0, 0, 1, 0, 0, 0]]))
-        x = np.clip(value * 2.0 - 0.25, 0.0, 1.0)
-        down = 1.0 - min(1.0, abs((value % 0.5) - 0.25) / 0.1)
-        where = ends[0, :3] + x * (ends[1, :3] - ends[0, :3]) + [0.0, 0.0, BLOCK + 0.1 - 0.08 * down]
-    # The forearm leaves the object radially (an elbow keeps it off what the hand works on),
-    # towards the teacher's side of the table.
-    out = where[:2] - obj[:2] + [0.05, 0.0]
-    scene.place_hand(world, where, float(np.arctan2(out[1], out[0])))
-
-
-def give_goal_only(session, world, profile: TeacherProfile, skill: str, schedule: GoalSchedule
-                   ) -> tuple[bool, str, int]:
-    """The teacher does the task with their own hand in view; only goal keyframes are recorded.
-
-    close_box: the hand takes the lid through the schedule's angles (driving the
-    hinge kinematically, the hand following the lid's edge) and lets go when it
-    is shut; the box itself is simulated throughout.
-    """
-    ok, msg = _mark(session, "watch me do it")
-    if not ok:
-        return False, msg, 0
-    if skill == "pour":
-        return _goal_only_pour(session, world, profile, schedule)
-    n = 0
-    adr = _hinge_adr(world) if skill == "close_box" else None
-    angle = schedule.values[0]
-    for i, value in enumerate(schedule.values):
-        if adr is not None:
-            while angle > value + 1e-9:
-                angle = max(value, angle - LID_STEP_DEG)
-                for _ in range(LID_SUBSTEPS):
-                    world.data.qpos[adr[0]] = np.radians(angle)
-                    world.data.qvel[adr[1]] = 0.0
-                    world.step(1)
-                _place_goal_hand(world, profile, skill, angle, False)
-            if i == len(schedule.values) - 1:
-                world.advance(0.3)  # the hand lets go; the lid rests on the box
-        _place_goal_hand(world, profile, skill, value, schedule.lean_at == i)
-        if i in schedule.marked:
-            text = "start here" if i == 0 else "end here" if i == len(schedule.values) - 1 else "go here"
-            ok, msg = _mark(session, text)
-            n += 1
-            if not ok:
-                _park(world)
-                return False, f"goal-only keyframe {n} ({schedule.names[i]}): {msg}", n - 1
-    _park(world)
-    return True, "", n
-
-
 @dataclass
 class TeacherLog:
-    """What one teacher's session produced besides the store: drops and timings (seconds of wall time)."""
+    """What one teacher's session produced besides the store: drops, redos, outcomes and timings.
+
+    ``demos`` has one entry per demonstration the teacher finished (kept or redone): skill, pose,
+    kind, index (position in the session's plan), attempt (0 first, 1.. redos), success (the
+    physics outcome, for the study's accounting -- the teacher judged by eye), kept, seen (what
+    the teacher saw go wrong, or None).  ``timings`` are seconds of wall time.
+    """
 
     teacher: str
     dropped: list[Dropped] = field(default_factory=list)
     timings: list[dict] = field(default_factory=list)
     n_complete: int = 0
+    demos: list[dict] = field(default_factory=list)
+    #: Practice (touch) demonstrations dropped: shown, not part of the results.
+    practice_dropped: list[Dropped] = field(default_factory=list)
 
 
 def skill_order(index: int, skills: tuple[str, ...]) -> tuple[str, ...]:
@@ -263,6 +191,12 @@ def make_world(skill: str, pose: int, profile: TeacherProfile, seed: int) -> Wor
 def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path, skills: tuple[str, ...],
                     seed: int, practice: bool = True) -> TeacherLog:
     """Run one teacher's whole session (practice, then every skill's 9 demonstrations) into a new store.
+
+    After each finished demonstration its physics outcome is stored with it
+    (:meth:`keylfd.teach.store.Store.set_outcome`).  A teacher who sees their own
+    kinesthetic demonstration fail (:class:`keylfd.study.watching.Glance`) retracts it
+    with what they saw and does it again in a fresh scene, at most ``MAX_REDOS`` times;
+    the last try is kept whatever it looks like.
 
     Parameters
     ----------
@@ -281,6 +215,10 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
     perceiver = TrackingPerceiver()
     out = TeacherLog(profile.name)
     session = Session(None, None, store, teacher=profile.name, skills=order, perceive=perceiver)
+    # The session's refusals ("'end here' failed: ...") are this log's drops: the study shows them in one table.
+    session_log = logging.getLogger("keylfd.teach.session")
+    level = session_log.level
+    session_log.setLevel(logging.ERROR)
     try:
         _say(session, "let's begin the experiment")
         for skill in order:
@@ -288,32 +226,68 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
             plan = [(1, "kinesthetic"), (1, "goal_only")] if skill == PRACTICE else \
                 [(p, kind) for p in POSES for kind in PER_POSE]
             for n, (pose, kind) in enumerate(plan):
-                s = derived_seed(seed, index, SKILL_CODES[skill], pose, n)
-                rng = np.random.default_rng(s)
-                t0 = time.perf_counter()
-                world = make_world(skill, pose, profile, s)
-                session.robot = session.camera = world
-                perceiver.expect_placement(skill, pose)
-                if kind == "kinesthetic":
-                    path = kinesthetic_path(profile, skill, rng)
-                    ok, why, k = give_kinesthetic(session, world, profile, skill, path)
-                else:
-                    sched = goal_schedule(profile, skill, pose, rng)
-                    ok, why, k = give_goal_only(session, world, profile, skill, sched)
-                out.timings.append({"skill": skill, "pose": pose, "kind": kind, "keyframes": k,
-                                    "seconds": time.perf_counter() - t0, "sim_seconds": world.time})
-                if ok:
-                    out.n_complete += 1
-                else:
-                    abandon(session, why)
-                    if skill != PRACTICE:
-                        out.dropped.append(Dropped(profile.name, skill, why, kind, n))
-                    log.warning("%s %s pose %d %s demonstration dropped: %s", profile.name, skill, pose, kind, why)
-                world.close()
+                teach_until_satisfied(session, perceiver, out, profile, skill, pose, kind, n,
+                                      (seed, index, SKILL_CODES[skill], pose, n))
     finally:
+        session_log.setLevel(level)
         session.close()
         store.close()
     return out
+
+
+def teach_until_satisfied(session: Session, perceiver: TrackingPerceiver, out: TeacherLog, profile: TeacherProfile,
+                          skill: str, pose: int, kind: str, n: int, seed_parts: tuple[int, ...],
+                          max_redos: int = MAX_REDOS) -> None:
+    """One planned demonstration, redone (fresh scene, seeds ``seed_parts + (attempt,)``) while the teacher sees it fail.
+
+    The first try's seed is ``derived_seed(*seed_parts)``; at most ``max_redos`` redos, the last try is kept.
+    """
+    for attempt in range(max_redos + 1):
+        parts = tuple(seed_parts) + ((attempt,) if attempt else ())
+        if not _demonstrate(session, perceiver, out, profile, skill, pose, kind, n, attempt, derived_seed(*parts),
+                            redo_allowed=attempt < max_redos):
+            return
+
+
+def _demonstrate(session: Session, perceiver: TrackingPerceiver, out: TeacherLog, profile: TeacherProfile,
+                 skill: str, pose: int, kind: str, n: int, attempt: int, seed: int, redo_allowed: bool) -> bool:
+    """One demonstration in a fresh world; True when the teacher saw it fail and will redo it."""
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    world = make_world(skill, pose, profile, seed)
+    try:
+        session.robot = session.camera = world
+        perceiver.expect_placement(skill, pose)
+        glance = Glance(world)
+        if kind == "kinesthetic":
+            ok, why, k = give_kinesthetic(session, world, profile, skill, kinesthetic_path(profile, skill, rng))
+        else:
+            ok, why, k = give_goal_only(session, world, profile, skill, goal_schedule(profile, skill, pose, rng))
+        out.timings.append({"skill": skill, "pose": pose, "kind": kind, "keyframes": k, "attempt": attempt,
+                            "seconds": time.perf_counter() - t0, "sim_seconds": world.time})
+        if not ok:
+            abandon(session, why)
+            (out.dropped if skill != PRACTICE else out.practice_dropped).append(
+                Dropped(profile.name, skill, why, kind, n))
+            log.info("%s %s pose %d %s demonstration dropped: %s", profile.name, skill, pose, kind, why)
+            return False
+        result = world.outcome()  # the physics, recorded for the study; the teacher judges by eye
+        demo_id = session.last_demo_id
+        session.store.set_outcome(demo_id, {"success": bool(result.success), "reason": result.reason,
+                                            "quantities": {k: float(v) for k, v in result.quantities.items()},
+                                            "attempt": attempt})
+        seen = glance.failure(world) if kind == "kinesthetic" else None
+        redo = seen is not None and redo_allowed
+        out.demos.append({"skill": skill, "pose": pose, "kind": kind, "index": n, "attempt": attempt,
+                          "success": bool(result.success), "kept": not redo, "seen": seen})
+        if redo:
+            session.store.retract_demo(demo_id, f"redone: the teacher saw {seen}")
+            log.info("%s %s pose %d %s demonstration redone: %s", profile.name, skill, pose, kind, seen)
+        else:
+            out.n_complete += 1
+        return redo
+    finally:
+        world.close()
 
 
 def _say(session: Session, text: str) -> None:
@@ -327,57 +301,3 @@ def abandon(session: Session, reason: str) -> None:
     session.abandon(reason)
     if session.robot is not None and getattr(session.robot.controller, "compliant", False):
         session.robot.set_compliant(False)
-
-
-def _goal_only_pour(session, world, profile: TeacherProfile, schedule: GoalSchedule) -> tuple[bool, str, int]:
-    """The teacher pours from their own cup, moving it as a hand would, through the schedule's poses."""
-    scene = world.scene
-    bowl = world.object_pose()
-    placed = poses.object_to_robot(bowl, schedule.poses)
-    scene.take_beans(world, placed[0])
-    world.advance(0.2)  # the beans settle in the cup
-    n = 0
-    for i in range(len(placed)):
-        if i > 0:
-            _carry_cup(world, profile, placed[i - 1], placed[i])
-        if schedule.names[i] == "tilted":
-            _hold_cup(world, profile, placed[i], POUR_WAIT)
-        if schedule.lean_at == i:
-            scene.place_body(world, bowl[:3] + [-0.2, 0.0, 0.35])
-        if i in schedule.marked:
-            text = "start here" if i == 0 else "end here" if i == len(placed) - 1 else "go here"
-            ok, msg = _mark(session, text)
-            n += 1
-            if not ok:
-                _park(world)
-                return False, f"goal-only keyframe {n} ({schedule.names[i]}): {msg}", n - 1
-        scene.place_body(world, PARKED)
-    _park(world)
-    return True, "", n
-
-
-def _cup_hand(world, profile: TeacherProfile, tool: np.ndarray) -> None:
-    world.scene.place_cup(world, tool)
-    world.scene.place_hand(world, tool[:3] + [0.0, 0.0, profile.hand_height], _OPPOSITE_YAW)
-
-
-def _carry_cup(world, profile: TeacherProfile, a: np.ndarray, b: np.ndarray, speed: float = 0.25,
-               angular_speed: float = 1.5) -> None:
-    """Move the teacher's cup from tool pose ``a`` to ``b`` in control ticks (smoothly, so beans stay in)."""
-    dist = float(np.linalg.norm(b[:3] - a[:3]))
-    angle = float(poses.pose_error(a, b)[1])
-    ticks = max(2, int(np.ceil(max(dist / speed, angle / angular_speed) / world.control_dt)))
-    q = poses.rotation(np.stack([a, b]))
-    from scipy.spatial.transform import Slerp
-
-    slerp = Slerp([0.0, 1.0], q)
-    for k in range(1, ticks + 1):
-        s = 0.5 - 0.5 * np.cos(np.pi * k / ticks)
-        tool = np.concatenate([a[:3] + s * (b[:3] - a[:3]), slerp([s]).as_quat(scalar_first=True)[0]])
-        _cup_hand(world, profile, tool)
-        world.step(world.control_substeps)
-
-
-def _hold_cup(world, profile: TeacherProfile, tool: np.ndarray, seconds: float) -> None:
-    _cup_hand(world, profile, tool)
-    world.step(int(round(seconds / world.timestep)))
