@@ -6,7 +6,12 @@ pose (poses cycle 1, 2, 3, 1, 2, ... with seeded jitter), perceives the object
 pose, and follows it.  At every action keyframe the camera is read and the
 teacher's goal model gets one observation (goal vector relative to the first
 keyframe's box, :class:`~keylfd.study.protocol.TrackingPerceiver`); a keyframe
-at which the object cannot be perceived gives no observation.  After the arm
+at which the object cannot be perceived gives no observation.  The robot looks
+at its last keyframe as a teacher's "end here" was looked at: after waiting
+until the scene has come to rest (:func:`keylfd.study.watching.wait_for_result`),
+through the same camera and self-mask.  An execution in which the object is
+seen at no keyframe gets the verdict ``NOT_OBSERVED`` (judged failed, counted
+in monitoring like any other), not an error.  After the arm
 has held its last pose for the skill's settle time, the scene's physics
 predicate alone says whether the trial succeeded.  Nothing here sees the
 outcome before the execution is over.
@@ -38,6 +43,7 @@ from keylfd.sim.world import World
 from keylfd.robot import STOP
 from keylfd.skill import Skill
 from keylfd.study.monitoring import Execution
+from keylfd.study.watching import wait_for_result
 from keylfd.trajectory import Trajectory
 
 #: Stable numbers of the skills in derived seeds.
@@ -156,6 +162,8 @@ def _yaw(pose: np.ndarray) -> float:
 
 
 
+#: The monitor's verdict on an execution in which the object was never observed.
+NOT_OBSERVED = "failed: object not observed"
 #: Object pose of trial k: 1, 2, 3, 1, 2, ...
 TRIAL_POSES = (1, 2, 3)
 #: Execution speeds of the planned trajectory (m/s, rad/s).
@@ -220,6 +228,10 @@ class TrialOutcome:
         What was planned (robot frame).
     stopped_at : int or None
         The keyframe after which ``watch`` stopped the execution.
+    verdict : str or None
+        ``NOT_OBSERVED`` when the object was seen at no keyframe (nor before the motion): the
+        monitor's verdict is then "failed" without a likelihood (``log_likelihood`` is -inf);
+        None when the goal model judged the observations.
     """
 
     success: bool | None
@@ -230,6 +242,7 @@ class TrialOutcome:
     object_pose: np.ndarray | None = None
     trajectory: Trajectory | None = None
     stopped_at: int | None = None
+    verdict: str | None = None
 
 
 def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
@@ -256,10 +269,14 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
         if object_pose is not None:
             traj = plan(skill_model, object_pose)
 
+            last_keyframe = len(traj.keyframe_index) - 1
+
             def observe(k: int, w):  # noqa: ANN202 - None or robot.STOP
                 nonlocal stopped
                 if k == 0:
                     perceiver.new_origin()
+                if k == last_keyframe:
+                    wait_for_result(w)  # looked at as the teacher's "end here" was: the scene at rest
                 try:
                     obs.append(np.asarray(perceiver(w.capture().cloud, near=object_pose[:3]).features,
                                           dtype=np.float64))
@@ -277,13 +294,14 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
         if seen:
             verdict = skill_model.monitor(np.stack(seen))
             ll, running = float(verdict.log_likelihood), tuple(verdict.running)
-        else:
+        else:  # never seen: the goal model has nothing to accept, the robot judges it failed
             ll, running = -math.inf, ()
         q = dict(outcome.quantities) if outcome is not None else {}
         q.update(executed=float(bool(report is not None and report.executed)), n_keyframes=float(len(obs)),
-                 n_unobserved=float(len(obs) - len(seen)))
+                 n_unobserved=float(len(obs) - len(seen)), object_observed=float(bool(seen)))
         return TrialOutcome(None if outcome is None else bool(outcome.success), ll, running, q,
-                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped)
+                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped,
+                            None if seen else NOT_OBSERVED)
     finally:
         world.close()
 
