@@ -65,6 +65,7 @@ def cmd_study(args: argparse.Namespace) -> int:
                "trials": [{"teacher": b.teacher, "skill": b.skill, "learn_seconds": b.learn_seconds, **n}
                           for b in run.batches for n in b.notes], "beyond": run.beyond_timings}
     Path(args.out, "timings.json").write_text(json.dumps(timings, indent=1) + "\n")
+    session_table(run.logs, console)
     n_drop = sum(len(e["dropped"]) for e in run.results["skills"].values())
     console.print(f"{len(run.demoset)} demonstrations kept, {n_drop} dropped; "
                   f"{sum(len(b.executions) for b in run.batches)} robot trials; "
@@ -72,3 +73,22 @@ def cmd_study(args: argparse.Namespace) -> int:
                   f"cross-validation {run.seconds['cross_validation']:.0f}, trials {run.seconds['trials']:.0f})")
     console.print(f"report written to {args.out}/")
     return 0
+
+
+def session_table(logs, console) -> None:
+    """One rich table of the demonstrations the teachers dropped (a keyframe unusable) or redid (saw it fail)."""
+    from rich.table import Table
+
+    rows = [(d.teacher, d.skill, d.kind or "", "dropped", d.reason)
+            for lg in logs for d in (*lg.practice_dropped, *lg.dropped)]
+    rows += [(lg.teacher, d["skill"], d["kind"], f"redone (pose {d['pose']})", f"the teacher saw {d['seen']}")
+             for lg in logs for d in lg.demos if not d["kept"]]
+    if not rows:
+        console.print("No demonstration dropped or redone.")
+        return
+    table = Table(title="Demonstrations dropped or redone", title_justify="left")
+    for h in ("teacher", "skill", "kind", "what", "why"):
+        table.add_column(h, overflow="fold")
+    for r in sorted(rows, key=lambda r: (r[0], r[1])):
+        table.add_row(*r)
+    console.print(table)

@@ -121,11 +121,30 @@ def table3(results: Mapping[str, Any], skill: str) -> TextTable:
                      tuple(rows))
 
 
+def demonstrations_table(results: Mapping[str, Any], skill: str) -> TextTable | None:
+    """Per teacher: finished demonstrations kept and successful, kept although failed, redone; dropped."""
+    entry = results["skills"][skill]
+    demos = entry.get("demonstrations")
+    if demos is None:  # results written before the outcomes were recorded
+        return None
+    dropped: dict[str, int] = {}
+    for d in entry["dropped"]:
+        dropped[d["teacher"]] = dropped.get(d["teacher"], 0) + 1
+    keys = ("successful", "failed_kept", "redone")
+    rows = [(t, *(str(per[k]) for k in keys), str(dropped.get(t, 0)))
+            for t, per in sorted(demos["per_teacher"].items())]
+    rows.append(("All", *(str(demos[k]) for k in keys), str(len(entry["dropped"]))))
+    header = ("teacher", "successful", "failed, kept", "redone", "dropped")
+    return TextTable(f"Demonstrations by physics outcome: {skill} (redone: the teacher saw it fail; "
+                     "dropped: a keyframe unusable)", header, tuple(rows))
+
+
 def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
     out = []
     for skill in results["skills"]:
+        demos = demonstrations_table(results, skill)
         out += [aggregate_table(results, skill), table2(results, skill, "table2a"),
-                table2(results, skill, "table2b"), table3(results, skill)]
+                table2(results, skill, "table2b"), table3(results, skill)] + ([demos] if demos else [])
     return out
 
 

@@ -16,7 +16,14 @@ Layout (every accuracy / rate in [0, 1]; ``null`` for a log-likelihood means -in
          "aggregate":  {"all" | "reduced" | "action": VARIANT},
          "table2a":    {"all" | "reduced": VARIANT},
          "table2b":    {"all" | "reduced": VARIANT},
-         "dropped":    [{"teacher", "skill", "reason", "kind", "index"}]}}}
+         "dropped":    [{"teacher", "skill", "reason", "kind", "index"}],
+         "demonstrations": {"successful", "failed_kept", "redone",
+                            "per_teacher": {t: {"successful", "failed_kept", "redone"}},
+                            "by_kind": {kind: {"successful", "failed_kept", "redone"}}}}}}
+
+    ``demonstrations`` counts the finished demonstrations by their physics outcome:
+    kept and successful, kept although failed (the teacher did not see it fail, or
+    had redone it enough), and redone (the teacher saw it fail and did it again).
 
     VARIANT = {"per_teacher": {t: {"paper", "calibrated", "n_test", ...}},
                "average": {"paper", "calibrated"}, "folds": [...], "skipped": [...]}
@@ -71,6 +78,27 @@ def _dropped(entry: Dropped | Mapping[str, Any]) -> dict[str, object]:
                    entry.get("index")).as_dict()
 
 
+_DEMO_COUNTS = ("successful", "failed_kept", "redone")
+
+
+def demonstration_counts(demos: Iterable[Mapping[str, Any]], skill: str) -> dict[str, Any]:
+    """``skills.<skill>.demonstrations`` from per-demonstration entries (teacher, skill, kind, success, kept)."""
+    def count(rows: list[Mapping[str, Any]]) -> dict[str, int]:
+        return {"successful": sum(1 for d in rows if d["kept"] and d["success"]),
+                "failed_kept": sum(1 for d in rows if d["kept"] and not d["success"]),
+                "redone": sum(1 for d in rows if not d["kept"])}
+
+    mine = [d for d in demos if d["skill"] == skill]
+    for d in mine:
+        missing = [k for k in ("teacher", "kind", "success", "kept") if k not in d]
+        if missing:
+            raise DataError(f"demonstrations: entry {dict(d)!r} lacks {', '.join(missing)}")
+    out: dict[str, Any] = count(mine)
+    out["per_teacher"] = {t: count([d for d in mine if d["teacher"] == t]) for t in sorted({d["teacher"] for d in mine})}
+    out["by_kind"] = {k: count([d for d in mine if d["kind"] == k]) for k in sorted({d["kind"] for d in mine})}
+    return out
+
+
 def _empty_trials() -> dict[str, object]:
     return {"execution": {"per_teacher": {}, "overall": {"successes": 0, "trials": 0, "rate": None}},
             "monitoring": {rule: {"per_teacher": {}, "overall": confusion([], lambda e: 0.0)} for rule in RULES},
@@ -81,7 +109,8 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
                      calibrations: Mapping[str, Mapping[str, Calibration]] | None = None,
                      thresholds: Thresholds | None = None, dropped: Iterable[Dropped | Mapping[str, Any]] = (),
                      seed: int = 0, config: Mapping[str, Any] | None = None,
-                     rule: CalibrationRule | None = None) -> dict[str, Any]:
+                     rule: CalibrationRule | None = None,
+                     demonstrations: Iterable[Mapping[str, Any]] = ()) -> dict[str, Any]:
     """The study's results dict (layout in the module docstring).
 
     Parameters
@@ -101,6 +130,8 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
         The study's root seed.
     config : mapping, optional
         Settings to record (restarts, n_trials, ...); JSON-serialisable.
+    demonstrations : iterable of mappings with teacher, skill, kind, success, kept
+        Every finished demonstration (kept or redone), for ``skills.<skill>.demonstrations``.
     """
     calibrations = {s: dict(v) for s, v in (calibrations or {}).items()}
     execs = list(executions)
@@ -112,6 +143,7 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
             raise DataError(f"thresholds: rule {r!r} missing (expected {', '.join(RULES)})")
     trials = monitoring_stats(execs, thresholds) if execs else {}
     drops = [_dropped(d) for d in dropped]
+    demo_rows = list(demonstrations)
     skills = sorted(set(cv) | set(trials))
     teachers = sorted({t for s in cv.values() for v in s.get("table2b", {}).values() for t in v["per_teacher"]}
                       | {e.teacher for e in execs})
@@ -124,6 +156,7 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
         entry["calibrations"] = {t: c.as_dict() for t, c in sorted(calibrations.get(skill, {}).items())}
         entry.update({a: cv[skill][a] for a in ANALYSES})
         entry["dropped"] = [d for d in drops if d["skill"] == skill]
+        entry["demonstrations"] = demonstration_counts(demo_rows, skill)
         out_skills[skill] = entry
     versions = {"python": platform.python_version(), "keylfd": __version__, "numpy": np.__version__,
                 "scipy": scipy.__version__}
@@ -179,6 +212,8 @@ def results_schema_check(results: Mapping[str, Any]) -> None:
                 avg = _need(v, "average", where)
                 for key in RULES:
                     _need(avg, key, f"{where}.average")
+        for key in (_DEMO_COUNTS if "demonstrations" in entry else ()):  # results written before it lack it
+            _need(entry["demonstrations"], key, f"{base}.demonstrations")
         for k, d in enumerate(entry["dropped"]):
             for key in ("teacher", "reason"):
                 _need(d, key, f"{base}.dropped.{k}")

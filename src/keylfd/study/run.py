@@ -149,8 +149,9 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     executions = [e for b in batches for e in b.executions]
     save_observations(out / "observations.npz", batches)
     dropped = [d for lg in logs for d in lg.dropped]
+    finished = [{**d, "teacher": lg.teacher} for lg in logs for d in lg.demos]
     results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
-                               config=config.as_dict())
+                               config=config.as_dict(), demonstrations=finished)
     beyond_timings: dict[str, Any] = {}
     if beyond is not None:
         t3 = time.perf_counter()
