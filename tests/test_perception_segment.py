@@ -10,7 +10,6 @@ from raycast import Box, beans, cloud_of, lid, open_box, render, solid_box
 
 from keylfd.errors import DataError, KeylfdError
 from keylfd.perception import ObjectNotFound, PointCloud, fit_table, perceive, segment_objects
-from keylfd.perception.segment import SegmentParams
 
 BOX = (0.2, 0.14, 0.09)
 
@@ -180,16 +179,3 @@ def test_a_hand_touching_a_block_from_the_border_does_not_take_the_blocks_with_i
     assert len(seg.objects) == 2, [len(o) for o in seg.objects]
     np.testing.assert_allclose(sizes, [[0.04, 0.04]] * 2, atol=0.008)
 
-
-def test_segmentation_does_not_depend_on_how_dark_the_image_is():
-    """A yellow lid standing behind its brown box (footprints apart): two objects, whether the image is exposed
-    normally or at 55 % (their colours then differ by less than ``color_distance`` in absolute units, but not
-    relative to their brightness)."""
-    box = solid_box(0.55, 0.0, (0.2, 0.2, 0.12), color=(150, 90, 45))
-    lid_up = [Box((0.43, 0.0, 0.1), (0.03, 0.2, 0.2), 0.0, (175, 160, 40))]  # touching the box's back wall
-    cloud = cloud_of(box + lid_up, 640, 480, drop=0.0)
-    dark = PointCloud(cloud.xyz, np.rint(cloud.rgb * 0.55).astype(np.uint8))
-    assert np.linalg.norm(np.subtract((150, 90, 45), (175, 160, 40)) * 0.55) < SegmentParams().color_distance
-    bright, dim = _segments(cloud), _segments(dark)
-    assert len(bright.objects) == 2
-    assert [len(o) for o in dim.objects] == [len(o) for o in bright.objects]

@@ -207,7 +207,7 @@ def test_exposure_undoes_a_uniform_change_of_brightness():
     from keylfd.sim.camera import Exposure
 
     rng = np.random.default_rng(0)
-    base = rng.integers(20, 160, (60, 80, 3)).astype(np.uint8)
+    base = np.repeat(rng.integers(20, 160, (60, 80, 1)), 3, axis=2).astype(np.uint8)  # greys: luminance = value
     e = Exposure()
     out = e.apply(base)
     lum = out.astype(float) @ [0.299, 0.587, 0.114]
@@ -216,21 +216,25 @@ def test_exposure_undoes_a_uniform_change_of_brightness():
     # The same image at 70 % comes back to within the 8-bit rounding, 0.5 * gain + 0.5 per pixel (+ the median's).
     assert np.abs(e.apply(dim).astype(float) - out).max() <= 0.5 * e.gain(dim) + 0.5 + 2.0
     assert e.gain(np.zeros((4, 4, 3), np.uint8)) == e.max_gain
+    x = np.linspace(0.0, 480.0, 1001, dtype=np.float32)
+    y = e.tone(x)
+    assert np.all(np.diff(y) > 0) and np.array_equal(y[x <= e.knee], x[x <= e.knee])
+    assert y[-1] < 254.5, "highlights roll off: rounded to white only above ~1.9 x 255"
 
 
 @pytest.mark.parametrize("skill", ["touch", "close_box", "pour"])
 def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(skill):
     """Mean object colour (perception's features 0-2) moves by at most 2.5 of 255 when every light is scaled by 0.7 or 1.3.
 
-    Why 2.5: MuJoCo renders linearly and nothing clips (the lights leave headroom), so the auto-exposure's gain
-    undoes the change exactly up to rounding -- the 8-bit render (0.5 of a unit times the gain, at most 1/0.7)
-    plus the exposed image's rounding (0.5), and the metered median's own rounding (0.5 of ~140, i.e.
-    0.4 % of a colour of up to ~230: 0.9), ~2.1 in the worst case where every error has the same sign.
+    Why 2.5: MuJoCo renders linearly and nothing clips in the render (the lights leave headroom), so the
+    auto-exposure's gain undoes the change exactly up to rounding -- the 8-bit render (0.5 of a unit times the
+    gain, ~1.4 / 0.7 = 2 at 70 % light, then compressed by the tone curve's slope <= 1) plus the exposed image's
+    rounding (0.5), and the metered median's own rounding (0.5 of ~118, i.e. 0.4 % of a colour of up to ~235:
+    1.0); the mean over hundreds of pixels averages the first two down, leaving about the median's 1.0.
 
     The features are computed (:func:`keylfd.perception.percept.describe`) on the object's pixels from the
     simulator's segmentation, so that only the colours can differ; and perception's own segmentation finds the
-    same pixels under the three lights (its colour test is relative to brightness: the open lid of close_box
-    used to join the box or not depending on how dark its shaded faces came out).
+    same pixels under the three lights (its colour thresholds see the same exposed image).
     """
     from keylfd.perception import perceive
     from keylfd.perception import fit_table

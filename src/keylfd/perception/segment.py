@@ -6,11 +6,7 @@
    candidate -- a spike under 4 pixels wide sticking out -- is not seen).
 2. **Components**: 4-neighbours on the image grid are joined when both are
    candidates, their 3-D distance is below ``join_distance`` and their RGB
-   distance (Euclidean, 0..255 per channel) below ``color_distance`` -- scaled
-   down in proportion where the brighter of the two pixels' mean channel value
-   is below ``color_reference`` (mid-grey): in shade or a darker exposure two
-   materials differ by proportionally less, and a fixed threshold would join an
-   open lid's shaded inside to the box or not depending on the light.  The
+   distance (Euclidean, 0..255 per channel) below ``color_distance``.  The
    grid-edge graph (over the crop around the candidates) is drawn on a doubled
    grid and labelled by ``scipy.ndimage.label`` (no loop over pixels).  Components with
    fewer than ``min_component`` points are dropped as speckle.
@@ -69,7 +65,6 @@ class SegmentParams:
     min_height: float = 0.01
     join_distance: float = 0.015
     color_distance: float = 45.0
-    color_reference: float = 128.0
     min_component: int = 30
     min_touch: int = 5
     min_overlap: float = 0.5
@@ -138,9 +133,6 @@ def segment_objects(
     pts = [xyz[r0:r1, c0:c1, k].astype(np.float32) for k in range(3)]
     col = [rgb[r0:r1, c0:c1, k].astype(np.float32) for k in range(3)]
     jd2, cd2 = np.float32(params.join_distance**2), np.float32(params.color_distance**2)
-    # Colour distances are taken as they would be at mid-grey: in a darker part of the image (shade, a
-    # darker exposure) the same two materials differ by proportionally less, so the threshold shrinks there.
-    scale = np.minimum(sum(col) / np.float32(3.0 * params.color_reference), np.float32(1.0)) ** 2
     h, w = cand.shape
     # The grid-edge graph drawn on a doubled grid: pixel (i, j) at (2i, 2j), the edge to its right
     # neighbour at (2i, 2j + 1), to the one below at (2i + 1, 2j).  Its 4-connected components
@@ -152,7 +144,7 @@ def segment_objects(
                          ((slice(None, -1), slice(None)), (slice(1, None), slice(None)), graph[1::2, ::2])):
         with np.errstate(invalid="ignore"):
             near = cand[lo] & cand[hi] & (sum((p[hi] - p[lo]) ** 2 for p in pts) < jd2)
-        same = sum((q[hi] - q[lo]) ** 2 for q in col) < cd2 * np.maximum(scale[lo], scale[hi])
+        same = sum((q[hi] - q[lo]) ** 2 for q in col) < cd2
         edge[...] = near & same
         touches.append((lo, hi, near & ~same))
     # Bridges over one missing pixel (sensors drop pixels at edges; thin walls would fall apart):
@@ -164,7 +156,7 @@ def segment_objects(
         gi, gj = np.nonzero(cand[lo] & cand[hi] & ~valid[mid])
         hi_i, hi_j = (gi + 2, gj) if axis == 0 else (gi, gj + 2)
         ok = (sum((p[gi, gj] - p[hi_i, hi_j]) ** 2 for p in pts) < 4 * jd2) & (
-            sum((q[gi, gj] - q[hi_i, hi_j]) ** 2 for q in col) < cd2 * np.maximum(scale[gi, gj], scale[hi_i, hi_j]))
+            sum((q[gi, gj] - q[hi_i, hi_j]) ** 2 for q in col) < cd2)
         gi, gj = gi[ok], gj[ok]
         for step in (1, 2, 3):  # edge, middle pixel, edge
             graph[2 * gi + (step if axis == 0 else 0), 2 * gj + (step if axis == 1 else 0)] = True
@@ -214,9 +206,7 @@ def _merge(
     ids = np.flatnonzero(kept)[:_MAX_COLOUR_PAIRS]
     if len(ids) >= 2:  # like-coloured pieces need not touch (thin walls, faces seen edge-on)
         mean = np.array([colors[members[int(k)]].mean(axis=0) for k in ids])
-        level = np.minimum(mean.mean(axis=1) / params.color_reference, 1.0)  # as for the pixel joins
-        near_colour = np.linalg.norm(mean[:, None] - mean[None], axis=2) < \
-            params.color_distance * np.maximum(level[:, None], level[None])
+        near_colour = np.linalg.norm(mean[:, None] - mean[None], axis=2) < params.color_distance
         ia, ib = np.nonzero(np.triu(near_colour, 1))
         keys = np.union1d(keys, ids[ia] * n_comp + ids[ib])
     hulls: dict[int, np.ndarray | None] = {}

@@ -18,12 +18,13 @@ depth the way structured-light sensors do:
 The noise generator is seeded from the World's seed and re-seeded on reset, so
 the same seed gives the same noisy frames.
 
-Colour goes through an auto-exposure (:class:`Exposure`), as the Xtion's own
-does: the rendered image is scaled so that its median luminance sits at a
-mid-grey target.  The scene's lights (:mod:`keylfd.sim.workplace`) leave
-headroom below white, so that the brightest object (the white bowl, albedo
-0.92) is not clipped even with 30 % more light, and the exposure brings the
-image back: colours then depend on the objects, not on how bright the room is.
+Colour goes through an auto-exposure and a tone curve (:class:`Exposure`), as
+the Xtion's own does: the rendered image is scaled so that its median luminance
+sits at a target, and highlights roll off below white instead of clipping.  The
+scene's lights (:mod:`keylfd.sim.workplace`) leave headroom in the render, so
+that nothing clips there even with 30 % more light, and the exposure brings the
+image back: colours depend on the objects, not on how bright the room is, and
+the white bowl (albedo 0.92) is no flat white square.
 """
 
 from __future__ import annotations
@@ -93,23 +94,31 @@ class DepthNoise:
 
 @dataclass(frozen=True)
 class Exposure:
-    """Auto-exposure: one gain for the whole image, so that its median luminance is ``target``.
+    """Auto-exposure and tone curve: one gain for the whole image, so that its median luminance is ``target``,
+    then a highlight knee instead of a hard clip.
 
     The median (not the mean) meters the scene the way a camera's matrix metering
     does for a table top: the table and floor fill most of the view, so an arm or a
-    hand entering it hardly changes the gain.  MuJoCo renders linearly (no gamma), so
-    a gain undoes a change of the light's intensity exactly, up to the 8-bit
-    rounding of the rendered image (at most ``0.5 * gain + 0.5`` per channel).
+    hand entering it hardly changes the gain.  Values up to ``knee`` stay linear;
+    above it they are compressed smoothly towards 255 (``knee + (255 - knee)(1 -
+    exp(-(x - knee) / (255 - knee)))``, rounding to 255 only for x above ~1.9 x 255), as a
+    camera's tone curve rolls highlights off: a white bowl keeps its shading and
+    the beans on it their contrast.  MuJoCo renders linearly (no gamma), so the gain
+    undoes a change of the light's intensity exactly, up to the 8-bit rounding of
+    the rendered image (at most ``0.5 * gain + 0.5`` per channel).
 
     Parameters
     ----------
     target : float
         Median luminance (Rec. 601 weights, 0..255) of the exposed image.
+    knee : float
+        Start of the highlight roll-off (0..255).
     min_gain, max_gain : float
         Range of the gain (a real sensor's exposure time and analogue gain are bounded).
     """
 
-    target: float = 140.0
+    target: float = 166.0
+    knee: float = 192.0
     min_gain: float = 0.25
     max_gain: float = 4.0
 
@@ -121,12 +130,15 @@ class Exposure:
             return self.max_gain
         return float(np.clip(self.target / median, self.min_gain, self.max_gain))
 
+    def tone(self, x: np.ndarray) -> np.ndarray:
+        """The tone curve on linear values (any shape, float): identity up to ``knee``, then the roll-off."""
+        k, room = np.float32(self.knee), np.float32(255.0 - self.knee)
+        return np.where(x <= k, x, k + room * (1.0 - np.exp(-(x - k) / room)))
+
     def apply(self, rgb: np.ndarray) -> np.ndarray:
         """The exposed image, uint8 (H, W, 3)."""
-        g = self.gain(rgb)
-        if abs(g - 1.0) < 1e-6:
-            return rgb
-        return np.clip(np.rint(rgb.astype(np.float32) * np.float32(g)), 0, 255).astype(np.uint8)
+        x = rgb.astype(np.float32) * np.float32(self.gain(rgb))
+        return np.clip(np.rint(self.tone(x)), 0, 255).astype(np.uint8)
 
 
 def intrinsics_from_fovy(width: int, height: int, fovy_deg: float) -> np.ndarray:
