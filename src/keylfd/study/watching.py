@@ -33,8 +33,9 @@ from keylfd.sim.still import wait_until_still
 
 #: At most this long (s of simulated time) does a teacher wait for the scene to come to rest.
 LOOK_SECONDS = 2.0
-#: Redos of one kinesthetic demonstration a teacher will do before keeping what they got.
-MAX_REDOS = 2
+#: Redos of one kinesthetic demonstration a teacher will do before keeping what they got: one (a person who
+#: sees the same thing go wrong twice keeps it and moves on; it also bounds the study's extra work).
+MAX_REDOS = 1
 #: Fraction of the beans outside the bowl that a person notices (7 of 48).
 SPILL_NOTICED = 0.15
 LID_NOTICED_DEG = 12.0
