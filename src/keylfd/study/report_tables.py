@@ -125,7 +125,7 @@ def demonstrations_table(results: Mapping[str, Any], skill: str) -> TextTable | 
     """Per teacher: finished demonstrations kept and successful, kept although failed, redone; dropped."""
     entry = results["skills"][skill]
     demos = entry.get("demonstrations")
-    if demos is None:  # results written before the outcomes were recorded
+    if not demos or not demos["per_teacher"]:  # results written before outcomes were recorded, or none given
         return None
     dropped: dict[str, int] = {}
     for d in entry["dropped"]:
