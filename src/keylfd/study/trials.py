@@ -164,6 +164,8 @@ def _yaw(pose: np.ndarray) -> float:
 
 #: The monitor's verdict on an execution in which the object was never observed.
 NOT_OBSERVED = "failed: object not observed"
+#: ... and on one whose plan never ran (unreachable), so that no keyframe was reached to look at.
+NOT_EXECUTED = "failed: not executed, no keyframe observed"
 #: Object pose of trial k: 1, 2, 3, 1, 2, ...
 TRIAL_POSES = (1, 2, 3)
 #: Execution speeds of the planned trajectory (m/s, rad/s).
@@ -229,9 +231,10 @@ class TrialOutcome:
     stopped_at : int or None
         The keyframe after which ``watch`` stopped the execution.
     verdict : str or None
-        ``NOT_OBSERVED`` when the object was seen at no keyframe (nor before the motion): the
-        monitor's verdict is then "failed" without a likelihood (``log_likelihood`` is -inf);
-        None when the goal model judged the observations.
+        ``NOT_OBSERVED`` when the object was seen at no keyframe (or not found before the motion),
+        ``NOT_EXECUTED`` when the plan never ran (no keyframe reached): the monitor's verdict is
+        then "failed" without a likelihood (``log_likelihood`` is -inf); None when the goal model
+        judged the observations.
     """
 
     success: bool | None
@@ -301,7 +304,7 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
                  n_unobserved=float(len(obs) - len(seen)), object_observed=float(bool(seen)))
         return TrialOutcome(None if outcome is None else bool(outcome.success), ll, running, q,
                             np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped,
-                            None if seen else NOT_OBSERVED)
+                            None if seen else NOT_OBSERVED if (object_pose is None or obs) else NOT_EXECUTED)
     finally:
         world.close()
 
