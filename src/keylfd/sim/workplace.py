@@ -33,8 +33,8 @@ def add_workplace(spec: mujoco.MjSpec, camera: bool) -> None:
     ped_h = TABLE_HEIGHT / 2
     wb.add_geom(name="pedestal", type=g.mjGEOM_BOX, size=[0.12, 0.12, ped_h], pos=[-0.03, 0, layout.TABLE_TOP_Z - ped_h], rgba=[0.3, 0.3, 0.32, 1])
     # Lights: an up-facing surface gets ambient + headlight + sun = 0.75 of its albedo (plus a little
-    # specular), so the white bowl (albedo 0.92) renders at ~0.7 of white and stays below it with 30 %
-    # more light; the camera's auto-exposure (keylfd.sim.camera.Exposure) sets the image brightness.
+    # specular), so the white bowl (albedo 0.92) renders at ~0.7 of white (before the camera's exposure)
+    # and does not clip even with 30 % more light; keylfd.sim.camera.Exposure sets the image brightness.
     wb.add_light(name="sun", pos=[0.6, 0, 3.0], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=0, diffuse=[0.32, 0.32, 0.32], specular=[0.07, 0.07, 0.07])
     spec.visual.headlight.diffuse = [0.25, 0.25, 0.25]
     spec.visual.headlight.ambient = [0.18, 0.18, 0.18]
