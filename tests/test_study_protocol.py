@@ -52,10 +52,10 @@ def test_tracking_perceiver_frame_is_the_scenes_box_frame(pose):
         world.close()
 
 
-def _session(tmp_path, name="T6"):
+def _session(tmp_path, name="T6", skill="close_box"):
     store = Store(tmp_path / f"{name}.sqlite")
     perc = TrackingPerceiver()
-    session = Session(None, None, store, teacher=name, skills=("close_box",), perceive=perc)
+    session = Session(None, None, store, teacher=name, skills=(skill,), perceive=perc)
     assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
     return store, perc, session
 
@@ -122,10 +122,7 @@ def test_collect_teacher_nine_demonstrations_and_logs_drops(tmp_path):
 def test_goal_only_pour_from_the_teachers_own_cup(tmp_path):
     """The teacher's own cup, moved like a hand would, pours the beans into the bowl (physics decides)."""
     profile = teacher("T6")
-    store = Store(tmp_path / "T6.sqlite")
-    perc = TrackingPerceiver()
-    session = Session(None, None, store, teacher="T6", skills=("pour",), perceive=perc)
-    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    store, perc, session = _session(tmp_path, "T6", "pour")
     world = make_world("pour", 1, profile, seed=2)
     session.robot = session.camera = world
     perc.expect_placement("pour", 1)
@@ -148,10 +145,7 @@ def test_goal_only_end_here_is_said_when_the_scene_is_still(tmp_path, monkeypatc
     from keylfd.sim.still import is_still
 
     profile = teacher("T3")
-    store = Store(tmp_path / "T3.sqlite")
-    perc = TrackingPerceiver()
-    session = Session(None, None, store, teacher="T3", skills=("pour",), perceive=perc)
-    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    store, perc, session = _session(tmp_path, "T3", "pour")
     world = make_world("pour", 2, profile, seed=4)
     session.robot = session.camera = world
     perc.expect_placement("pour", 2)
@@ -177,10 +171,7 @@ def test_a_teacher_redoes_a_pour_they_see_fail_and_keeps_the_last(tmp_path):
     from keylfd.study.results import demonstration_counts
 
     profile = with_profile(teacher("T6"), tilt_deg=25.0)
-    store = Store(tmp_path / "T6.sqlite")
-    perc = TrackingPerceiver()
-    session = Session(None, None, store, teacher="T6", skills=("pour",), perceive=perc)
-    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    store, perc, session = _session(tmp_path, "T6", "pour")
     log = TeacherLog("T6")
     teach_until_satisfied(session, perc, log, profile, "pour", 1, "kinesthetic", 1, (0, 5, 2, 1, 1), max_redos=1)
     rows = store.list_demos()
@@ -243,10 +234,7 @@ def test_touch_practice_last_keyframe_finds_no_blocks_because_none_is_in_view(tm
     import keylfd.study.protocol as protocol
 
     profile = teacher("T1")
-    store = Store(tmp_path / "T1.sqlite")
-    perc = TrackingPerceiver()
-    session = Session(None, None, store, teacher="T1", skills=("touch",), perceive=perc)
-    assert session.handle("let's begin the experiment").ok and session.handle("let's learn a new skill").ok
+    store, perc, session = _session(tmp_path, "T1", "touch")
     world = make_world("touch", 1, profile, seed=derived_seed(0, 0, 0, 1, 0))
     session.robot = session.camera = world
     perc.expect_placement("touch", 1)

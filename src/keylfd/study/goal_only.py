@@ -103,16 +103,24 @@ def give_goal_only(session, world, profile: TeacherProfile, skill: str, schedule
                 world.advance(0.3)  # the hand lets go; the lid rests on the box
         _place_goal_hand(world, profile, skill, value, schedule.lean_at == i)
         if i in schedule.marked:
-            text = "start here" if i == 0 else "end here" if i == len(schedule.values) - 1 else "go here"
-            if text == "end here":
-                wait_for_result(world)  # the result there to see: lid resting, beans landed
-            ok, msg = mark(session, text)
             n += 1
-            if not ok:
-                park(world)
-                return False, f"goal-only keyframe {n} ({schedule.names[i]}): {msg}", n - 1
+            why = _mark_moment(session, world, schedule, i, len(schedule.values) - 1, n)
+            if why:
+                return False, why, n - 1
     park(world)
     return True, "", n
+
+
+def _mark_moment(session, world, schedule: GoalSchedule, i: int, last: int, n: int) -> str:
+    """Say the command for marked moment ``i`` (keyframe ``n``); the reason if it failed (hand parked), else ""."""
+    text = "start here" if i == 0 else "end here" if i == last else "go here"
+    if text == "end here":
+        wait_for_result(world)  # the result there to see: lid resting, beans landed
+    ok, msg = mark(session, text)
+    if ok:
+        return ""
+    park(world)
+    return f"goal-only keyframe {n} ({schedule.names[i]}): {msg}"
 
 
 def _goal_only_pour(session, world, profile: TeacherProfile, schedule: GoalSchedule) -> tuple[bool, str, int]:
@@ -131,14 +139,10 @@ def _goal_only_pour(session, world, profile: TeacherProfile, schedule: GoalSched
         if schedule.lean_at == i:
             scene.place_body(world, bowl[:3] + [-0.2, 0.0, 0.35])
         if i in schedule.marked:
-            text = "start here" if i == 0 else "end here" if i == len(placed) - 1 else "go here"
-            if text == "end here":
-                wait_for_result(world)  # the result there to see: lid resting, beans landed
-            ok, msg = mark(session, text)
             n += 1
-            if not ok:
-                park(world)
-                return False, f"goal-only keyframe {n} ({schedule.names[i]}): {msg}", n - 1
+            why = _mark_moment(session, world, schedule, i, len(placed) - 1, n)
+            if why:
+                return False, why, n - 1
         scene.place_body(world, PARKED)
     park(world)
     return True, "", n
