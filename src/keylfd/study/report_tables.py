@@ -121,13 +121,33 @@ def table3(results: Mapping[str, Any], skill: str) -> TextTable:
                      tuple(rows))
 
 
+def demonstrations_table(results: Mapping[str, Any], skill: str) -> TextTable | None:
+    """Per teacher: finished demonstrations kept and successful, kept although failed, redone; dropped."""
+    entry = results["skills"][skill]
+    demos = entry.get("demonstrations")
+    if not demos or not demos["per_teacher"]:  # results written before outcomes were recorded, or none given
+        return None
+    dropped: dict[str, int] = {}
+    for d in entry["dropped"]:
+        dropped[d["teacher"]] = dropped.get(d["teacher"], 0) + 1
+    keys = ("successful", "failed_kept", "redone")
+    rows = [(t, *(str(per[k]) for k in keys), str(dropped.get(t, 0)))
+            for t, per in sorted(demos["per_teacher"].items())]
+    rows.append(("All", *(str(demos[k]) for k in keys), str(len(entry["dropped"]))))
+    header = ("teacher", "successful", "failed, kept", "redone", "dropped")
+    return TextTable(f"Demonstrations by physics outcome: {skill} (redone: the teacher saw it fail; "
+                     "dropped: a keyframe unusable)", header, tuple(rows))
+
+
 def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
     from keylfd.study.planner_tables import planner_tables  # it builds on this module's TextTable
 
     out = []
     for skill in results["skills"]:
+        demos = demonstrations_table(results, skill)
         out += [aggregate_table(results, skill), table2(results, skill, "table2a"),
-                table2(results, skill, "table2b"), table3(results, skill), *planner_tables(results, skill)]
+                table2(results, skill, "table2b"), table3(results, skill), *planner_tables(results, skill)] + (
+                    [demos] if demos else [])
     return out
 
 
