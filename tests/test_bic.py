@@ -133,20 +133,3 @@ def test_selection_unpacks_and_bad_arguments():
         select_bic([])
     with pytest.raises(DataError, match="random_state"):
         select_bic(seqs, random_state="x")
-
-
-def test_inner_folds_partition_the_sequences():
-    from keylfd.bic import inner_folds
-
-    loo = inner_folds(4, 10, random_state=0)
-    assert [h.tolist() for _, h, _ in loo] == [[0], [1], [2], [3]]  # K = n: leave-one-out, in order
-    assert [t.tolist() for t, _, _ in loo][1] == [0, 2, 3]
-    folds = inner_folds(11, 3, random_state=5)
-    held = np.concatenate([h for _, h, _ in folds])
-    assert len(folds) == 3 and sorted(held.tolist()) == list(range(11))
-    for train, h, _ in folds:
-        assert sorted(train.tolist() + h.tolist()) == list(range(11))
-    assert len({s for _, _, s in folds}) == 3
-    assert [s for _, _, s in inner_folds(11, 3, random_state=5)] == [s for _, _, s in folds]
-    with pytest.raises(DataError, match="max_folds"):
-        inner_folds(5, 1, random_state=0)

@@ -5,6 +5,7 @@ from keylfd.early import fit_progress_threshold, heldout_running, retry_plans
 from keylfd.errors import DataError
 from keylfd.hmm import select_bic
 from keylfd.monitor import EarlyMonitor, running_scores
+from keylfd.ridge import choose_ridge
 from keylfd.skill import Skill
 from keylfd.synthetic import synthetic_demoset, synthetic_observations
 
@@ -19,13 +20,19 @@ def test_heldout_running_is_leave_one_out_fit_on_the_others():
     seqs = three_step_sequences(4)
     runs = heldout_running(seqs, restarts=2, random_state=3)
     assert [r.shape for r in runs] == [(3,)] * 4
-    # Independent recomputation of fold 2 (leave-one-out when n <= max_folds: fold j holds sequence j).
+    # Independent recomputation of fold 2 (leave-one-out when n <= max_folds: fold j holds sequence j),
+    # with the goal ridge chosen from all the sequences, as the monitored model has it.
+    ridge = choose_ridge(seqs).ridge
     child = np.random.SeedSequence(3).spawn(5)[3]
     model, _ = select_bic([s for i, s in enumerate(seqs) if i != 2], restarts=2,
-                          random_state=int(child.generate_state(1)[0]))
+                          random_state=int(child.generate_state(1)[0]), reg_covar=ridge)
     np.testing.assert_allclose(runs[2], running_scores(model, seqs[2]), rtol=1e-12)
+    fixed = heldout_running(seqs, restarts=2, random_state=3, reg_covar=1e-3)
+    model, _ = select_bic([s for i, s in enumerate(seqs) if i != 2], restarts=2,
+                          random_state=int(child.generate_state(1)[0]))
+    np.testing.assert_allclose(fixed[2], running_scores(model, seqs[2]), rtol=1e-12)
     # Held-out scores are worse than in-sample ones of a model that saw the sequence.
-    full, _ = select_bic(seqs, restarts=2, random_state=0)
+    full, _ = select_bic(seqs, restarts=2, random_state=0, reg_covar=ridge)
     assert np.mean([r[-1] for r in runs]) < np.mean([running_scores(full, s)[-1] for s in seqs])
 
 

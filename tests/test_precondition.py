@@ -9,6 +9,7 @@ from scipy.stats import multivariate_normal
 
 from keylfd.errors import DataError
 from keylfd.hmm import GaussianHMM, select_bic
+from keylfd.ridge import with_goal_ridge
 from keylfd.monitor import start_score
 from keylfd.precondition import PreconditionCheck, goal_score, separating_threshold, start_score_of
 
@@ -35,7 +36,7 @@ def _demos(n: int, seed: int = 0) -> list[np.ndarray]:
 def test_start_observations_accepted_far_and_goal_ones_rejected():
     demos = _demos(9)
     check = PreconditionCheck.fit(demos, restarts=2, random_state=0, versus_goal=True)
-    model, _ = select_bic(demos, restarts=2, random_state=1)
+    model, _ = select_bic(demos, restarts=2, random_state=1, **with_goal_ridge(demos, {}))
     rng = np.random.default_rng(5)
     fresh = MEANS[0] + SPREAD * rng.standard_normal((40, D))
     accepted = [check.check(model, q)[0] for q in fresh]
@@ -92,7 +93,7 @@ def test_last_keyframes_are_made_first_like_by_zeroing_relative_features():
     for d in demos:
         d[0, 1] = 0.0
     check = PreconditionCheck.fit(demos, restarts=2, random_state=0, versus_goal=True, relative=[1])
-    model, _ = select_bic(demos, restarts=2, random_state=0)
+    model, _ = select_bic(demos, restarts=2, random_state=0, **with_goal_ridge(demos, {}))
     done = np.array([5.0, 0.0, 5.0])  # a goal-state scene seen as a first keyframe
     assert not check.check(model, done)[0]
     with pytest.raises(DataError):
@@ -114,7 +115,7 @@ def test_few_demonstrations_fall_back_to_in_sample_and_say_so():
     demos = _demos(2, seed=3)
     check = PreconditionCheck.fit(demos, restarts=2, random_state=0, versus_goal=True)
     assert check.fallback and check.n_folds == 0 and len(check.scores) == 2
-    model, _ = select_bic(demos, restarts=2, random_state=0)
+    model, _ = select_bic(demos, restarts=2, random_state=0, **with_goal_ridge(demos, {}))
     assert np.isfinite(check.threshold)
     assert not check.check(model, MEANS[0] + 40.0)[0]
     assert check.as_dict()["fallback"] is True
@@ -124,7 +125,7 @@ def test_few_demonstrations_fall_back_to_in_sample_and_say_so():
 
 def test_bad_input_is_a_data_error():
     demos = _demos(4)
-    model, _ = select_bic(demos, restarts=1, random_state=0)
+    model, _ = select_bic(demos, restarts=1, random_state=0, **with_goal_ridge(demos, {}))
     check = PreconditionCheck.fit(demos, restarts=1, random_state=0)
     with pytest.raises(DataError):
         check.check(model, np.array([np.nan, 0.0, 0.0]))

@@ -108,3 +108,31 @@ def test_degenerate_but_valid_data_learns():
     v = s.monitor(np.ones((1, 43)))
     assert np.isfinite(v.log_likelihood)
     assert s.plan().n_samples >= 1
+
+
+def test_goal_ridge_is_chosen_from_the_goal_demonstrations_and_saved(skill, tmp_path):
+    from keylfd.ridge import choose_ridge
+
+    demos = synthetic_demoset()
+    chosen = choose_ridge(demos.goal_sequences(include_goal_only=True))
+    assert skill.goal_model.reg_covar == chosen.ridge
+    assert skill.info["goal_ridge"]["ridge"] == chosen.ridge and skill.info["goal_ridge"]["setting"] == "auto"
+    assert skill.action_model.reg_covar == 1e-3  # the action model keeps its own ridge
+    back = Skill.load(skill.save(tmp_path / "s.npz"))
+    assert back.goal_model.reg_covar == chosen.ridge and back.info["goal_ridge"] == skill.info["goal_ridge"]
+    fixed = Skill.learn(demos, restarts=1, random_state=0, goal_ridge=0.05)
+    assert fixed.goal_model.reg_covar == 0.05 and fixed.info["goal_ridge"]["setting"] == 0.05
+    with pytest.raises(DataError, match="goal ridge"):
+        Skill.learn(demos, restarts=1, goal_ridge="big")
+
+
+def test_skill_saved_before_the_ridge_choice_still_loads(tmp_path):
+    old = Skill.learn(synthetic_demoset(), restarts=1, random_state=0, goal_ridge=1e-3)
+    path = old.save(tmp_path / "s.npz")
+    with np.load(path, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    manifest = json.loads(str(arrays["manifest"]))
+    del manifest["info"]["goal_ridge"]  # what an older keylfd wrote
+    np.savez(tmp_path / "old.npz", **{**arrays, "manifest": np.array(json.dumps(manifest))})
+    back = Skill.load(tmp_path / "old.npz")
+    assert back.goal_model.reg_covar == 1e-3 and "goal_ridge" not in back.info

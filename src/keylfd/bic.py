@@ -142,21 +142,3 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
     if best is None:
         raise DataError(f"select_bic: every fit failed numerically for N = {table[0].n_states}..{table[-1].n_states}")
     return Selection(best[1], tuple(table))
-
-
-def inner_folds(n: int, max_folds: int, random_state: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
-    """Folds of an inner K-fold cross-validation over ``n`` sequences, K = min(n, ``max_folds``).
-
-    Returns (train indices, held-out indices, seed of that fold's fit) per fold.  Child 0 of
-    ``SeedSequence(random_state)`` shuffles the assignment (only when K < n: otherwise fold j
-    holds sequence j, leave-one-out), child j + 1 seeds fold j's fit.  For held-out scores of
-    a model fitted on the other folds exactly as the model itself is (:func:`select_bic`).
-    """
-    if isinstance(max_folds, bool) or not isinstance(max_folds, (int, np.integer)) or max_folds < 2:
-        raise DataError(f"max_folds: expected an integer >= 2, got {max_folds!r}")
-    k = min(int(n), int(max_folds))
-    children = np.random.SeedSequence(int(random_state)).spawn(k + 1)
-    order = np.random.default_rng(children[0]).permutation(n) if k < n else np.arange(n)
-    everything = np.arange(n)
-    return [(np.setdiff1d(everything, held), held, int(child.generate_state(1)[0]))
-            for held, child in zip(np.array_split(order, k), children[1:])]

@@ -26,9 +26,9 @@ import numpy as np
 
 from keylfd import action
 from keylfd.errors import DataError
-from keylfd.bic import inner_folds
-from keylfd.hmm import select_bic
+from keylfd.heldout import bic_fit, heldout_scores
 from keylfd.monitor import ProgressThreshold, running_scores
+from keylfd.ridge import with_goal_ridge
 from keylfd.trajectory import Trajectory
 
 
@@ -41,7 +41,9 @@ def heldout_running(sequences: Sequence[np.ndarray], restarts: int = 10, random_
     sequences : list of array, shape (T_k, D)
         Goal keyframes of the demonstrations.
     restarts, covariance, **hmm_kwargs
-        As for :func:`keylfd.hmm.select_bic` (use the settings of the model being monitored).
+        As for :func:`keylfd.hmm.select_bic` (use the settings of the model being monitored);
+        without ``reg_covar`` the goal model's ridge is chosen from ``sequences`` as
+        :meth:`keylfd.skill.Skill.learn` chooses it (:func:`keylfd.ridge.with_goal_ridge`).
     random_state : int
         Seeds the fold assignment and the inner fits.
     max_folds : int
@@ -53,16 +55,10 @@ def heldout_running(sequences: Sequence[np.ndarray], restarts: int = 10, random_
     n = len(seqs)
     if n < 3:
         raise DataError(f"heldout_running: needs at least 3 demonstrations (2 to fit, 1 to hold out), got {n}")
-    out: list[np.ndarray] = [np.full(len(s), -np.inf) for s in seqs]
-    for train, held, fit_seed in inner_folds(n, max_folds, random_state):
-        try:
-            model, _ = select_bic([seqs[i] for i in train], restarts=restarts, covariance=covariance,
-                                  random_state=fit_seed, **hmm_kwargs)
-        except DataError:
-            continue
-        for i in held:
-            out[i] = running_scores(model, seqs[i])
-    return out
+    hmm_kwargs = with_goal_ridge(seqs, hmm_kwargs, covariance)
+    runs, _ = heldout_scores(seqs, running_scores, bic_fit(restarts, covariance, **hmm_kwargs), max_folds,
+                             random_state)
+    return [np.full(len(s), -np.inf) if r is None else r for s, r in zip(seqs, runs)]
 
 
 def fit_progress_threshold(sequences: Sequence[np.ndarray], restarts: int = 10, random_state: int = 0,

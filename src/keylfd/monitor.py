@@ -21,6 +21,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from keylfd.errors import DataError
+from keylfd.heldout import min_minus_margin
 
 #: The paper's fixed thresholds (log tau).
 GOAL_THRESHOLD = -500.0
@@ -168,11 +169,6 @@ def running_scores(model: ScoringModel, observations: np.ndarray) -> np.ndarray:
     return logsumexp(model.forward(q), axis=1)
 
 
-def _min_minus_margin(values: np.ndarray, rel_margin: float, abs_margin: float) -> float:
-    lo = float(np.min(values))
-    return lo - max(abs_margin, rel_margin * (float(np.median(values)) - lo))
-
-
 @dataclass(frozen=True)
 class ProgressThreshold:
     """A threshold on the running log-likelihood that depends on how far the execution is.
@@ -225,7 +221,7 @@ class ProgressThreshold:
             column = column[np.isfinite(column)]
             if column.size < min_support:
                 break
-            thresholds.append(_min_minus_margin(column, rel_margin, abs_margin))
+            thresholds.append(min_minus_margin(column, rel_margin, abs_margin))
             support.append(int(column.size))
         if not thresholds:
             raise DataError(f"ProgressThreshold.from_running: fewer than {min_support} finite scores at keyframe 0")

@@ -71,9 +71,10 @@ from scipy.special import logsumexp
 
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError
-from keylfd.bic import inner_folds
+from keylfd.heldout import bic_fit, heldout_scores, min_minus_margin
 from keylfd.hmm import select_bic
 from keylfd.monitor import ScoringModel, start_score
+from keylfd.ridge import with_goal_ridge
 
 #: Fewest demonstrations for the held-out rule (one held out, at least two to fit on).
 MIN_HELD_OUT = 3
@@ -151,11 +152,6 @@ def separating_threshold(positives: np.ndarray, negatives: np.ndarray) -> float:
     return float(cands[best[np.argmax(gap[best])]])
 
 
-def _min_minus_margin(values: np.ndarray, rel_margin: float, abs_margin: float) -> float:
-    lo = float(np.min(values))
-    return lo - max(float(abs_margin), float(rel_margin) * (float(np.median(values)) - lo))
-
-
 @dataclass(frozen=True)
 class PreconditionCheck:
     """A learned accept/reject rule on the start score of the current scene's goal keyframe.
@@ -211,7 +207,8 @@ class PreconditionCheck:
         demos : DemoSet or list of array, shape (T_k, D)
             A DemoSet gives ``goal_sequences(include_goal_only=True)`` (as the goal model is learned).
         restarts, covariance, **hmm_kwargs
-            As for the goal model (:func:`keylfd.hmm.select_bic`).
+            As for the goal model (:func:`keylfd.hmm.select_bic`); without ``reg_covar`` its ridge
+            is chosen from the sequences as :meth:`keylfd.skill.Skill.learn` does.
         random_state : int
             Seeds the fold assignment and the fold models.
         versus_goal : bool
@@ -251,23 +248,21 @@ class PreconditionCheck:
             return last
 
         n = len(seqs)
-        fit_kw = dict(restarts=restarts, covariance=covariance, **hmm_kwargs)
+        fit_kw = dict(restarts=restarts, covariance=covariance, **with_goal_ridge(seqs, hmm_kwargs, covariance))
         scores = np.full(n, -np.inf)
         starts = np.full(n, -np.inf)
         ends = np.full(n, np.nan)  # NaN: no last keyframe, or its fold failed
         k = 0
         if n >= MIN_HELD_OUT:
-            folds = inner_folds(n, int(max_folds), random_state)
-            k = len(folds)
-            for train, held, fit_seed in folds:
-                try:
-                    model, _ = select_bic([seqs[i] for i in train], random_state=fit_seed, **fit_kw)
-                except DataError:
-                    continue  # every fit failed: the held-out starts count as unexplained
-                for i in held:
-                    scores[i], starts[i] = _scores(model, seqs[i][0], feats)
-                    if len(seqs[i]) > 1:
-                        ends[i] = _scores(model, as_first(seqs[i]), feats)[1]
+            def held_out(model, seq: np.ndarray) -> tuple[float, float, float]:
+                score, ratio = _scores(model, seq[0], feats)
+                return score, ratio, _scores(model, as_first(seq), feats)[1] if len(seq) > 1 else np.nan
+
+            # A fold whose every fit failed: its held-out starts count as unexplained.
+            triples, k = heldout_scores(seqs, held_out, bic_fit(**fit_kw), int(max_folds), random_state)
+            for i, t in enumerate(triples):
+                if t is not None:
+                    scores[i], starts[i], ends[i] = t
         fallback = not np.isfinite(scores).any()
         if fallback:  # too few demonstrations (or no usable fold): in-sample scores, and say so
             model, _ = select_bic(seqs, random_state=int(random_state), **fit_kw)
@@ -278,7 +273,7 @@ class PreconditionCheck:
         finite = np.isfinite(scores)
         if not finite.any():
             raise DataError("PreconditionCheck.fit: the goal model gives every start keyframe zero density")
-        threshold = _min_minus_margin(scores[finite], rel_margin, abs_margin)
+        threshold = min_minus_margin(scores[finite], rel_margin, abs_margin)
         ratio_threshold = None
         ends = ends[~np.isnan(ends)]
         if versus_goal and ends.size:

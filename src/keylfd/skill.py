@@ -29,6 +29,7 @@ from keylfd.demo import DemoSet
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.hmm import BicRow, GaussianHMM, select_bic
 from keylfd.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, Verdict, monitor
+from keylfd.ridge import RidgeSearch, resolve_ridge
 from keylfd.trajectory import Trajectory
 
 SKILL_FORMAT = "keylfd.skill"
@@ -70,11 +71,16 @@ class Skill:
     @classmethod
     def learn(cls, demoset: DemoSet, goal_from: str = "all", restarts: int = 10, random_state: int | None = None,
               covariance: str = "full", progress: bool = False, goal_threshold: float = GOAL_THRESHOLD,
-              action_threshold: float = ACTION_THRESHOLD, **hmm_kwargs: Any) -> Skill:
+              action_threshold: float = ACTION_THRESHOLD, goal_ridge: float | str = "auto",
+              ridge_search: RidgeSearch = RidgeSearch(), **hmm_kwargs: Any) -> Skill:
         """Learn both models with BIC model selection (``restarts`` Baum-Welch runs per N).
 
         Needs at least 2 kinesthetic demonstrations (action model) and at least 2
-        goal demonstrations (goal model).
+        goal demonstrations (goal model).  ``goal_ridge`` is the goal model's ``reg_covar``:
+        ``"auto"`` chooses it from the goal demonstrations by held-out likelihood
+        (:func:`keylfd.ridge.choose_ridge` with ``ridge_search``; recorded in
+        ``info["goal_ridge"]``), a number fixes it.  ``reg_covar`` in ``hmm_kwargs`` is the
+        action model's ridge only.
         """
         if not isinstance(demoset, DemoSet):
             raise DataError(f"Skill.learn: expected a DemoSet, got {type(demoset).__name__}")
@@ -89,13 +95,18 @@ class Skill:
         seeds = np.random.SeedSequence(random_state).generate_state(2)
         action_model, action_bic = select_bic(prepare_actions(actions), restarts=restarts, covariance=covariance,
                                               random_state=int(seeds[0]), progress=progress, **hmm_kwargs)
+        goal_kwargs = {k: v for k, v in hmm_kwargs.items() if k != "reg_covar"}
+        choice = resolve_ridge(goal_ridge, goals, ridge_search, covariance, **goal_kwargs)
         goal_model, goal_bic = select_bic(goals, restarts=restarts, covariance=covariance,
-                                          random_state=int(seeds[1]), progress=progress, **hmm_kwargs)
+                                          random_state=int(seeds[1]), progress=progress, reg_covar=choice.ridge,
+                                          **goal_kwargs)
         info = {
             "skills": demoset.skills, "teachers": demoset.teachers,
             "n_action_demonstrations": len(actions), "n_goal_demonstrations": len(goals),
             "goal_from": goal_from, "restarts": restarts, "covariance": covariance,
             "random_state": random_state, "keylfd_version": __version__,
+            "goal_ridge": {"setting": goal_ridge if isinstance(goal_ridge, str) else float(goal_ridge),
+                           **choice.as_dict(), **({"search": ridge_search.as_dict()} if goal_ridge == "auto" else {})},
         }
         return cls(action_model, goal_model, tuple(action_bic), tuple(goal_bic),
                    float(goal_threshold), float(action_threshold), info)

@@ -39,9 +39,10 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.errors import DataError, InvalidChoiceError
-from keylfd.bic import inner_folds
+from keylfd.heldout import MarginRule, heldout_scores
 from keylfd.hmm import GaussianHMM, select_bic
 from keylfd.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD
+from keylfd.ridge import with_goal_ridge
 from keylfd.skill import prepare_actions
 
 ModelKind = Literal["goal", "action"]
@@ -50,28 +51,8 @@ RULES: tuple[str, ...] = ("paper", "calibrated")
 PAPER_THRESHOLDS: dict[str, float] = {"goal": GOAL_THRESHOLD, "action": ACTION_THRESHOLD}
 
 
-@dataclass(frozen=True)
-class CalibrationRule:
-    """Hyperparameters of the calibrated threshold (see the module docstring)."""
-
-    max_folds: int = 10
-    rel_margin: float = 0.5
-    abs_margin: float = 1.0
-
-    def __post_init__(self) -> None:
-        if isinstance(self.max_folds, bool) or not isinstance(self.max_folds, (int, np.integer)) or self.max_folds < 2:
-            raise DataError(f"max_folds: expected an integer >= 2, got {self.max_folds!r}")
-        for name in ("rel_margin", "abs_margin"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise DataError(f"{name}: expected a finite number >= 0, got {value!r}")
-
-    def as_dict(self) -> dict[str, object]:
-        return {"name": "inner-cv-min-minus-margin", "max_folds": int(self.max_folds),
-                "rel_margin": float(self.rel_margin), "abs_margin": float(self.abs_margin),
-                "formula": "min(s) - max(abs_margin, rel_margin * (median(s) - min(s))), "
-                           "s = held-out log-likelihoods of an inner K-fold CV over the training demonstrations, "
-                           "K = min(n, max_folds)"}
+#: The calibrated threshold's rule is the held-out engine's one (:class:`keylfd.heldout.MarginRule`).
+CalibrationRule = MarginRule
 
 
 @dataclass(frozen=True)
@@ -118,11 +99,17 @@ def check_kind(kind: str) -> str:
 
 def fit_model(sequences: Sequence[np.ndarray], kind: ModelKind, restarts: int, random_state: int,
               covariance: str = "full", **hmm_kwargs: Any) -> GaussianHMM:
-    """A BIC-selected HMM over goal sequences (T_k, D) or action sequences (T_k, 7), object frame."""
+    """A BIC-selected HMM over goal sequences (T_k, D) or action sequences (T_k, 7), object frame.
+
+    A goal model's ``reg_covar`` is chosen from ``sequences`` (:func:`keylfd.ridge.with_goal_ridge`)
+    unless ``hmm_kwargs`` gives a number.
+    """
     check_kind(kind)
     seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
     if kind == "action":
         seqs = prepare_actions([s.copy() for s in seqs])
+    else:  # the goal model's ridge as Skill.learn has it: chosen from these sequences unless given
+        hmm_kwargs = with_goal_ridge(seqs, hmm_kwargs, covariance)
     model, _ = select_bic(seqs, restarts=restarts, covariance=covariance, random_state=random_state, **hmm_kwargs)
     return model
 
@@ -153,8 +140,10 @@ def calibrate_threshold(sequences: Sequence[np.ndarray], kind: ModelKind = "goal
     sequences : list of array, shape (T_k, D)
         The training demonstrations of the fold (goal or action keyframes).
     kind : {"goal", "action"}
-    restarts, covariance
-        As for the model itself (:func:`keylfd.hmm.select_bic`).
+    restarts, covariance, **hmm_kwargs
+        As for the model itself (:func:`keylfd.hmm.select_bic`); a goal model's ``reg_covar``,
+        if not given, is chosen once from ``sequences`` (:func:`keylfd.ridge.with_goal_ridge`)
+        and every inner model uses it.
     random_state : int
         Seeds the fold assignment and the inner fits.
     rule : CalibrationRule
@@ -163,19 +152,15 @@ def calibrate_threshold(sequences: Sequence[np.ndarray], kind: ModelKind = "goal
     n = len(sequences)
     if n < 3:
         return Calibration(paper, (), 0, True)
-    folds = inner_folds(n, int(rule.max_folds), random_state)
-    k = len(folds)
-    scores = np.full(n, -np.inf)
-    for train, held, seed in folds:
-        try:
-            model = fit_model([sequences[i] for i in train], kind, restarts, seed, covariance, **hmm_kwargs)
-        except DataError:
-            continue  # every inner fit failed: its held-out demonstrations count as unexplained (-inf)
-        for i in held:
-            scores[i] = score(model, sequences[i], kind)
+    if kind == "goal":  # one ridge for the inner models: the one of the model being calibrated
+        hmm_kwargs = with_goal_ridge(sequences, hmm_kwargs, covariance)
+    held, k = heldout_scores(
+        sequences, lambda model, x: score(model, x, kind),
+        lambda train, seed: fit_model(train, kind, restarts, seed, covariance, **hmm_kwargs),
+        int(rule.max_folds), random_state)
+    # A fold whose every inner fit failed: its held-out demonstrations count as unexplained (-inf).
+    scores = np.array([-np.inf if s is None else s for s in held])
     finite = scores[np.isfinite(scores)]
     if finite.size == 0:
         return Calibration(paper, tuple(float(s) for s in scores), k, True)
-    low = float(finite.min())
-    margin = max(float(rule.abs_margin), float(rule.rel_margin) * (float(np.median(finite)) - low))
-    return Calibration(low - margin, tuple(float(s) for s in scores), k, False)
+    return Calibration(rule.threshold(finite), tuple(float(s) for s in scores), k, False)

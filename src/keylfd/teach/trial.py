@@ -240,7 +240,8 @@ def learn_progress(demoset: Any, skill: Any) -> tuple[ProgressThreshold | None, 
     try:
         progress = fit_progress_threshold(goals, restarts=int(info.get("restarts", 10)),
                                           random_state=0 if seed is None else int(seed),
-                                          covariance=str(info.get("covariance", "full")))
+                                          covariance=str(info.get("covariance", "full")),
+                                          reg_covar=float(skill.goal_model.reg_covar))
     except KeylfdError as err:
         return None, f"early stop off: no progress thresholds could be learned ({err})"
     return progress, f"early stop on (thresholds from held-out scores of {len(goals)} goal demonstrations)"

@@ -1,0 +1,63 @@
+import math
+
+import numpy as np
+import pytest
+
+from keylfd.errors import DataError
+from keylfd.hmm import select_bic
+from keylfd.ridge import DEFAULT_RIDGE, RidgeSearch, choose_ridge, resolve_ridge, with_goal_ridge
+
+
+def gaussian_sequences(n, dim, length, seed, spread=1.0):
+    rng = np.random.default_rng(seed)
+    return [rng.normal(scale=spread, size=(length, dim)) for _ in range(n)]
+
+
+def test_choice_equals_a_brute_force_loop_over_the_grid():
+    seqs = gaussian_sequences(5, 6, 3, seed=1)
+    search = RidgeSearch(grid=(1e-3, 0.1, 1.0, 10.0), max_folds=3, restarts=1, random_state=4)
+    choice = choose_ridge(seqs, search)
+    # Independent recomputation: the documented folds (child 0 shuffles, child j + 1 seeds fold j).
+    children = np.random.SeedSequence(4).spawn(4)
+    order = np.random.default_rng(children[0]).permutation(5)
+    folds = np.array_split(order, 3)
+    means = []
+    for ridge in search.grid:
+        held = {}
+        for fold, child in zip(folds, children[1:]):
+            train = [s for j, s in enumerate(seqs) if j not in fold]
+            model, _ = select_bic(train, restarts=1, random_state=int(child.generate_state(1)[0]), reg_covar=ridge)
+            held.update({int(i): model.score(seqs[i]) for i in fold})
+        means.append(np.mean([held[i] for i in range(5)]))
+    assert choice.mean_scores == pytest.approx(means, rel=1e-12)
+    assert choice.ridge == search.grid[int(np.argmax(means))]
+    assert choice.n_folds == 3 and not choice.fallback
+
+
+def test_few_samples_in_many_dimensions_need_a_large_ridge_and_many_samples_a_small_one():
+    # 20-D, 3 sequences of 2 keyframes: a state's covariance is all ridge; held out, a tiny one is hopeless.
+    few = choose_ridge(gaussian_sequences(4, 20, 2, seed=2))
+    assert few.ridge >= 0.3
+    # 2-D, strongly correlated features, 40 one-keyframe sequences (BIC starts, and here stays, at one
+    # state): the sample covariance is well determined and its correlation is what predicts held-out
+    # points; a large ridge washes it out.
+    rng = np.random.default_rng(3)
+    z = rng.normal(size=(40, 1, 1))
+    seqs = [np.concatenate([zk, zk + 0.01 * rng.normal(size=zk.shape)], axis=1) for zk in z]
+    many = choose_ridge(seqs, RidgeSearch(restarts=1))
+    assert many.ridge <= 1e-2
+    assert math.isfinite(max(many.mean_scores))
+
+
+def test_fallback_fixed_ridge_and_bad_settings():
+    assert choose_ridge(gaussian_sequences(2, 3, 3, seed=0)) .fallback
+    assert choose_ridge(gaussian_sequences(2, 3, 3, seed=0)).ridge == DEFAULT_RIDGE
+    assert resolve_ridge(0.3, []).ridge == 0.3
+    assert with_goal_ridge([], {"reg_covar": 0.05, "n_iter": 5}) == {"reg_covar": 0.05, "n_iter": 5}
+    for bad in ("big", -1.0, 0.0, math.nan, True):
+        with pytest.raises(DataError, match="goal ridge"):
+            resolve_ridge(bad, [])
+    with pytest.raises(DataError, match="increasing"):
+        RidgeSearch(grid=(1.0, 0.1))
+    with pytest.raises(DataError, match="reg_covar"):
+        choose_ridge(gaussian_sequences(3, 2, 3, seed=0), reg_covar=0.1)
