@@ -13,6 +13,7 @@ from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.study import folds, thresholds
 from keylfd.study.analysis import cross_validate, one_vs_rest, teacher_calibrations, within_teacher_loo
 from keylfd.study.monitoring import Execution, monitoring_stats
+from keylfd.ridge import choose_ridge
 from keylfd.study.thresholds import CalibrationRule, calibrate_threshold, fit_model, score
 from keylfd.synthetic import synthetic_demoset
 
@@ -160,10 +161,12 @@ def test_calibrate_threshold_is_min_of_leave_one_out_minus_margin():
     rule = CalibrationRule(max_folds=10, rel_margin=0.5, abs_margin=1.0)
     cal = calibrate_threshold(seqs, "goal", restarts=1, random_state=11, rule=rule)
     assert cal.n_folds == 5 and not cal.fallback
-    # brute force: refit leaving each demonstration out with the seeds the rule documents
+    # brute force: refit leaving each demonstration out with the seeds the rule documents and the goal
+    # ridge chosen once from all the training demonstrations (that of the model being calibrated)
     seeds = [int(c.generate_state(1)[0]) for c in np.random.SeedSequence(11).spawn(6)[1:]]
-    loo = [score(fit_model([s for j, s in enumerate(seqs) if j != i], "goal", 1, seeds[i]), seqs[i], "goal")
-           for i in range(5)]
+    ridge = choose_ridge(seqs).ridge
+    loo = [score(fit_model([s for j, s in enumerate(seqs) if j != i], "goal", 1, seeds[i], reg_covar=ridge),
+                 seqs[i], "goal") for i in range(5)]
     assert cal.scores == pytest.approx(loo)
     expected = min(loo) - max(1.0, 0.5 * (np.median(loo) - min(loo)))
     assert cal.threshold == pytest.approx(expected)

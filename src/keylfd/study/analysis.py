@@ -151,7 +151,7 @@ def _only(fold: FoldResult, teacher: str) -> FoldResult:
 def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skills: Iterable[str] | None = None,
                    restarts: int = 10, seed: int = 0, n_jobs: int | None = None, progress: bool = False,
                    covariance: str = "full", rule: CalibrationRule | None = None,
-                   backend: Backend | None = None) -> dict[str, dict[str, object]]:
+                   backend: Backend | None = None, goal_ridge: float | str = "auto") -> dict[str, dict[str, object]]:
     """Run the named analyses for every skill, all folds in one parallel map.
 
     Parameters
@@ -178,7 +178,7 @@ def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skil
     for a in analyses:
         if a not in ANALYSES:
             raise InvalidChoiceError("analysis", a, ANALYSES)
-    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule())
+    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule(), goal_ridge=goal_ridge)
     grouped = _by_skill(demoset, skills)
     tasks: list[FoldTask] = []
     skipped: list[dict] = []
@@ -212,7 +212,7 @@ def within_teacher_loo(demoset: DemoSet, **kwargs) -> dict[str, dict[str, object
 def teacher_calibrations(demoset: DemoSet, variant: str = "all", *, skills: Iterable[str] | None = None,
                          restarts: int = 10, seed: int = 0, n_jobs: int | None = None, progress: bool = False,
                          covariance: str = "full", rule: CalibrationRule | None = None,
-                         backend: Backend | None = None) -> dict[str, dict[str, Calibration]]:
+                         backend: Backend | None = None, goal_ridge: float | str = "auto") -> dict[str, dict[str, Calibration]]:
     """The calibrated goal threshold of each teacher's own model (the one monitoring the robot trials).
 
     ``variant`` "all" (goal-only + kinesthetic, like ``Skill.learn(goal_from="all")``) or
@@ -220,7 +220,7 @@ def teacher_calibrations(demoset: DemoSet, variant: str = "all", *, skills: Iter
     """
     if variant not in ("all", "reduced"):
         raise InvalidChoiceError("variant", variant, ("all", "reduced"))
-    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule())
+    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule(), goal_ridge=goal_ridge)
     tasks = [make_task("teacher", skill, variant, t, 0, sequences(own, variant), [], seed)
              for skill, teachers in _by_skill(demoset, skills).items() for t, own in teachers.items()]
     out: dict[str, dict[str, Calibration]] = {}

@@ -1,7 +1,7 @@
 """``keylfd study``: the whole simulated user study, printed beside the paper's Tables 2 and 3.
 
 ``keylfd study [--teachers 8] [--trials 5] [--seed S] [--restarts 10] [--quick] [--out report/] [--jobs N]
-[--ray auto|ADDRESS]``
+[--ray auto|ADDRESS] [--goal-ridge auto|RIDGE] [--no-benchmark]``
 
 Writes ``OUT/results.json`` (same seed -> same bytes), the CSV tables, figures,
 ``report.md`` / ``report.html``, the teachers' session stores under
@@ -12,6 +12,7 @@ kept out of results.json so that it stays reproducible).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -33,12 +34,28 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run the same tasks on Ray (needs keylfd[ray]): 'auto' = the cluster in RAY_ADDRESS, else a "
                         "private local instance on 127.0.0.1; ADDRESS = a running cluster (HOST:PORT or ray://...) "
                         "whose nodes share the --out directory. Same seed, same results as worker processes")
+    p.add_argument("--goal-ridge", default="auto", metavar="auto|RIDGE",
+                   help="the goal models' reg_covar: 'auto' = chosen from each training set by held-out likelihood "
+                        "(default), or a number (e.g. 0.001, the old fixed ridge)")
+    p.add_argument("--no-benchmark", action="store_true", help="skip the monitoring benchmark")
     p.add_argument("--improve", action="store_true",
                    help="also run what goes beyond the paper on the same teachers and scenes: early stop, retry, "
                         "self-improvement with the goal model as the objective, pre-condition check")
     p.add_argument("--rounds", type=int, default=3, help="self-improvement rounds with --improve (default 3)")
     p.add_argument("--tries", type=int, default=3, help="plans per retry episode with --improve (default 3)")
     p.set_defaults(func=cmd_study)
+
+
+def goal_ridge_arg(text: str) -> float | str:
+    """``--goal-ridge``: "auto" or a number (checked by :class:`keylfd.study.run.StudyConfig`)."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        from keylfd.errors import DataError
+
+        raise DataError(f"--goal-ridge: expected 'auto' or a number > 0, got {text!r}") from None
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -50,8 +67,10 @@ def cmd_study(args: argparse.Namespace) -> int:
     from keylfd.study.report import write_report
     from keylfd.study.run import StudyConfig, quick_config, run_study
 
-    config = quick_config(args.seed) if args.quick else StudyConfig(
-        n_teachers=args.teachers, n_trials=args.trials, seed=args.seed, restarts=args.restarts)
+    ridge = goal_ridge_arg(args.goal_ridge)
+    config = dataclasses.replace(quick_config(args.seed), goal_ridge=ridge) if args.quick else StudyConfig(
+        n_teachers=args.teachers, n_trials=args.trials, seed=args.seed, restarts=args.restarts, goal_ridge=ridge,
+        benchmark=not args.no_benchmark)
     beyond = BeyondConfig(rounds=args.rounds, tries=args.tries) if args.improve else None
     console = Console()
     with open_backend(args.ray) as backend:
@@ -69,6 +88,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     console.print(f"{len(run.demoset)} demonstrations kept, {n_drop} dropped; "
                   f"{sum(len(b.executions) for b in run.batches)} robot trials; "
                   f"{run.seconds['total']:.0f} s (collect {run.seconds['collect']:.0f}, "
-                  f"cross-validation {run.seconds['cross_validation']:.0f}, trials {run.seconds['trials']:.0f})")
+                  f"cross-validation {run.seconds['cross_validation']:.0f}, trials {run.seconds['trials']:.0f}"
+                  + (f", benchmark {run.seconds['benchmark']:.0f})" if "benchmark" in run.seconds else ")"))
     console.print(f"report written to {args.out}/")
     return 0

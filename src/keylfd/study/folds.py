@@ -71,9 +71,11 @@ class FoldResult:
     tests: tuple[TestScore, ...]
     thresholds: dict[str, float]
     calibration: Calibration
+    ridge: float = 1e-3
 
     def as_dict(self) -> dict[str, object]:
         return {"teacher": self.teacher, "fold": self.fold, "n_train": self.n_train, "n_states": self.n_states,
+                "ridge": self.ridge,
                 "thresholds": dict(self.thresholds), "calibration": self.calibration.as_dict(),
                 "tests": [{"index": t.index, "teacher": t.teacher, "kind": t.kind,
                            "log_likelihood": json_float(t.log_likelihood),
@@ -88,9 +90,12 @@ class CVConfig:
     restarts: int = 10
     covariance: str = "full"
     rule: CalibrationRule = field(default_factory=CalibrationRule)
+    #: The goal models' ridge: "auto" (chosen from each fold's training set, :mod:`keylfd.ridge`) or a number.
+    goal_ridge: float | str = "auto"
 
     def as_dict(self) -> dict[str, object]:
-        return {"restarts": self.restarts, "covariance": self.covariance, "calibration": self.rule.as_dict()}
+        return {"restarts": self.restarts, "covariance": self.covariance, "calibration": self.rule.as_dict(),
+                "goal_ridge": self.goal_ridge}
 
 
 def _stable_int(text: str) -> int:
@@ -128,17 +133,21 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
     model_seed, cal_seed = (int(s) for s in np.random.SeedSequence(task.seed).generate_state(2))
     where = f"{task.analysis} {task.skill!r} teacher {task.teacher!r} {task.variant} fold {task.fold}"
     try:
-        model = thresholds.fit_model(task.train, task.kind, config.restarts, model_seed, config.covariance)
+        ridge = {} if task.kind == "action" or config.goal_ridge == "auto" else {"reg_covar": config.goal_ridge}
+        model = thresholds.fit_model(task.train, task.kind, config.restarts, model_seed, config.covariance, **ridge)
         tests = tuple(TestScore(i, t, k, thresholds.score(model, x, task.kind))
                       for (i, t, k), x in zip(task.test_ids, task.test))
-        # Only the training sequences are handed to the calibration (tests check this).
+        # Only the training sequences are handed to the calibration (tests check this); its inner
+        # goal models have the fold model's ridge (chosen from the same training sequences).
+        inner = {} if task.kind == "action" else {"reg_covar": float(model.reg_covar)}
         cal = thresholds.calibrate_threshold(list(task.train), task.kind, config.restarts, cal_seed,
-                                             config.rule, config.covariance)
+                                             config.rule, config.covariance, **inner)
     except DataError as err:
         raise DataError(f"{where}: {err}") from None
     return FoldResult(task.analysis, task.skill, task.variant, task.teacher, task.fold, len(task.train),
                       int(model.n_states), tests,
-                      {"paper": PAPER_THRESHOLDS[task.kind], "calibrated": float(cal.threshold)}, cal)
+                      {"paper": PAPER_THRESHOLDS[task.kind], "calibrated": float(cal.threshold)}, cal,
+                      float(model.reg_covar))
 
 
 def run_folds(tasks: Sequence[FoldTask], config: CVConfig, n_jobs: int | None = None,

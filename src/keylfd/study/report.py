@@ -6,9 +6,10 @@
 - ``results.json``  every number (sorted keys, no NaN; ``null`` log-likelihood = -inf);
 - ``aggregate.csv``, ``table2a.csv``, ``table2b.csv``, ``table3.csv``, ``executions.csv``;
 - ``execution.png``, ``monitoring.png``, ``loglik.png``, ``running.png``,
-  ``cross_validation.png`` and,
+  ``cross_validation.png``, ``benchmark.png`` (when the monitoring benchmark ran) and,
   when scene overlays are given, ``scene_<k>.png``;
-- ``report.md`` and ``report.html``: the tables beside the paper's, the figures
+- ``report.md`` and ``report.html``: the headline figures (``results["summary"]``,
+  :mod:`keylfd.study.summary`), the tables beside the paper's, the figures
   and a short reading generated from the numbers;
 - with ``results["beyond"]`` (``keylfd study --improve``) also its sections and
   ``early_stop.png``, ``retry.png``, ``improvement.png``
@@ -28,9 +29,13 @@ from pathlib import Path
 from typing import Any
 
 from keylfd.study import report_plots
+from keylfd.study.benchmark_report import CAPTION as BENCHMARK_CAPTION
+from keylfd.study.benchmark_report import FIGURE as BENCHMARK_FIGURE
+from keylfd.study.benchmark_report import benchmark_lines, has_benchmark, plot_benchmark
 from keylfd.study.report_plots import SceneOverlay
 from keylfd.study.report_tables import TextTable, all_tables, pct, print_tables
 from keylfd.study.results import results_schema_check
+from keylfd.study.summary import build_summary, summary_lines
 from keylfd.study.thresholds import RULES
 
 __all__ = ["SceneOverlay", "print_tables", "reading", "write_report"]
@@ -135,7 +140,15 @@ def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> l
               f"{meta['threshold_rules']['calibrated'].get('formula', '')}. Accuracies in %; the paper's columns are "
               "the published numbers of the participant paired by position with our teacher (for layout only; "
               "only averages compare)."),
-        ("h2", "Reading"), ("ul", reading(results)), ("h2", "Tables")]
+        ("h2", "Headline"), ("ul", summary_lines(results.get("summary") or build_summary(results))),
+        ("h2", "Reading"), ("ul", reading(results))]
+    if has_benchmark(results):
+        blocks += [("h2", "Monitoring benchmark"),
+                   ("p", "Every teacher's goal model judges the same robot executions at every pose: the scripted "
+                         "expert and failure variants of its keyframes, executed and observed as a Table-3 trial, "
+                         "labelled by physics (keylfd.study.benchmark)."),
+                   ("ul", benchmark_lines(results))]
+    blocks.append(("h2", "Tables"))
     for t in all_tables(results):
         blocks.append(("table", t))
     blocks.append(("h2", "Figures"))
@@ -223,6 +236,8 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
                 "Running goal log-likelihood over the observation keyframes of every execution."),
                ("cross_validation.png", report_plots.plot_cross_validation,
                 "Table 2 recognition accuracies per teacher.")]
+    if has_benchmark(results):
+        figures.insert(0, (BENCHMARK_FIGURE, plot_benchmark, BENCHMARK_CAPTION))
     captions = []
     for name, plot, caption in figures:
         files[name] = plot(results, out / name)

@@ -23,12 +23,15 @@ import numpy as np
 
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.ridge import resolve_ridge
 from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.beyond import BeyondConfig, run_beyond
 from keylfd.study.beyond_report import split_timings
+from keylfd.study.benchmark import BenchmarkRun, run_benchmark
 from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
 from keylfd.study.protocol import TeacherLog, collect_teacher
 from keylfd.study.results import assemble_results
+from keylfd.study.summary import build_summary
 from keylfd.study.teachers import PROFILES, TeacherProfile, teachers
 from keylfd.study.trials import TrialBatch, quiet_worker, run_trials
 from keylfd.teach.store import Store
@@ -49,8 +52,13 @@ class StudyConfig:
     restarts: int = 10
     skills: tuple[str, ...] = STUDY_SKILLS
     practice: bool = True
+    #: The goal models' ridge: "auto" (chosen from the demonstrations, :mod:`keylfd.ridge`) or a number.
+    goal_ridge: float | str = "auto"
+    #: Run the monitoring benchmark (:mod:`keylfd.study.benchmark`).
+    benchmark: bool = True
 
     def __post_init__(self) -> None:
+        resolve_ridge(self.goal_ridge, [])  # validates the setting
         teachers(self.n_teachers)  # validates the number
         if self.n_teachers < 2:
             raise InvalidChoiceError("number of teachers", self.n_teachers, range(2, len(PROFILES) + 1))
@@ -67,8 +75,9 @@ class StudyConfig:
 
 
 def quick_config(seed: int = 0) -> StudyConfig:
-    """The reduced study for tests: 2 teachers, close_box, 2 trials, 2 restarts, no practice."""
-    return StudyConfig(n_teachers=2, n_trials=2, seed=seed, restarts=2, skills=("close_box",), practice=False)
+    """The reduced study for tests: 2 teachers, close_box, 2 trials, 2 restarts, no practice, no benchmark."""
+    return StudyConfig(n_teachers=2, n_trials=2, seed=seed, restarts=2, skills=("close_box",), practice=False,
+                       benchmark=False)
 
 
 @dataclass
@@ -90,17 +99,27 @@ def _collect(args: tuple) -> TeacherLog:
 
 def _trials(args: tuple) -> TrialBatch:
     quiet_worker()
-    teacher, index, skill, demos, n_trials, seed, restarts = args
-    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts)
+    teacher, index, skill, demos, n_trials, seed, restarts, goal_ridge = args
+    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts, goal_ridge)
 
 
 def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
     """The goal vectors every trial's monitor saw, keyed ``teacher/skill/trial`` (re-scoring without re-running)."""
     arrays = {f"{b.teacher}/{b.skill}/{e.trial}": np.asarray(o, dtype=np.float64)
               for b in batches for e, o in zip(b.executions, b.observations)}
+    _save_npz(path, arrays)
+
+
+def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez_compressed(tmp, **arrays)
     os.replace(tmp, path)
+
+
+def save_benchmark_observations(path: Path, runs: Sequence[BenchmarkRun]) -> None:
+    """The benchmark executions' observations, keyed ``skill/pose/index/variant/success`` (for re-scoring)."""
+    _save_npz(path, {f"{r.skill}/{r.pose}/{r.index}/{r.variant}/{int(r.success)}": np.asarray(r.observations)
+                     for r in runs})
 
 
 def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None = None,
@@ -137,13 +156,14 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     demoset = DemoSet(demos)
     t1 = time.perf_counter()
     cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed, n_jobs=jobs,
-                        progress=progress, backend=backend)
+                        progress=progress, backend=backend, goal_ridge=config.goal_ridge)
     calibrations = teacher_calibrations(demoset, "all", skills=config.skills, restarts=config.restarts,
-                                        seed=config.seed, n_jobs=jobs, progress=progress, backend=backend)
+                                        seed=config.seed, n_jobs=jobs, progress=progress, backend=backend,
+                                        goal_ridge=config.goal_ridge)
     seconds["cross_validation"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     work = [(p.name, i, skill, demoset.filter(teacher=p.name, skill=skill), config.n_trials, config.seed,
-             config.restarts) for skill in config.skills for i, p in enumerate(profiles)]
+             config.restarts, config.goal_ridge) for skill in config.skills for i, p in enumerate(profiles)]
     batches = map_tasks(_trials, work, jobs, "robot trials (teacher x skill)", progress, backend)
     seconds["trials"] = time.perf_counter() - t2
     executions = [e for b in batches for e in b.executions]
@@ -151,11 +171,21 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     dropped = [d for lg in logs for d in lg.dropped]
     results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
                                config=config.as_dict())
+    if config.benchmark:
+        t4 = time.perf_counter()
+        scored, runs = run_benchmark(config.skills, config.seed, {(b.teacher, b.skill): b.model for b in batches},
+                                     {(t, s): c.threshold for s, per in calibrations.items() for t, c in per.items()},
+                                     jobs, progress, backend)
+        save_benchmark_observations(out / "benchmark_observations.npz", runs)
+        for skill, entry in scored.items():
+            results["skills"][skill]["monitoring_benchmark"] = entry
+        seconds["benchmark"] = time.perf_counter() - t4
     beyond_timings: dict[str, Any] = {}
     if beyond is not None:
         t3 = time.perf_counter()
         extra = run_beyond(results, demoset, [p.name for p in profiles], beyond, jobs, progress, backend)
         results["beyond"], beyond_timings = split_timings(extra)
         seconds["beyond"] = time.perf_counter() - t3
+    results["summary"] = build_summary(results)
     seconds["total"] = time.perf_counter() - t0
     return StudyRun(results, demoset, logs, batches, seconds, beyond_timings)

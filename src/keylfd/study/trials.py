@@ -178,11 +178,13 @@ class TrialBatch:
     learn_seconds: float = 0.0
     #: Per execution, array shape (n, 43): what the goal model was given (for re-analysis, not in results.json).
     observations: list[np.ndarray] = field(default_factory=list)
+    #: The learned skill (None if learning failed): its goal model also judges the monitoring benchmark.
+    model: Skill | None = None
 
 
-def learn_skill(demos: DemoSet, restarts: int, seed: int) -> Skill:
+def learn_skill(demos: DemoSet, restarts: int, seed: int, goal_ridge: float | str = "auto") -> Skill:
     """The teacher's skill from their demonstrations (goal model from all of them, as the paper)."""
-    return Skill.learn(demos, goal_from="all", restarts=restarts, random_state=seed)
+    return Skill.learn(demos, goal_from="all", restarts=restarts, random_state=seed, goal_ridge=goal_ridge)
 
 
 #: ``plan(model, object_pose) -> Trajectory``: the robot-frame trajectory to execute for a perceived object.
@@ -232,11 +234,13 @@ class TrialOutcome:
     stopped_at: int | None = None
 
 
-def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
+def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
               watch: Watcher | None = None, judge: bool = True) -> TrialOutcome:
     """Execute once from ``pose`` in a fresh world; the physics alone judges the result.
 
-    ``plan`` makes the trajectory for the perceived object; ``watch`` may stop the
+    ``plan`` makes the trajectory for the perceived object (``plan(skill_model, object_pose)``;
+    with ``skill_model=None`` nothing is monitored: ``log_likelihood`` is ``-inf`` and the
+    observations are kept for goal models to score later); ``watch`` may stop the
     execution after any keyframe (online monitoring).  The predicate is read once, at
     the end, and not at all with ``judge=False`` (``success`` is then None and
     ``quantities`` holds only what the robot knows): for a learner that must not see it.
@@ -274,7 +278,7 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
             settle(world, SETTLE_SECONDS[skill])
         outcome = world.outcome() if judge else None
         seen = [o for o in obs if o is not None]
-        if seen:
+        if seen and skill_model is not None:
             verdict = skill_model.monitor(np.stack(seen))
             ll, running = float(verdict.log_likelihood), tuple(verdict.running)
         else:
@@ -289,7 +293,7 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
 
 
 def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
-               restarts: int = 10) -> TrialBatch:
+               restarts: int = 10, goal_ridge: float | str = "auto") -> TrialBatch:
     """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times.
 
     Seeds depend on (seed, teacher_index, skill, trial) only, never on the order work is done in.
@@ -298,12 +302,13 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
     t0 = time.perf_counter()
     code = SKILL_CODES[skill]
     try:
-        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99))
+        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99), goal_ridge)
     except KeylfdError as err:
         batch.notes.append({"trial": None, "pose": None, "success": None, "seconds": 0.0,
                             "error": f"learning failed: {err}"})
         model = None
     batch.learn_seconds = time.perf_counter() - t0
+    batch.model = model
     for k in range(n_trials):
         pose = trial_pose(k)
         t1 = time.perf_counter()

@@ -1,0 +1,226 @@
+"""The monitoring benchmark (issue 11): every teacher's goal model judges the same executions, labelled by physics.
+
+Table 3's monitoring figure depends on how often a teacher's own plan happens
+to work.  The benchmark does not: for each skill and object pose it executes
+a fixed, balanced set of plans — the scripted expert
+(:mod:`keylfd.sim.expert`) and variants of its keyframes that fail the way a
+real robot does — and asks every teacher's goal model whether each succeeded.
+
+Variants (:data:`VARIANTS`; object-frame keyframes of the expert, changed):
+
+close_box
+    ``expert``; ``low_arc`` (the expert without clearance: a straight move from
+    low under the lid to over the box catches the back wall, pushing or
+    tilting the box); ``short_push`` (the lid pushed only part way, not past
+    vertical, then the hand retreats: the lid falls back open);
+    ``half_open`` (the push stops part way and the hand stays there, holding
+    the lid half open).
+pour
+    ``expert``; ``no_tilt`` (the cup goes over the bowl upright and back);
+    ``small_tilt`` (30°: too little for the beans to run); ``beside`` (the
+    full pour, 25 cm short of the bowl).
+
+Each execution runs exactly as a Table-3 trial (:func:`keylfd.study.trials.run_trial`:
+a fresh world at the pose with the trial's seeded jitter, the object perceived,
+the plan placed in the *perceived* object frame, the object observed at every
+keyframe by the same perceiver, the physics predicate read after settling).
+The label is the predicate's outcome, never the variant's intent: a failure
+variant that happens to succeed is a success.  Per pose, ``N_EXPERT`` expert
+runs and one run of each failure variant (``N_EXPERT`` = the number of
+failure variants, so the intended split is balanced).
+
+Scores: each teacher's goal model (the one monitoring their Table-3 trials)
+gives log P(Q; M_G) of every execution's observations (``-inf`` for an
+execution in which the object was never observed: judged failed).  Per
+teacher: the ROC AUC of that score for success against failure (ties count
+one half; None unless both outcomes occur), and the accuracy with the paper's
+log tau = -500 and with the teacher's calibrated tau_c.  Overall: the median
+per-teacher AUC and the accuracies pooled over all teachers' judgements.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from keylfd import poses
+from keylfd.monitor import GOAL_THRESHOLD
+from keylfd.sim import expert
+from keylfd.study.thresholds import json_float
+from keylfd.study.trials import ANGULAR_SPEED, SKILL_CODES, TRIAL_POSES, V_AVG, derived_seed, quiet_worker, run_trial
+from keylfd.trajectory import Trajectory, spline
+
+#: Expert keyframe options per variant (module docstring); "stop_x" / "hold": :func:`close_box_stopped`.
+VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
+    "close_box": {"expert": {}, "low_arc": {"clearance": False}, "short_push": {"stop_x": -0.20},
+                  "half_open": {"stop_x": -0.15, "hold": True}},
+    "pour": {"expert": {}, "no_tilt": {"tilt_deg": 0.0}, "small_tilt": {"tilt_deg": 30.0},
+             "beside": {"back": 0.25}},
+}
+#: Seed offset of benchmark executions in derived seeds (trials use 100 + k).
+SEED_OFFSET = 700
+
+
+def close_box_stopped(stop_x: float, hold: bool = False) -> np.ndarray:
+    """The expert's close_box keyframes up to pushing the lid, the push ending at box x = ``stop_x`` (m), then up.
+
+    Object frame.  The expert pushes forward to x = -0.08 and then over the box; stopping
+    the push earlier leaves the lid short of vertical.  ``hold``: the hand stays where the
+    push ended (holding the lid) instead of moving up.
+    """
+    kf = expert.close_box_keyframes()
+    offset = np.asarray(expert.close_box.object_offset())
+    push = kf[2].copy()
+    push[0] = stop_x - offset[0]
+    up = push.copy()
+    up[2] += 0.15
+    return np.vstack([kf[:2], push] if hold else [kf[:2], push, up])
+
+
+def variant_keyframes(skill: str, variant: str) -> np.ndarray:
+    """Object-frame keyframes (K, 7) of one benchmark variant."""
+    options = dict(VARIANTS[skill][variant])
+    if "stop_x" in options:
+        return close_box_stopped(float(options["stop_x"]), bool(options.get("hold", False)))
+    return expert.expert_keyframes(skill, **options)
+
+
+def variant_plan(skill: str, variant: str, reference: np.ndarray):
+    """A run_trial planner that places the variant's keyframes at the perceived object pose.
+
+    Splined at the trials' speeds; for the symmetric closed hand, the finger yaw nearer
+    ``reference`` (the arm's start pose, (7,)) as the expert chooses it.
+    """
+    keyframes = variant_keyframes(skill, variant)
+
+    def plan(_model: Any, object_pose: np.ndarray) -> Trajectory:
+        kf = keyframes if skill == "pour" else expert.facing(keyframes, object_pose, reference)
+        placed = poses.object_to_robot(object_pose, kf)
+        return spline(placed, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, frame="robot")
+
+    return plan
+
+
+@dataclass(frozen=True)
+class BenchmarkRun:
+    """One benchmark execution: what was planned, what physics said, what the robot saw."""
+
+    skill: str
+    pose: int
+    index: int
+    variant: str
+    success: bool
+    observations: np.ndarray
+    quantities: dict = field(default_factory=dict)
+
+
+def benchmark_items(skills: Sequence[str], seed: int) -> list[tuple[str, int, int, str, int]]:
+    """(skill, pose, index, variant, seed) of every benchmark execution."""
+    items = []
+    for skill in skills:
+        failures = [v for v in VARIANTS[skill] if v != "expert"]
+        plan = ["expert"] * len(failures) + failures
+        for pose in TRIAL_POSES:
+            for i, variant in enumerate(plan):
+                items.append((skill, pose, i, variant, derived_seed(seed, SKILL_CODES[skill], pose, SEED_OFFSET + i)))
+    return items
+
+
+def _start_pose(skill: str, pose: int, seed: int) -> np.ndarray:
+    from keylfd.sim.scenes import make_scene
+    from keylfd.sim.world import World
+
+    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2), camera=False)
+    try:
+        return world.ee_pose()
+    finally:
+        world.close()
+
+
+def run_benchmark_item(item: tuple[str, int, int, str, int]) -> BenchmarkRun:
+    """Execute one benchmark item as a Table-3 trial (no goal model: scoring comes afterwards)."""
+    quiet_worker()
+    skill, pose, index, variant, seed = item
+    plan = variant_plan(skill, variant, _start_pose(skill, pose, seed))
+    t = run_trial(None, skill, pose, seed, plan=plan)
+    return BenchmarkRun(skill, pose, index, variant, bool(t.success), t.observations, dict(t.quantities))
+
+
+def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
+    """P(score of a success > score of a failure), ties one half (Mann-Whitney); None without both classes."""
+    s, y = np.asarray(scores, dtype=np.float64), np.asarray(labels, dtype=bool)
+    pos, neg = s[y], s[~y]
+    if pos.size == 0 or neg.size == 0:
+        return None
+    greater = (pos[:, None] > neg[None, :]).sum()
+    ties = (pos[:, None] == neg[None, :]).sum()
+    return float((greater + 0.5 * ties) / (pos.size * neg.size))
+
+
+def goal_score(model: Any, observations: np.ndarray) -> float:
+    """The goal model's log-likelihood of an execution's observations; ``-inf`` when there are none."""
+    if len(observations) == 0:
+        return -math.inf
+    return float(model.monitor(observations).log_likelihood)
+
+
+def score_benchmark(runs: Sequence[BenchmarkRun], models: Mapping[str, Any],
+                    calibrated: Mapping[str, float]) -> dict[str, Any]:
+    """The benchmark's results for one skill: ``models`` {teacher: Skill}, ``calibrated`` {teacher: tau_c}."""
+    labels = np.array([r.success for r in runs], dtype=bool)
+    per_teacher: dict[str, Any] = {}
+    correct = {"paper": 0, "calibrated": 0}
+    judged = 0
+    lls: dict[str, list[float | None]] = {}
+    for teacher in sorted(models):
+        ll = np.array([goal_score(models[teacher], r.observations) for r in runs])
+        lls[teacher] = [json_float(v) for v in ll]
+        taus = {"paper": GOAL_THRESHOLD, "calibrated": float(calibrated.get(teacher, GOAL_THRESHOLD))}
+        acc = {}
+        for rule, tau in taus.items():
+            hits = int(((ll >= tau) == labels).sum())
+            correct[rule] += hits
+            acc[rule] = hits / len(runs) if len(runs) else None
+        judged += len(runs)
+        per_teacher[teacher] = {"auc": roc_auc(ll, labels), "accuracy": acc, "thresholds": taus}
+    aucs = [v["auc"] for v in per_teacher.values() if v["auc"] is not None]
+    variants: dict[str, dict[str, int]] = {}
+    for r in runs:
+        v = variants.setdefault(r.variant, {"executions": 0, "successes": 0})
+        v["executions"] += 1
+        v["successes"] += int(r.success)
+    return {
+        "n_executions": len(runs), "n_success": int(labels.sum()), "n_failure": int((~labels).sum()),
+        "n_unobserved": sum(1 for r in runs if len(r.observations) == 0),
+        "per_variant": variants, "per_teacher": per_teacher,
+        "median_auc": float(np.median(aucs)) if aucs else None,
+        "accuracy": {rule: (n / judged if judged else None) for rule, n in correct.items()},
+        "executions": [{"pose": r.pose, "variant": r.variant, "success": r.success,
+                        "n_observations": len(r.observations),
+                        "log_likelihood": {t: lls[t][i] for t in lls}} for i, r in enumerate(runs)],
+    }
+
+
+def run_benchmark(skills: Sequence[str], seed: int, models: Mapping[tuple[str, str], Any],
+                  calibrated: Mapping[tuple[str, str], float], jobs: int, progress: bool,
+                  backend: Any) -> tuple[dict[str, Any], list[BenchmarkRun]]:
+    """Execute the benchmark over ``backend`` and score it; ``models`` / ``calibrated`` keyed (teacher, skill).
+
+    Returns ({skill: results}, the executions).
+    """
+    from keylfd.study.parallel import map_tasks
+
+    items = benchmark_items(skills, seed)
+    runs = map_tasks(run_benchmark_item, items, jobs, "monitoring benchmark (executions)", progress, backend)
+    out = {}
+    for skill in skills:
+        mine = [r for r in runs if r.skill == skill]
+        teachers = {t: m for (t, s), m in models.items() if s == skill and m is not None}
+        taus = {t: v for (t, s), v in calibrated.items() if s == skill}
+        out[skill] = score_benchmark(mine, teachers, taus)
+    return out, runs
+

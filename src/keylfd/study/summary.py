@@ -1,0 +1,79 @@
+"""The headline block ``results["summary"]``: per skill, the figures a reader looks for first, as fractions.
+
+``summary.<skill>`` holds
+
+- ``execution``: Table 3's execution success rate;
+- ``monitoring.{paper,calibrated,baseline}``: Table 3's monitoring accuracy with tau_p and tau_c, and the
+  class-balance baseline (always answering the majority outcome);
+- ``monitoring_benchmark.{median_auc,paper,calibrated}``: the monitoring benchmark
+  (:mod:`keylfd.study.benchmark`), when it ran;
+- ``table2a_all.{paper,calibrated}`` / ``table2b_all.{paper,calibrated}``: Table 2's All-column averages
+  (1-vs-rest and within-teacher leave-one-out, goal models from all demonstrations);
+- with ``--improve``: ``early_stop.{caught_before_end,false_alarms}``, the fraction of failed Table-3
+  executions alarmed before their last keyframe and of successful ones alarmed at all.
+
+A figure that was not measured is None.  New headline figures are added to :func:`skill_summary`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from keylfd.study.thresholds import RULES
+
+
+def _get(d: Any, *keys: str) -> Any:
+    for k in keys:
+        if not isinstance(d, Mapping) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def skill_summary(results: Mapping[str, Any], skill: str) -> dict[str, Any]:
+    """The headline figures of one skill (module docstring)."""
+    entry = results["skills"][skill]
+    overall = _get(entry, "monitoring", "paper", "overall") or {}
+    out: dict[str, Any] = {
+        "execution": _get(entry, "execution", "overall", "rate"),
+        "monitoring": {**{r: _get(entry, "monitoring", r, "overall", "accuracy") for r in RULES},
+                       "baseline": overall.get("baseline")},
+    }
+    bench = entry.get("monitoring_benchmark")
+    out["monitoring_benchmark"] = {"median_auc": _get(bench, "median_auc"),
+                                   **{r: _get(bench, "accuracy", r) for r in RULES}}
+    for analysis in ("table2a", "table2b"):
+        out[f"{analysis}_all"] = {r: _get(entry, analysis, "all", "average", r) for r in RULES}
+    early = _get(results, "beyond", "early_stop", skill, "overall")
+    if early is not None:
+        out["early_stop"] = {"caught_before_end": early.get("detected_early_rate"),
+                             "false_alarms": early.get("false_alarm_rate")}
+    return out
+
+
+def build_summary(results: Mapping[str, Any]) -> dict[str, Any]:
+    """``{skill: skill_summary}`` for every skill of ``results``."""
+    return {skill: skill_summary(results, skill) for skill in results["skills"]}
+
+
+def summary_lines(summary: Mapping[str, Any]) -> list[str]:
+    """One sentence per skill with the headline figures in %, for the report's opening."""
+    def pct(v: Any) -> str:
+        return "n/a" if v is None else f"{100 * v:.1f} %"
+
+    lines = []
+    for skill, s in summary.items():
+        b, m = s["monitoring_benchmark"], s["monitoring"]
+        auc = "n/a" if b["median_auc"] is None else f"{b['median_auc']:.2f}"
+        text = (f"{skill}: execution {pct(s['execution'])}; Table 3 monitoring {pct(m['paper'])} (τp) / "
+                f"{pct(m['calibrated'])} (τc), baseline {pct(m['baseline'])}; monitoring benchmark median AUC "
+                f"{auc}, accuracy {pct(b['paper'])} (τp) / "
+                f"{pct(b['calibrated'])} (τc); Table 2 All 1-vs-rest {pct(s['table2a_all']['paper'])} / "
+                f"{pct(s['table2a_all']['calibrated'])}, within-teacher {pct(s['table2b_all']['paper'])} / "
+                f"{pct(s['table2b_all']['calibrated'])}")
+        if "early_stop" in s:
+            text += (f"; early stop caught {pct(s['early_stop']['caught_before_end'])} of failures before the end, "
+                     f"false alarms on {pct(s['early_stop']['false_alarms'])} of successes")
+        lines.append(text + ".")
+    return lines

@@ -1,0 +1,92 @@
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from sklearn.metrics import roc_auc_score  # noqa: E402
+
+from keylfd.study.benchmark import (VARIANTS, BenchmarkRun, benchmark_items, roc_auc,  # noqa: E402
+                                    run_benchmark_item, score_benchmark, variant_keyframes)
+from keylfd.study.summary import build_summary, summary_lines  # noqa: E402
+
+
+def test_items_are_balanced_by_intent_and_seeded_by_identity():
+    items = benchmark_items(["close_box", "pour"], seed=0)
+    for skill in ("close_box", "pour"):
+        mine = [i for i in items if i[0] == skill]
+        assert len(mine) == 3 * 2 * (len(VARIANTS[skill]) - 1)
+        assert sum(i[3] == "expert" for i in mine) == len(mine) // 2
+    assert len({i[4] for i in items}) == len(items)
+    assert benchmark_items(["pour"], seed=0) == [i for i in items if i[0] == "pour"]
+    for skill, variants in VARIANTS.items():
+        for v in variants:
+            kf = variant_keyframes(skill, v)
+            assert kf.ndim == 2 and kf.shape[1] == 7 and np.isfinite(kf).all()
+
+
+def test_labels_come_from_physics_expert_pours_and_an_upright_cup_does_not():
+    items = {(i[1], i[3]): i for i in benchmark_items(["pour"], seed=0) if i[2] in (0, 3)}
+    expert = run_benchmark_item(items[(1, "expert")])
+    upright = run_benchmark_item(items[(1, "no_tilt")])
+    assert expert.success and expert.quantities["fraction_in_bowl"] > 0.5
+    assert not upright.success and upright.quantities["beans_in_cup"] == upright.quantities["beans_total"]
+    for run in (expert, upright):  # observed as a Table-3 trial: one goal vector per observed keyframe
+        assert run.observations.shape[1] == 43 and len(run.observations) >= 1
+
+
+class Constant:
+    """A stand-in goal model: log-likelihood = a fixed function of the observations."""
+
+    def __init__(self, offset):
+        self.offset = offset
+
+    def monitor(self, obs):
+        class Verdict:
+            log_likelihood = float(obs[:, 0].sum()) + self.offset
+        return Verdict()
+
+
+def test_scores_auc_against_sklearn_and_accuracy_by_hand():
+    rng = np.random.default_rng(0)
+    runs = [BenchmarkRun("pour", 1, k, "expert" if k % 2 else "no_tilt", bool(k % 3),
+                         rng.normal(size=(2, 43)) + (k % 3)) for k in range(12)]
+    runs.append(BenchmarkRun("pour", 2, 12, "beside", False, np.zeros((0, 43))))  # never observed: -inf
+    out = score_benchmark(runs, {"A": Constant(0.0), "B": Constant(-600.0)}, {"A": 1.0})
+    labels = np.array([r.success for r in runs])
+    for name, off in (("A", 0.0), ("B", -600.0)):
+        ll = np.array([r.observations[:, 0].sum() + off if len(r.observations) else -np.inf for r in runs])
+        finite = np.where(np.isfinite(ll), ll, -1e300)
+        assert out["per_teacher"][name]["auc"] == pytest.approx(roc_auc_score(labels, finite))
+        tau_c = 1.0 if name == "A" else -500.0
+        for rule, tau in (("paper", -500.0), ("calibrated", tau_c)):
+            assert out["per_teacher"][name]["accuracy"][rule] == pytest.approx(np.mean((ll >= tau) == labels))
+    assert out["median_auc"] == pytest.approx(np.median([out["per_teacher"][t]["auc"] for t in "AB"]))
+    assert out["accuracy"]["paper"] == pytest.approx(np.mean([out["per_teacher"][t]["accuracy"]["paper"]
+                                                              for t in "AB"]))
+    assert out["n_success"] + out["n_failure"] == 13 and out["n_unobserved"] == 1
+    assert out["executions"][-1]["log_likelihood"] == {"A": None, "B": None}
+    assert roc_auc([1.0, 2.0], [True, True]) is None
+    assert roc_auc([1.0, 1.0], [True, False]) == 0.5
+
+
+def test_summary_takes_the_headline_figures_as_fractions():
+    entry = {"execution": {"overall": {"rate": 0.4}},
+             "monitoring": {"paper": {"overall": {"accuracy": 0.5, "baseline": 0.6}},
+                            "calibrated": {"overall": {"accuracy": 0.7, "baseline": 0.6}}},
+             "table2a": {"all": {"average": {"paper": 0.1, "calibrated": 0.9}}},
+             "table2b": {"all": {"average": {"paper": 0.2, "calibrated": 0.8}}},
+             "monitoring_benchmark": {"median_auc": 0.75, "accuracy": {"paper": 0.55, "calibrated": 0.65}}}
+    results = {"skills": {"pour": entry, "close_box": {k: v for k, v in entry.items() if k != "monitoring_benchmark"}},
+               "beyond": {"early_stop": {"pour": {"overall": {"detected_early_rate": 0.25, "false_alarm_rate": 0.1}}}}}
+    s = build_summary(results)
+    assert s["pour"] == {"execution": 0.4, "monitoring": {"paper": 0.5, "calibrated": 0.7, "baseline": 0.6},
+                         "monitoring_benchmark": {"median_auc": 0.75, "paper": 0.55, "calibrated": 0.65},
+                         "table2a_all": {"paper": 0.1, "calibrated": 0.9},
+                         "table2b_all": {"paper": 0.2, "calibrated": 0.8},
+                         "early_stop": {"caught_before_end": 0.25, "false_alarms": 0.1}}
+    assert s["close_box"]["monitoring_benchmark"] == {"median_auc": None, "paper": None, "calibrated": None}
+    assert "early_stop" not in s["close_box"]
+    lines = summary_lines(s)
+    assert len(lines) == 2 and "median AUC 0.75" in lines[0] and "55.0 %" in lines[0]
