@@ -25,9 +25,9 @@ a fresh world at the pose with the trial's seeded jitter, the object perceived,
 the plan placed in the *perceived* object frame, the object observed at every
 keyframe by the same perceiver, the physics predicate read after settling).
 The label is the predicate's outcome, never the variant's intent: a failure
-variant that happens to succeed is a success.  Per pose, ``N_EXPERT`` expert
-runs and one run of each failure variant (``N_EXPERT`` = the number of
-failure variants, so the intended split is balanced).
+variant that happens to succeed is a success.  Per pose, one run of each
+failure variant and as many expert runs (each with its own scene jitter), so
+the intended split is balanced: 6 executions per pose and skill.
 
 Scores: each teacher's goal model (the one monitoring their Table-3 trials)
 gives log P(Q; M_G) of every execution's observations (``-inf`` for an
