@@ -59,6 +59,8 @@ def test_scores_auc_against_sklearn_and_accuracy_by_hand():
         ll = np.array([r.observations[:, 0].sum() + off if len(r.observations) else -np.inf for r in runs])
         finite = np.where(np.isfinite(ll), ll, -1e300)
         assert out["per_teacher"][name]["auc"] == pytest.approx(roc_auc_score(labels, finite))
+        n_obs = np.array([max(len(r.observations), 1) for r in runs])
+        assert out["per_teacher"][name]["auc_per_keyframe"] == pytest.approx(roc_auc_score(labels, finite / n_obs))
         tau_c = 1.0 if name == "A" else -500.0
         for rule, tau in (("paper", -500.0), ("calibrated", tau_c)):
             assert out["per_teacher"][name]["accuracy"][rule] == pytest.approx(np.mean((ll >= tau) == labels))

@@ -36,6 +36,10 @@ teacher: the ROC AUC of that score for success against failure (ties count
 one half; None unless both outcomes occur), and the accuracy with the paper's
 log tau = -500 and with the teacher's calibrated tau_c.  Overall: the median
 per-teacher AUC and the accuracies pooled over all teachers' judgements.
+``auc_per_keyframe`` (diagnostic) is the AUC of the log-likelihood divided by
+the number of observation keyframes: the failure variants that stop early
+have fewer keyframes, and a sum of per-keyframe log densities is higher for
+fewer terms; the gap between the two AUCs shows how much of the ranking that is.
 """
 
 from __future__ import annotations
@@ -186,7 +190,11 @@ def score_benchmark(runs: Sequence[BenchmarkRun], models: Mapping[str, Any],
             correct[rule] += hits
             acc[rule] = hits / len(runs) if len(runs) else None
         judged += len(runs)
-        per_teacher[teacher] = {"auc": roc_auc(ll, labels), "accuracy": acc, "thresholds": taus}
+        # Diagnostic only (not the paper's score): log P(Q) sums one negative term per keyframe, so an
+        # execution with fewer observation keyframes scores higher for that reason alone.
+        n_obs = np.array([max(len(r.observations), 1) for r in runs])
+        per_teacher[teacher] = {"auc": roc_auc(ll, labels), "auc_per_keyframe": roc_auc(ll / n_obs, labels),
+                                "accuracy": acc, "thresholds": taus}
     aucs = [v["auc"] for v in per_teacher.values() if v["auc"] is not None]
     variants: dict[str, dict[str, int]] = {}
     for r in runs:

@@ -34,7 +34,8 @@ def benchmark_lines(results: Mapping[str, Any]) -> list[str]:
         b = entry.get("monitoring_benchmark")
         if b is None:
             continue
-        aucs = ", ".join(f"{t} {_auc(v['auc'])}" for t, v in b["per_teacher"].items())
+        aucs = ", ".join(f"{t} {_auc(v['auc'])} (per keyframe {_auc(v.get('auc_per_keyframe'))})"
+                         for t, v in b["per_teacher"].items())
         variants = ", ".join(f"{v} {c['successes']}/{c['executions']}" for v, c in b["per_variant"].items())
         acc = b["accuracy"]
         med = _auc(b["median_auc"])
