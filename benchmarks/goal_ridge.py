@@ -7,10 +7,10 @@ and print the median held-out log-likelihood per teacher and the fraction accept
 ``rescore``: re-learn every teacher's skill as the study's trials did (same seeds) with a given goal ridge
 ("auto" = chosen from the demonstrations, or a number), calibrate tau_c as the study does, and re-score the
 recorded Table-3 observations (``DIR/observations.npz``) and, if present, the monitoring benchmark's
-(``DIR/benchmark_observations.npz``): no execution is re-run.
+(``DIR/benchmark_observations.npz``): no execution is re-run.  ``--table2`` also re-runs Table 2's folds.
 
     .venv/bin/python benchmarks/goal_ridge.py loo report --skill close_box [--teachers 4]
-    .venv/bin/python benchmarks/goal_ridge.py rescore report --ridge 0.001 [--out rescore.json]
+    .venv/bin/python benchmarks/goal_ridge.py rescore report --ridge 0.001 [--table2 --jobs 2] [--out rescore.json]
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from keylfd.demo import DemoSet
 from keylfd.errors import KeylfdError
 from keylfd.hmm import select_bic
 from keylfd.monitor import GOAL_THRESHOLD
-from keylfd.study.analysis import teacher_calibrations
+from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.benchmark import BenchmarkRun, score_benchmark
 from keylfd.study.commands import goal_ridge_arg
 from keylfd.study.results import read_results
@@ -83,6 +83,11 @@ def rescore(args: argparse.Namespace) -> dict:
         with np.load(bench_path, allow_pickle=False) as npz:
             bench = {k: npz[k] for k in npz.files}
     out: dict = {"ridge": args.ridge, "skills": {}}
+    if args.table2:  # Table 2 again (every fold refitted with this ridge): the slow part
+        cv = cross_validate(demoset, skills=list(results["skills"]), restarts=restarts, seed=seed, n_jobs=args.jobs,
+                            goal_ridge=ridge)
+        out["table2_all"] = {s: {a: cv[s][a]["all"]["average"] for a in ("table2a", "table2b")} for s in cv}
+        print(f"Table 2 All averages with ridge={args.ridge}: {out['table2_all']}")
     for skill, entry in results["skills"].items():
         models, ridges = {}, {}
         for i, t in enumerate(teachers):
@@ -130,6 +135,7 @@ def main() -> None:
     p.add_argument("study", type=Path, help="a study's output directory (results.json, observations, sessions/)")
     p.add_argument("--ridge", default="auto", help="'auto' or a number")
     p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--table2", action="store_true", help="also re-run Table 2's cross-validation with this ridge")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args()
     warnings.simplefilter("ignore")
