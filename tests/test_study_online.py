@@ -78,8 +78,13 @@ def learned():
     warnings.simplefilter("ignore", RuntimeWarning)
     home = _home()
     demos = DemoSet([expert_demo(home, pose, 1000 + i) for i, pose in enumerate((1, 2, 3, 1, 2, 3))])
-    model = Skill.learn(demos, restarts=2, random_state=0)
-    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=2, random_state=0)
+    # The mechanics of early stop at the HMM's old fixed goal ridge.  With the ridge chosen from these six
+    # expert demonstrations (Skill.learn's default) the expert at pose 2 raises a false alarm at keyframe 4
+    # (measured; a property of the new goal models that the study's early-stop figures report), which is
+    # not what these tests are about.
+    model = Skill.learn(demos, restarts=2, random_state=0, goal_ridge=1e-3)
+    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=2, random_state=0,
+                                      reg_covar=1e-3)
     return home, demos, model, progress
 
 
