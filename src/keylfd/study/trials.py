@@ -179,11 +179,13 @@ class TrialBatch:
     #: The same scenes executed with every planner of :data:`keylfd.planners.PLANNERS` (``"alg1"`` is
     #: ``executions``); a planner whose state path equals another's shares its execution (same physics).
     by_planner: dict[str, list[Execution]] = field(default_factory=dict)
+    #: The learned skill (None if learning failed): its goal model also judges the monitoring benchmark.
+    model: Skill | None = None
 
 
-def learn_skill(demos: DemoSet, restarts: int, seed: int) -> Skill:
+def learn_skill(demos: DemoSet, restarts: int, seed: int, goal_ridge: float | str = "auto") -> Skill:
     """The teacher's skill from their demonstrations (goal model from all of them, as the paper)."""
-    return Skill.learn(demos, goal_from="all", restarts=restarts, random_state=seed)
+    return Skill.learn(demos, goal_from="all", restarts=restarts, random_state=seed, goal_ridge=goal_ridge)
 
 
 #: ``plan(model, object_pose) -> Trajectory``: the robot-frame trajectory to execute for a perceived object.
@@ -256,11 +258,13 @@ class TrialOutcome:
     verdict: str | None = None
 
 
-def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
+def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
               watch: Watcher | None = None, judge: bool = True) -> TrialOutcome:
     """Execute once from ``pose`` in a fresh world; the physics alone judges the result.
 
-    ``plan`` makes the trajectory for the perceived object; ``watch`` may stop the
+    ``plan`` makes the trajectory for the perceived object (``plan(skill_model, object_pose)``;
+    with ``skill_model=None`` nothing is monitored: ``log_likelihood`` is ``-inf`` and the
+    observations are kept for goal models to score later); ``watch`` may stop the
     execution after any keyframe (online monitoring).  The predicate is read once, at
     the end, and not at all with ``judge=False`` (``success`` is then None and
     ``quantities`` holds only what the robot knows): for a learner that must not see it.
@@ -303,7 +307,7 @@ def run_trial(skill_model: Skill, skill: str, pose: int, seed: int, plan: Planne
             settle(world, SETTLE_SECONDS[skill])
         outcome = world.outcome() if judge else None
         seen = [o for o in obs if o is not None]
-        if seen:
+        if seen and skill_model is not None:
             verdict = skill_model.monitor(np.stack(seen))
             ll, running = float(verdict.log_likelihood), tuple(verdict.running)
         else:  # never seen: the goal model has nothing to accept, the robot judges it failed
@@ -341,7 +345,8 @@ STUDY_PLANNERS: tuple[str, ...] = tuple(dict.fromkeys(("alg1", planners.DEFAULT_
 
 
 def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
-               restarts: int = 10, planner_names: tuple[str, ...] = STUDY_PLANNERS) -> TrialBatch:
+               restarts: int = 10, planner_names: tuple[str, ...] = STUDY_PLANNERS,
+               goal_ridge: float | str = "auto") -> TrialBatch:
     """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with each of ``planner_names``.
 
     ``executions`` are Alg. 1's (the paper's Table 3); ``by_planner`` holds every planner's, each trial k
@@ -353,7 +358,7 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
     t0 = time.perf_counter()
     code = SKILL_CODES[skill]
     try:
-        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99))
+        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99), goal_ridge)
     except KeylfdError as err:
         batch.notes.append({"trial": None, "pose": None, "success": None, "seconds": 0.0,
                             "error": f"learning failed: {err}"})
@@ -361,6 +366,7 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
     batch.learn_seconds = time.perf_counter() - t0
     names = tuple(dict.fromkeys(("alg1", *planner_names)))
     batch.by_planner = {name: [] for name in names}
+    batch.model = model
     for k in range(n_trials):
         pose = trial_pose(k)
         t1 = time.perf_counter()
