@@ -9,8 +9,12 @@
   (:mod:`keylfd.study.benchmark`), when it ran;
 - ``table2a_all.{paper,calibrated}`` / ``table2b_all.{paper,calibrated}``: Table 2's All-column averages
   (1-vs-rest and within-teacher leave-one-out, goal models from all demonstrations);
+- ``execution_planner.<name>``: Table 3's scenes executed with each of the study's planners
+  (:mod:`keylfd.planners`; ``alg1`` is the paper's, and ``execution``);
 - with ``--improve``: ``early_stop.{caught_before_end,false_alarms}``, the fraction of failed Table-3
-  executions alarmed before their last keyframe and of successful ones alarmed at all.
+  executions alarmed before their last keyframe and of successful ones alarmed at all; ``retry`` (success
+  within the tries, the robot deciding from its own goal model) and ``improvement.{before,after}``
+  (the default planner's success before and after self-improvement).
 
 A figure that was not measured is None.  New headline figures are added to :func:`skill_summary`.
 """
@@ -45,10 +49,15 @@ def skill_summary(results: Mapping[str, Any], skill: str) -> dict[str, Any]:
                                    **{r: _get(bench, "accuracy", r) for r in RULES}}
     for analysis in ("table2a", "table2b"):
         out[f"{analysis}_all"] = {r: _get(entry, analysis, "all", "average", r) for r in RULES}
+    out["execution_planner"] = dict(entry.get("execution_planner") or {})
     early = _get(results, "beyond", "early_stop", skill, "overall")
     if early is not None:
         out["early_stop"] = {"caught_before_end": early.get("detected_early_rate"),
                              "false_alarms": early.get("false_alarm_rate")}
+    planned = entry.get("planned_beyond")
+    if planned is not None:
+        out["retry"] = planned.get("retry")
+        out["improvement"] = dict(planned.get("improvement") or {})
     return out
 
 
@@ -72,8 +81,15 @@ def summary_lines(summary: Mapping[str, Any]) -> list[str]:
                 f"{pct(b['calibrated'])} (τc); Table 2 All 1-vs-rest {pct(s['table2a_all']['paper'])} / "
                 f"{pct(s['table2a_all']['calibrated'])}, within-teacher {pct(s['table2b_all']['paper'])} / "
                 f"{pct(s['table2b_all']['calibrated'])}")
+        if s.get("execution_planner"):
+            text += "; execution by planner " + ", ".join(f"{n} {pct(r)}" for n, r in s["execution_planner"].items())
         if "early_stop" in s:
             text += (f"; early stop caught {pct(s['early_stop']['caught_before_end'])} of failures before the end, "
                      f"false alarms on {pct(s['early_stop']['false_alarms'])} of successes")
+        if "retry" in s:
+            text += f"; retry {pct(s['retry'])} within the tries"
+        if "improvement" in s:
+            text += (f"; self-improvement {pct(s['improvement'].get('before'))} → "
+                     f"{pct(s['improvement'].get('after'))}")
         lines.append(text + ".")
     return lines
