@@ -101,7 +101,7 @@ def _collect(args: tuple) -> TeacherLog:
 def _trials(args: tuple) -> TrialBatch:
     quiet_worker()
     teacher, index, skill, demos, n_trials, seed, restarts, goal_ridge = args
-    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts, goal_ridge)
+    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts, goal_ridge=goal_ridge)
 
 
 def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
