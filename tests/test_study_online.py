@@ -29,7 +29,8 @@ from keylfd.study.monitoring import Execution  # noqa: E402
 from keylfd.study.online import (early_decision, early_stop_stats, executions_from_results, retry_batch,  # noqa: E402
                                  retry_stats)
 from keylfd.study.online_report import markdown, plot_early, plot_retry  # noqa: E402
-from keylfd.study.trials import ANGULAR_SPEED, V_AVG, TrackingPerceiver, derived_seed, run_trial  # noqa: E402
+from keylfd.study.trials import ANGULAR_SPEED, V_AVG, derived_seed, run_trial  # noqa: E402
+from keylfd.study.tracking import TrackingPerceiver  # noqa: E402
 from keylfd.trajectory import spline  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")

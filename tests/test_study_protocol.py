@@ -15,7 +15,8 @@ from keylfd.perception.features import CENTROID, YAW  # noqa: E402
 from keylfd.study.protocol import (abandon, collect_teacher, give_goal_only, give_kinesthetic,  # noqa: E402
                                    make_world, skill_order)
 from keylfd.study.teachers import goal_schedule, kinesthetic_path, teacher, with_profile  # noqa: E402
-from keylfd.study.trials import TrackingPerceiver, derived_seed  # noqa: E402
+from keylfd.study.trials import derived_seed  # noqa: E402
+from keylfd.study.tracking import TrackingPerceiver  # noqa: E402
 from keylfd.teach.session import Session, State  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 

@@ -38,7 +38,8 @@ from keylfd.precondition import PreconditionCheck
 from keylfd.sim.expert import prepare_hand
 from keylfd.sim.scenes import make_scene
 from keylfd.sim.world import World
-from keylfd.study.trials import SKILL_CODES, TrackingPerceiver, derived_seed, learn_skill
+from keylfd.study.trials import SKILL_CODES, derived_seed, learn_skill
+from keylfd.study.tracking import TrackingPerceiver
 
 #: The option of each skill's scene that starts it in its goal state.
 DONE_OPTION = {"close_box": "closed", "pour": "filled"}

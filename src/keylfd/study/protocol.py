@@ -48,7 +48,8 @@ from keylfd.study.goal_only import POUR_WAIT, give_goal_only, park as _park, mar
 from keylfd.study.results import Dropped
 from keylfd.study.hand import WithTeacherHand
 from keylfd.study.teachers import TeacherPath, TeacherProfile, goal_schedule, kinesthetic_path
-from keylfd.study.trials import SKILL_CODES, TrackingPerceiver, derived_seed
+from keylfd.study.trials import SKILL_CODES, derived_seed
+from keylfd.study.tracking import TrackingPerceiver
 from keylfd.study.watching import MAX_REDOS, Glance, wait_for_result
 from keylfd.teach.session import Session
 from keylfd.teach.store import Store

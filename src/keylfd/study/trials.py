@@ -5,7 +5,7 @@ pose (poses cycle 1, 2, 3, 1, 2, ... with seeded jitter), perceives the object
 (the action model's frame), plans Alg. 1's trajectory from the arm's current
 pose, and follows it.  At every action keyframe the camera is read and the
 teacher's goal model gets one observation (goal vector relative to the first
-keyframe's box, :class:`~keylfd.study.protocol.TrackingPerceiver`); a keyframe
+keyframe's box, :class:`~keylfd.study.tracking.TrackingPerceiver`); a keyframe
 at which the object cannot be perceived gives no observation.  The robot looks
 at its last keyframe as a teacher's "end here" was looked at: after waiting
 until the scene has come to rest (:func:`keylfd.study.watching.wait_for_result`),
@@ -19,7 +19,6 @@ outcome before the execution is over.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import time
@@ -29,28 +28,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from keylfd import planners, poses
+from keylfd import planners
 from keylfd.demo import DemoSet
 from keylfd.errors import KeylfdError, ObjectNotFound
-from keylfd.perception import perceive
 from keylfd.perception.box import wrap_turn
-from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW
-from keylfd.perception.percept import Percept, PerceptionParams
+from keylfd.perception.features import FEATURE_NAMES
 from keylfd.sim.expert import SETTLE_SECONDS, prepare_hand, settle
 from keylfd.sim.scenes import make_scene
-from keylfd.sim.scenes.poses import placement
 from keylfd.sim.world import World
 from keylfd.robot import STOP
 from keylfd.skill import Skill
 from keylfd.study.monitoring import Execution
+from keylfd.study.tracking import TrackingPerceiver, yaw_of
 from keylfd.study.watching import wait_for_result
 from keylfd.trajectory import Trajectory
 
 #: Stable numbers of the skills in derived seeds.
 SKILL_CODES = {"touch": 0, "close_box": 1, "pour": 2}
-#: Fewest object points at a keyframe, as a fraction of the most seen before in the demonstration:
-#: below it the object counts as hidden (the arm or the teacher's hand over it) and the keyframe as unusable.
-MIN_VISIBLE = 0.05
 N_FEATURES = len(FEATURE_NAMES)
 
 
@@ -66,88 +60,6 @@ def quiet_worker() -> None:
 def derived_seed(*parts: int) -> int:
     """A 32-bit seed from integers (root seed, teacher, skill, ...) via SeedSequence: order-free."""
     return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
-
-
-class TrackingPerceiver:
-    """``perceive(cloud, near=None) -> Percept`` that tracks one object through a demonstration.
-
-    ``near=None`` starts a new demonstration: the object is the candidate nearest
-    the expected position (:meth:`expect`: where the experimenter placed it), its
-    frame the one perception gives it (:func:`keylfd.perception.perceive`: the
-    object's own asymmetry, e.g. the open lid behind a box, else the frame nearest
-    yaw 0).  Later calls track from the previous keyframe -- nearest candidate,
-    and of the box's symmetric frames the one nearest the previous yaw -- and
-    return features with centroid and yaw relative to the first keyframe's box.
-
-    Parameters
-    ----------
-    min_visible : float
-        Fewest points, as a fraction of the most seen so far in the demonstration.
-    max_jump : float
-        Farthest the box centre may be from the previous keyframe's (m): anything farther is
-        something else (the arm, a hand), the object itself is hidden.
-    params : PerceptionParams
-    """
-
-    def __init__(self, min_visible: float = MIN_VISIBLE, max_jump: float = 0.2,
-                 params: PerceptionParams = PerceptionParams()):
-        self.min_visible = float(min_visible)
-        self.max_jump = float(max_jump)
-        self.params = params
-        self.expected_xy = np.zeros(2)
-        self._origin: np.ndarray | None = None
-        self._prev_yaw = 0.0
-        self._prev_xyz = np.zeros(3)
-        self._most = 0
-
-    def expect(self, xy) -> None:
-        """Where (robot-frame x, y) the object was placed: the first keyframe takes the candidate nearest it."""
-        self.expected_xy = np.asarray(xy, dtype=float)[:2]
-
-    def expect_placement(self, skill: str, pose: int) -> None:
-        """Expect ``skill``'s object at its nominal placement ``pose`` (where the experimenter set it up)."""
-        self.expect(placement(skill, pose).xy)
-
-    def new_origin(self) -> None:
-        """Keep tracking the object, but make the next call's box the origin of the relative features.
-
-        For an execution: the object was found before the arm moved (unoccluded); the
-        first action keyframe then starts the goal sequence, as a demonstration's first
-        keyframe does, without choosing the object afresh next to the arm and what it holds.
-        """
-        self._origin = None
-
-    def __call__(self, cloud, near=None) -> Percept:
-        first = near is None
-        if first:
-            self._origin, self._most = None, 0
-            target, ref = np.array([*self.expected_xy, 0.05]), None
-        else:
-            target, ref = self._prev_xyz, self._prev_yaw
-        origin = first or self._origin is None
-        p = perceive(cloud, target, reference_yaw=ref, expected_points=self._most or None, params=self.params)
-        if not first and np.linalg.norm(p.box_pose[:3] - target) > self.max_jump:
-            raise ObjectNotFound(f"object not found where it was: the nearest candidate is "
-                                 f"{np.linalg.norm(p.box_pose[:3] - target):.2f} m away (at most {self.max_jump} m)")
-        if not first and p.visible_fraction < self.min_visible:
-            raise ObjectNotFound(f"object occluded: {p.n_points} points, {p.visible_fraction:.0%} of the "
-                                 f"{self._most} seen before (need {self.min_visible:.0%})")
-        yaw, box = float(p.yaw), np.asarray(p.box_pose, dtype=np.float64)
-        if origin:
-            self._origin = box
-        features = np.array(p.features, dtype=np.float64)
-        rel = poses.robot_to_object(self._origin, box)
-        features[CENTROID] = 0.0 if origin else rel[:3]
-        features[YAW] = 0.0 if origin else float(wrap_turn(yaw - _yaw(self._origin)))
-        self._prev_xyz, self._prev_yaw = box[:3].copy(), yaw
-        self._most = max(self._most, int(p.n_points))
-        return dataclasses.replace(p, features=features)
-
-
-def _yaw(pose: np.ndarray) -> float:
-    w, z = float(pose[3]), float(pose[6])
-    return 2.0 * np.arctan2(z, w)
-
 
 
 #: The monitor's verdict on an execution in which the object was never observed.
@@ -326,7 +238,7 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
 
 def pose_error_quantities(perceived: np.ndarray, true: np.ndarray) -> dict[str, float]:
     """Perceived minus true object pose (robot frame): x, y in m, yaw in degrees wrapped to (-180, 180]."""
-    dyaw = float(np.degrees(wrap_turn(_yaw(perceived) - _yaw(true))))
+    dyaw = float(np.degrees(wrap_turn(yaw_of(perceived) - yaw_of(true))))
     return {"pose_error_x_m": float(perceived[0] - true[0]), "pose_error_y_m": float(perceived[1] - true[1]),
             "pose_error_yaw_deg": dyaw}
 

@@ -35,15 +35,12 @@ and reading reports None while they are missing.
 from __future__ import annotations
 
 import functools
-import io
 import json
 import os
 import socket
 import sqlite3
 import time
 import urllib.parse
-import zipfile
-import zlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -51,49 +48,7 @@ import numpy as np
 
 from keylfd.errors import DataError, FormatError, KeylfdError
 from keylfd.teach.capture import CapturedKeyframe
-
-SCHEMA_VERSION = 1
-
-_SCHEMA = """
-CREATE TABLE teachers (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE);
-CREATE TABLE skills (id INTEGER PRIMARY KEY, name TEXT NOT NULL UNIQUE);
-CREATE TABLE sessions (
-    id INTEGER PRIMARY KEY, teacher_id INTEGER NOT NULL REFERENCES teachers(id),
-    pid INTEGER NOT NULL, host TEXT NOT NULL, started REAL NOT NULL);
-CREATE TABLE demonstrations (
-    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id),
-    teacher_id INTEGER NOT NULL REFERENCES teachers(id), skill_id INTEGER NOT NULL REFERENCES skills(id),
-    kind TEXT NOT NULL CHECK (kind IN ('kinesthetic', 'goal_only')),
-    status TEXT NOT NULL CHECK (status IN ('pending', 'complete', 'abandoned')),
-    n_keyframes INTEGER NOT NULL DEFAULT 0, object_pose TEXT, started REAL NOT NULL, ended REAL,
-    outcome TEXT, reason TEXT);
-CREATE TABLE keyframes (
-    demo_id INTEGER NOT NULL REFERENCES demonstrations(id), idx INTEGER NOT NULL,
-    command TEXT NOT NULL, time REAL NOT NULL, data BLOB NOT NULL, PRIMARY KEY (demo_id, idx));
-CREATE TABLE events (
-    id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id), time REAL NOT NULL,
-    state_from TEXT NOT NULL, state_to TEXT NOT NULL, command TEXT, ok INTEGER NOT NULL, message TEXT NOT NULL);
-CREATE INDEX demonstrations_by_teacher_skill ON demonstrations (teacher_id, skill_id, status);
-"""
-
-_TABLES = ("teachers", "skills", "sessions", "demonstrations", "keyframes", "events")
-_ARRAYS = ("goal", "action", "ee_pose", "box_pose", "box_size", "object_xyz", "object_rgb")
-
-
-def _pack(kf: CapturedKeyframe) -> bytes:
-    arrays = {k: getattr(kf, k) for k in _ARRAYS if getattr(kf, k) is not None}
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
-    return buf.getvalue()
-
-
-def _unpack(blob: bytes, where: str) -> dict[str, np.ndarray]:
-    try:
-        with np.load(io.BytesIO(blob), allow_pickle=False) as z:
-            return {k: z[k] for k in z.files}
-    except (ValueError, OSError, EOFError, zipfile.BadZipFile, zlib.error) as err:
-        raise FormatError(f"{where}: keyframe data is not a valid .npz ({err})") from None
-
+from keylfd.teach.store_schema import ARRAYS, SCHEMA, SCHEMA_VERSION, TABLES, pack_keyframe, unpack_keyframe
 
 def _reads(method):
     """A reading method whose damaged-file failures (SQLite errors, malformed rows) become one FormatError."""
@@ -196,7 +151,7 @@ class Store:
         except sqlite3.DatabaseError as err:
             self.db.close()
             raise FormatError(f"{self.path}: not a keylfd session store ({err})") from None
-        missing = set(_TABLES) - tables
+        missing = set(TABLES) - tables
         if version != SCHEMA_VERSION or missing:
             self.db.close()
             what = "an empty file" if not tables and os.path.getsize(self.path) == 0 else (
@@ -205,7 +160,7 @@ class Store:
             raise FormatError(f"{self.path}: not a keylfd session store ({what})")
 
     def _create(self) -> None:
-        for stmt in filter(str.strip, _SCHEMA.split(";")):
+        for stmt in filter(str.strip, SCHEMA.split(";")):
             self.db.execute(stmt)
         self.db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
@@ -261,7 +216,7 @@ class Store:
                 raise DataError(f"demonstration {demo_id}: not pending (status {row and row[0]!r})")
             self.db.executemany(
                 "INSERT INTO keyframes (demo_id, idx, command, time, data) VALUES (?, ?, ?, ?, ?)",
-                [(demo_id, i, kf.command, kf.time, _pack(kf)) for i, kf in enumerate(keyframes)])
+                [(demo_id, i, kf.command, kf.time, pack_keyframe(kf)) for i, kf in enumerate(keyframes)])
             self.db.execute("UPDATE demonstrations SET status = 'complete', n_keyframes = ?, object_pose = ?, "
                             "ended = ? WHERE id = ?", (len(keyframes), pose, time.time(), demo_id))
 
@@ -385,7 +340,7 @@ class Store:
         """Raw data of a demonstration's keyframes: per keyframe ``command``, ``time`` and the arrays."""
         rows = self.db.execute("SELECT idx, command, time, data FROM keyframes WHERE demo_id = ? ORDER BY idx",
                                (demo_id,)).fetchall()
-        return [{"command": c, "time": t, **_unpack(b, f"{self.path}: demonstration {demo_id} keyframe {i}")}
+        return [{"command": c, "time": t, **unpack_keyframe(b, f"{self.path}: demonstration {demo_id} keyframe {i}")}
                 for i, c, t, b in rows]
 
     @_reads
