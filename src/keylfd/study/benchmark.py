@@ -102,7 +102,7 @@ def variant_plan(skill: str, variant: str, reference: np.ndarray):
     keyframes = variant_keyframes(skill, variant)
 
     def plan(_model: Any, object_pose: np.ndarray) -> Trajectory:
-        kf = keyframes if skill == "pour" else expert.facing(keyframes, object_pose, reference)
+        kf = expert.facing(skill, keyframes, object_pose, reference)
         placed = poses.object_to_robot(object_pose, kf)
         return spline(placed, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, frame="robot")
 
