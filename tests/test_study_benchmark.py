@@ -79,16 +79,21 @@ def test_summary_takes_the_headline_figures_as_fractions():
                             "calibrated": {"overall": {"accuracy": 0.7, "baseline": 0.6}}},
              "table2a": {"all": {"average": {"paper": 0.1, "calibrated": 0.9}}},
              "table2b": {"all": {"average": {"paper": 0.2, "calibrated": 0.8}}},
-             "monitoring_benchmark": {"median_auc": 0.75, "accuracy": {"paper": 0.55, "calibrated": 0.65}}}
-    results = {"skills": {"pour": entry, "close_box": {k: v for k, v in entry.items() if k != "monitoring_benchmark"}},
+             "monitoring_benchmark": {"median_auc": 0.75, "accuracy": {"paper": 0.55, "calibrated": 0.65}},
+             "execution_planner": {"alg1": 0.4, "coverage": 0.6},
+             "planned_beyond": {"retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}}
+    results = {"skills": {"pour": entry, "close_box": {k: v for k, v in entry.items()
+                                                       if k not in ("monitoring_benchmark", "planned_beyond")}},
                "beyond": {"early_stop": {"pour": {"overall": {"detected_early_rate": 0.25, "false_alarm_rate": 0.1}}}}}
     s = build_summary(results)
     assert s["pour"] == {"execution": 0.4, "monitoring": {"paper": 0.5, "calibrated": 0.7, "baseline": 0.6},
                          "monitoring_benchmark": {"median_auc": 0.75, "paper": 0.55, "calibrated": 0.65},
                          "table2a_all": {"paper": 0.1, "calibrated": 0.9},
                          "table2b_all": {"paper": 0.2, "calibrated": 0.8},
-                         "early_stop": {"caught_before_end": 0.25, "false_alarms": 0.1}}
+                         "execution_planner": {"alg1": 0.4, "coverage": 0.6},
+                         "early_stop": {"caught_before_end": 0.25, "false_alarms": 0.1},
+                         "retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}
     assert s["close_box"]["monitoring_benchmark"] == {"median_auc": None, "paper": None, "calibrated": None}
-    assert "early_stop" not in s["close_box"]
+    assert "early_stop" not in s["close_box"] and "retry" not in s["close_box"]
     lines = summary_lines(s)
     assert len(lines) == 2 and "median AUC 0.75" in lines[0] and "55.0 %" in lines[0]
