@@ -50,6 +50,11 @@ RELATIVE = (*range(CENTROID.start, CENTROID.stop), YAW)
 BOX_FEATURES = tuple(FEATURE_NAMES.index(n) for n in (
     "mean_r", "mean_g", "mean_b", "volume", "surface_area", "side_x", "side_y", "side_z", "aspect_ratio",
     "area_per_volume"))
+#: The ridge of the pre-condition's models.  Not the data-chosen one of the goal models
+#: (keylfd.ridge): that ridge maximises the held-out likelihood of whole demonstrations and makes
+#: the models so wide that start and goal states overlap (a closed box was accepted as a start,
+#: measured); the check was designed and measured with this one.
+PRECONDITION_RIDGE = 1e-3
 #: The compared rules: PreconditionCheck.fit options.
 RULES: dict[str, dict] = {
     "start": {},
@@ -109,9 +114,10 @@ def precondition_trials(teacher: str, teacher_index: int, skill: str, demos: Dem
     model = None
     checks: dict[str, PreconditionCheck] = {}
     try:
-        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 790)).goal_model
+        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 790),
+                            goal_ridge=PRECONDITION_RIDGE).goal_model
         for rule, options in RULES.items():
-            checks[rule] = PreconditionCheck.fit(demos, restarts=restarts,
+            checks[rule] = PreconditionCheck.fit(demos, restarts=restarts, reg_covar=PRECONDITION_RIDGE,
                                                  random_state=derived_seed(seed, teacher_index, code, 791), **options)
         out["checks"] = {rule: c.as_dict() for rule, c in checks.items()}
     except KeylfdError as err:
