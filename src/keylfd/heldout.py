@@ -34,18 +34,13 @@ from typing import Any, TypeVar
 import numpy as np
 
 from keylfd.errors import DataError
+from keylfd.ranges import check_int
 
 T = TypeVar("T")
 #: ``fit(training sequences, seed) -> model``; raises DataError when every fit failed.
 Fit = Callable[[list[np.ndarray], int], Any]
 #: ``score(model, sequence) -> value``.
 Score = Callable[[Any, np.ndarray], T]
-
-
-def _check_int(name: str, value: object, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise DataError(f"{name}: expected an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 def inner_folds(n: int, max_folds: int, random_state: int) -> list[tuple[np.ndarray, np.ndarray, int]]:
@@ -55,7 +50,7 @@ def inner_folds(n: int, max_folds: int, random_state: int) -> list[tuple[np.ndar
     ``SeedSequence(random_state)`` shuffles the assignment (only when K < n: otherwise fold j
     holds sequence j, leave-one-out), child j + 1 seeds fold j's fit.
     """
-    _check_int("max_folds", max_folds, 2)
+    check_int(max_folds, "max_folds", 2)
     k = min(int(n), int(max_folds))
     children = np.random.SeedSequence(int(random_state)).spawn(k + 1)
     order = np.random.default_rng(children[0]).permutation(n) if k < n else np.arange(n)
@@ -143,7 +138,7 @@ class MarginRule:
     abs_margin: float = 1.0
 
     def __post_init__(self) -> None:
-        _check_int("max_folds", self.max_folds, 2)
+        check_int(self.max_folds, "max_folds", 2)
         for name in ("rel_margin", "abs_margin"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) \

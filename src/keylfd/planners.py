@@ -39,6 +39,7 @@ import numpy as np
 from keylfd import action
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.hmm_em import viterbi
+from keylfd.ranges import check_int
 
 __all__ = ["COMMON", "DEFAULT_PLANNER", "PLANNERS", "action_structure", "common_states", "coverage_path",
            "plan_path", "typical_length", "viterbi_path"]
@@ -103,8 +104,7 @@ def viterbi_path(model: Any, length: int, start_state: int | None = None) -> act
     ``length`` states has a positive probability, the longest shorter one that has (at least two
     states in a model of two or more).  ``start_state`` fixes the first state.
     """
-    if isinstance(length, bool) or not isinstance(length, (int, np.integer)) or length < 1:
-        raise DataError(f"length: expected an integer >= 1, got {length!r}")
+    check_int(length, "length", 1)
     log_pi, log_t, log_zeta = action._parameters(model)
     log_pi = _start_mask(log_pi, start_state)
     n = log_pi.size

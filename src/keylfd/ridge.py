@@ -34,6 +34,7 @@ import numpy as np
 
 from keylfd.errors import DataError
 from keylfd.heldout import bic_fit, heldout_scores, sequence_score
+from keylfd.ranges import check_int
 
 #: The ridges tried (standardised units: 1 is the data's own variance per feature), from the HMM's old
 #: fixed default up to ten times the data's variance.
@@ -74,9 +75,7 @@ class RidgeSearch:
             raise DataError(f"ridge grid: expected distinct finite ridges > 0 in increasing order, got {self.grid!r}")
         object.__setattr__(self, "grid", grid)
         for name, low in (("max_folds", 2), ("restarts", 1), ("random_state", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-                raise DataError(f"ridge search {name}: expected an integer >= {low}, got {value!r}")
+            check_int(getattr(self, name), f"ridge search {name}", low)
 
     def as_dict(self) -> dict[str, object]:
         return {"grid": list(self.grid), "max_folds": int(self.max_folds), "restarts": int(self.restarts),
