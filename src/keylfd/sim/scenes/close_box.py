@@ -190,6 +190,17 @@ class CloseBoxScene(PlacedScene):
         self._resolve(world.model)
         return float(np.degrees(world.data.qpos[world.model.jnt_qposadr[self._ids["hinge"]]]))
 
+    def set_lid_angle_deg(self, world, angle_deg: float, forward: bool = True) -> None:
+        """Turn the lid kinematically to ``angle_deg`` (0 = closed) and stop it there.
+
+        ``forward=False`` leaves ``mj_forward`` to the caller (a caller that steps next needs none).
+        """
+        self._resolve(world.model)
+        world.data.qpos[world.model.jnt_qposadr[self._ids["hinge"]]] = np.radians(angle_deg)
+        world.data.qvel[world.model.jnt_dofadr[self._ids["hinge"]]] = 0.0
+        if forward:
+            mujoco.mj_forward(world.model, world.data)
+
     def box_pose(self, world) -> np.ndarray:
         """Pose of the box body (box coordinates), shape (7,), robot frame."""
         self._resolve(world.model)
