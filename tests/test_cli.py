@@ -218,7 +218,7 @@ def test_plan_into_a_closed_pipe_is_quiet(skill_file):
 def test_broken_pipe_in_main_is_status_141(skill_file, monkeypatch, capsys):
     import os
 
-    from keylfd import core_commands
+    from keylfd.cli import core as core_commands
 
     def closed(args):
         raise BrokenPipeError(32, "Broken pipe")

@@ -146,7 +146,7 @@ def test_an_execution_bag_without_commands_is_monitored(live, tmp_path, capsys):
 
     from keylfd import poses
     from keylfd.cli import main
-    from keylfd.core_commands import load_observations
+    from keylfd.cli.core import load_observations
 
     rec, live_demos, db = live
     rows = [r for r in messages(rec, Msgs(get_typestore(Stores.ROS2_HUMBLE), False), Style())

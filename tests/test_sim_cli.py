@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from keylfd.errors import FormatError
-from keylfd.sim import commands, expert
+from keylfd.sim import expert
+from keylfd.cli import sim as commands
 from keylfd.trajectory import Trajectory, spline
 
 
@@ -35,7 +36,7 @@ def _run(argv: list[str], capsys) -> tuple[int, str, str]:
 def test_sim_is_registered_in_the_cli():
     from keylfd import cli
 
-    assert "keylfd.sim.commands" in cli._PLUGINS
+    assert "keylfd.cli.sim" in cli._PLUGINS
     args = _parser().parse_args(["sim", "expert", "--skill", "pour", "--pose", "3", "--seed", "4", "--json"])
     assert (args.skill, args.pose, args.seed, args.json) == ("pour", 3, 4, True)
     assert args.func is commands.cmd_expert

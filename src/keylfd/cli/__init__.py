@@ -1,8 +1,8 @@
 """The ``keylfd`` command.
 
-Core sub-commands live here; the outer layers (simulation, teaching, study)
-each add theirs through a ``register(subparsers)`` function in their
-``commands`` module, listed in ``_PLUGINS``.  A user error (any
+:mod:`.core` has the core's sub-commands; :mod:`.teach`, :mod:`.sim`, :mod:`.study` and
+:mod:`.ros` add those of the outer layers, each through a ``register(subparsers)`` function,
+listed in ``_PLUGINS`` (imported on use, so that the core commands need no extra).  A user error (any
 :class:`~keylfd.errors.KeylfdError`, or an option argparse rejects) prints one
 line to stderr and exits 2.  A reader that closes the output early
 (``keylfd plan ... | head``) ends the command quietly with status 141, as
@@ -20,8 +20,8 @@ from collections.abc import Sequence
 from keylfd.errors import KeylfdError
 
 # Modules with a ``register(subparsers)`` function adding their sub-commands.
-_PLUGINS: tuple[str, ...] = ("keylfd.teach.commands", "keylfd.sim.commands", "keylfd.study.commands",
-                             "keylfd.ros.commands")
+_PLUGINS: tuple[str, ...] = ("keylfd.cli.teach", "keylfd.cli.sim", "keylfd.cli.study",
+                             "keylfd.cli.ros")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -37,9 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Learn an action model and a goal model from keyframe demonstrations.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    from keylfd import core_commands
+    from keylfd.cli import core
 
-    core_commands.register(sub)
+    core.register(sub)
     for name in _PLUGINS:
         importlib.import_module(name).register(sub)
     return parser
@@ -65,6 +65,3 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
         return 141
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
