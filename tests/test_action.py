@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from keylfd import action, poses
+from keylfd.execution import action
+from keylfd.execution import poses
 from keylfd.errors import DataError
 
 

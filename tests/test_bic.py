@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from keylfd.bic import BicRow, Selection
+from keylfd.hmm.selection import BicRow, Selection
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.hmm import GaussianHMM, select_bic
 

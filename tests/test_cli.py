@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from keylfd.cli import build_parser, main
-from keylfd.synthetic import synthetic_demoset, synthetic_observations
-from keylfd.trajectory import Trajectory
+from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
+from keylfd.execution.trajectory import Trajectory
 
 
 @pytest.fixture(scope="module")

@@ -28,8 +28,8 @@ import numpy as np
 import pytest
 
 from keylfd.skill import Skill
-from keylfd.synthetic import synthetic_demoset, synthetic_observations
-from keylfd.trajectory import spline
+from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
+from keylfd.execution.trajectory import spline
 
 SEED = 20261217
 #: Address-space cap of every child: keylfd with MuJoCo and a renderer fits easily; a runaway allocation does not.

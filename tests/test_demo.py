@@ -4,9 +4,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from keylfd.demo import DemoSet, Demonstration, Keyframe
+from keylfd.data.demonstration import DemoSet, Demonstration, Keyframe
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, KeylfdError
-from keylfd.synthetic import synthetic_demoset
+from keylfd.data.synthetic import synthetic_demoset
 
 POSE = np.array([0.1, 0.0, 0.2, 1.0, 0.0, 0.0, 0.0])
 
@@ -110,7 +110,7 @@ def test_load_validates_fields(tmp_path):
     # A non-unit quaternion with a valid checksum: the field check still catches it.
     arrays["action_2"] = arrays["action_2"].copy()
     arrays["action_2"][1, 3:] = [0.2, 0.0, 0.0, 0.0]
-    from keylfd._io import write_container
+    from keylfd.data.container import write_container
 
     manifest.pop("format"), manifest.pop("version"), manifest.pop("sha256")
     write_container(tmp_path / "bad.npz", "keylfd.demoset", 1, manifest, arrays)

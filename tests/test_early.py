@@ -1,13 +1,14 @@
 import numpy as np
 import pytest
 
-from keylfd.early import fit_progress_threshold, heldout_running, retry_plans
+from keylfd.execution.planning import retry_plans
+from keylfd.monitoring.progress import fit_progress_threshold, heldout_running
 from keylfd.errors import DataError
 from keylfd.hmm import select_bic
-from keylfd.monitor import EarlyMonitor, running_scores
+from keylfd.monitoring.monitor import EarlyMonitor, running_scores
 from keylfd.ridge import choose_ridge
 from keylfd.skill import Skill
-from keylfd.synthetic import synthetic_demoset, synthetic_observations
+from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
 
 
 def three_step_sequences(n=6, seed=0):

@@ -4,7 +4,7 @@ import pytest
 from keylfd.errors import DataError
 from keylfd.heldout import MarginRule, bic_fit, heldout_scores, inner_folds, min_minus_margin, sequence_score
 from keylfd.hmm import select_bic
-from keylfd.monitor import running_scores
+from keylfd.monitoring.monitor import running_scores
 
 
 def two_step(n=5, seed=0):

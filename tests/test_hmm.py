@@ -11,7 +11,7 @@ import pytest
 from scipy.special import logsumexp
 from scipy.stats import multivariate_normal
 
-from keylfd import hmm_em
+from keylfd.hmm import _em as hmm_em
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, KeylfdError, NotFittedError
 from keylfd.hmm import GaussianHMM
 

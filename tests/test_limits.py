@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from keylfd.errors import KeylfdError
-from keylfd.limits import ARM_LIMITS, MotionLimitError, MotionLimits, check_motion
-from keylfd.trajectory import spline
+from keylfd.execution.limits import ARM_LIMITS, MotionLimitError, MotionLimits, check_motion
+from keylfd.execution.trajectory import spline
 
 DOWN = [0.0, 1.0, 0.0, 0.0]  # hand pointing down
 

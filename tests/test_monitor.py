@@ -3,7 +3,7 @@ import pytest
 
 from keylfd.errors import DataError
 from keylfd.hmm import GaussianHMM
-from keylfd.monitor import GOAL_THRESHOLD, Monitor, Verdict, monitor
+from keylfd.monitoring.monitor import GOAL_THRESHOLD, Monitor, Verdict, monitor
 
 
 def model(seed=0, d=3, n=3, endprob=True):
@@ -73,13 +73,13 @@ def test_bad_observations():
 def test_running_scores_match_monitor():
     m = model(4)
     q = np.random.default_rng(7).normal(size=(5, 3))
-    from keylfd.monitor import running_scores
+    from keylfd.monitoring.monitor import running_scores
 
     np.testing.assert_allclose(running_scores(m, q), monitor(m, q).running)
 
 
 def test_progress_threshold_rule_and_early_alarm():
-    from keylfd.monitor import EarlyMonitor, ProgressThreshold, running_scores
+    from keylfd.monitoring.monitor import EarlyMonitor, ProgressThreshold, running_scores
 
     runs = [np.array([-1.0, -3.0, -6.0]), np.array([-2.0, -4.0]), np.array([-1.5, -5.0, -7.0, -9.0])]
     pt = ProgressThreshold.from_running(runs, rel_margin=0.5, abs_margin=1.0)
@@ -101,7 +101,7 @@ def test_progress_threshold_rule_and_early_alarm():
 
 
 def test_start_score_prefers_start_states():
-    from keylfd.monitor import start_score
+    from keylfd.monitoring.monitor import start_score
 
     covars = np.tile(np.eye(2) * 0.01, (2, 1, 1))
     m = GaussianHMM.from_params(startprob=np.array([1.0, 0.0]), transmat=np.array([[0.0, 1.0], [0.0, 1.0]]),

@@ -4,7 +4,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from keylfd import planners
+from keylfd.execution import planning as planners
 from keylfd.errors import DataError, InvalidChoiceError
 from test_action import random_model
 

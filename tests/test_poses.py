@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import DataError
 
 

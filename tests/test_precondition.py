@@ -1,4 +1,4 @@
-"""The pre-condition check's rule on synthetic HMM data (keylfd.precondition)."""
+"""The pre-condition check's rule on synthetic HMM data (keylfd.monitoring.precondition)."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from scipy.stats import multivariate_normal
 from keylfd.errors import DataError
 from keylfd.hmm import GaussianHMM, select_bic
 from keylfd.ridge import with_goal_ridge
-from keylfd.monitor import start_score
-from keylfd.precondition import PreconditionCheck, goal_score, separating_threshold, start_score_of
+from keylfd.monitoring.monitor import start_score
+from keylfd.monitoring.precondition import PreconditionCheck, goal_score, separating_threshold, start_score_of
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 

@@ -3,11 +3,12 @@ import json
 import numpy as np
 import pytest
 
-from keylfd import action, poses
-from keylfd.demo import DemoSet
+from keylfd.execution import action
+from keylfd.execution import poses
+from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.skill import Skill
-from keylfd.synthetic import ACTION_STEPS, synthetic_demoset, synthetic_observations
+from keylfd.data.synthetic import ACTION_STEPS, synthetic_demoset, synthetic_observations
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +100,7 @@ def test_load_rejects_damaged_files(skill, tmp_path):
 
 def test_degenerate_but_valid_data_learns():
     rng = np.random.default_rng(0)
-    from keylfd.demo import Demonstration
+    from keylfd.data.demonstration import Demonstration
 
     pose = np.array([0.1, 0, 0.2, 1.0, 0, 0, 0])
     demos = DemoSet([Demonstration.from_arrays(np.ones((1, 43)) + rng.normal(0, 1e-3, (1, 43)) * (k % 2),
@@ -111,7 +112,7 @@ def test_degenerate_but_valid_data_learns():
 
 
 def test_every_planner_plans_and_names_are_validated(skill):
-    from keylfd.planners import PLANNERS
+    from keylfd.execution.planning import PLANNERS
 
     n_demo = sorted(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
     assert skill.info["action_lengths"] == [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import DataError, FormatError
-from keylfd.trajectory import Trajectory, spline
+from keylfd.execution.trajectory import Trajectory, spline
 
 
 def keyframes():
@@ -98,7 +98,7 @@ def test_in_robot_frame():
 def test_sample_budget_is_checked_before_allocating(monkeypatch):
     import tracemalloc
 
-    from keylfd.trajectory import MAX_DURATION, MAX_SAMPLES, SampleBudgetError
+    from keylfd.execution.trajectory import MAX_DURATION, MAX_SAMPLES, SampleBudgetError
 
     # Computed from the segment durations, not from arrays: 1e-9 rad/s would be ~1e15 samples.
     tracemalloc.start()
@@ -124,7 +124,7 @@ def test_sample_budget_is_checked_before_allocating(monkeypatch):
 
 
 def test_csv_with_a_huge_time_or_size_is_refused(tmp_path, monkeypatch):
-    from keylfd import trajectory
+    from keylfd.execution import trajectory
 
     path = tmp_path / "long.csv"
     path.write_text("# frame: robot\nt,x,y,z,qw,qx,qy,qz\n0,0.5,0,0.2,1,0,0,0\n1e12,0.5,0,0.2,1,0,0,0\n")
@@ -141,7 +141,7 @@ def test_csv_with_a_huge_time_or_size_is_refused(tmp_path, monkeypatch):
 
 def test_short_segments_are_slowed_to_the_arms_acceleration_limit():
     """Two keyframes 5 mm apart at 0.12 m/s would take 42 ms, a peak of ~16 m/s^2 for the quintic."""
-    from keylfd.limits import ARM_LIMITS, check_motion
+    from keylfd.execution.limits import ARM_LIMITS, check_motion
 
     kf = np.array([[0.5, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 0.9998, 0, 0, 0.02],
                    [0.6, 0.0, 0.3, 1, 0, 0, 0]], dtype=float)

@@ -6,8 +6,8 @@ everything that must know how a *new* demonstration scores asks a model that
 did not see it.  This module is that engine, used by
 
 - the calibrated goal / action threshold (:func:`keylfd.study.thresholds.calibrate_threshold`),
-- the progress thresholds of early stop (:func:`keylfd.early.fit_progress_threshold`),
-- the pre-condition check (:meth:`keylfd.precondition.PreconditionCheck.fit`),
+- the progress thresholds of early stop (:func:`keylfd.monitoring.progress.fit_progress_threshold`),
+- the pre-condition check (:meth:`keylfd.monitoring.precondition.PreconditionCheck.fit`),
 - the goal model's ridge (:func:`keylfd.ridge.choose_ridge`).
 
 The steps:
@@ -18,7 +18,7 @@ The steps:
    a BIC selection exactly as the model itself is fitted, :func:`bic_fit`) and
    score the held-out sequences with any score function: the whole-sequence
    log-likelihood (:func:`sequence_score`), the running one
-   (:func:`keylfd.monitor.running_scores`), a start score ...  A fold whose
+   (:func:`keylfd.monitoring.monitor.running_scores`), a start score ...  A fold whose
    every fit failed leaves its sequences unscored (``None``).
 3. :class:`MarginRule`: ``min(s) - max(abs_margin, rel_margin * (median(s) - min(s)))``
    over finite held-out scores s: every held-out demonstration passes, with a
@@ -85,7 +85,7 @@ def heldout_scores(sequences: Sequence[np.ndarray], score: Score, fit: Fit, max_
     ----------
     sequences : list of array, shape (T_k, D)
     score : callable
-        ``score(model, sequence)``, e.g. :func:`sequence_score` or :func:`keylfd.monitor.running_scores`.
+        ``score(model, sequence)``, e.g. :func:`sequence_score` or :func:`keylfd.monitoring.monitor.running_scores`.
     fit : callable
         ``fit(training sequences, seed) -> model`` (:func:`bic_fit`); a DataError (every fit
         failed) leaves that fold's sequences unscored.

@@ -12,7 +12,7 @@ Conventions
   points out of the hand (approach direction), its y-axis is the direction the
   fingers close along.
 * A trajectory is any object with the attributes of :class:`TrajectoryLike`
-  (``keylfd.action.Trajectory`` is one).
+  (``keylfd.execution.action.Trajectory`` is one).
 """
 
 from __future__ import annotations
@@ -130,8 +130,8 @@ class Robot(Protocol):
         """Execute a robot-frame trajectory; refuse it (``executed=False``) if a pose is unreachable.
 
         Before moving, the whole trajectory is checked against the arm's velocity, acceleration and
-        workspace limits (:func:`keylfd.limits.check_motion`); beyond them it raises
-        :class:`keylfd.limits.MotionLimitError` naming the first offending sample and does not move.
+        workspace limits (:func:`keylfd.execution.limits.check_motion`); beyond them it raises
+        :class:`keylfd.execution.limits.MotionLimitError` naming the first offending sample and does not move.
         """
 
     def move_to(self, pose: np.ndarray, speed: float = 0.2) -> TrackingReport:

@@ -23,14 +23,17 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import __version__, action, planners, poses
-from keylfd._io import read_container, write_container
-from keylfd.demo import DemoSet
+from keylfd import __version__
+from keylfd.execution import action
+from keylfd.execution import planning as planners
+from keylfd.execution import poses
+from keylfd.data.container import read_container, write_container
+from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.hmm import BicRow, GaussianHMM, select_bic
-from keylfd.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, Verdict, monitor
+from keylfd.monitoring.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, Verdict, monitor
 from keylfd.ridge import RidgeSearch, resolve_ridge
-from keylfd.trajectory import Trajectory
+from keylfd.execution.trajectory import Trajectory
 
 SKILL_FORMAT = "keylfd.skill"
 SKILL_VERSION = 1
@@ -116,7 +119,7 @@ class Skill:
     def plan(self, object_pose: np.ndarray | None = None, v_avg: float = 0.1, dt: float = 0.01,
              angular_speed: float = 0.5, start_pose: np.ndarray | None = None,
              path: action.StatePath | None = None, planner: str = planners.DEFAULT_PLANNER) -> Trajectory:
-        """A trajectory through the state path of ``planner`` (:mod:`keylfd.planners`).
+        """A trajectory through the state path of ``planner`` (:mod:`keylfd.execution.planning`).
 
         Parameters
         ----------

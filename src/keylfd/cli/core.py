@@ -14,9 +14,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from keylfd._io import check_numpy_file, refuse_overwriting_input
+from keylfd.data.container import check_numpy_file, refuse_overwriting_input
 from keylfd.errors import DataError, FormatError
-from keylfd.monitor import Verdict
+from keylfd.monitoring.monitor import Verdict
 from keylfd.ranges import float_arg, int_arg, seed_arg
 
 #: Valid ranges of the numeric options (documented in the README's "Valid ranges").
@@ -25,7 +25,7 @@ V_AVG = float_arg(1e-3, 0.5)  # m/s: the arm's speed limit is 1 m/s and a quinti
 DT = float_arg(1e-3, 0.1)  # s: 1 kHz (a real arm's control rate) .. 10 Hz
 ANGULAR_SPEED = float_arg(1e-3, 1.3)  # rad/s: peak 1.875x, under the arm's 2.5 rad/s
 THRESHOLD = float_arg(-1e12, 0.0)  # log tau: a log-likelihood threshold is <= 0
-from keylfd.planners import DEFAULT_PLANNER, PLANNERS
+from keylfd.execution.planning import DEFAULT_PLANNER, PLANNERS
 
 _console = Console(highlight=False)
 
@@ -91,7 +91,7 @@ def _skill_cls():
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from keylfd.synthetic import synthetic_demoset, synthetic_observations
+    from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
 
     demos = synthetic_demoset(seed=args.seed)
     _console.print(f"[bold]Demonstrations[/bold]: {demos!r}, keyframes per demonstration "
@@ -118,7 +118,7 @@ SESSION_SUFFIXES = (".sqlite", ".sqlite3", ".db")
 
 def load_demos(path: str, teacher: str | None = None, skill: str | None = None):
     """A DemoSet from a DemoSet file or, by its suffix, from a teaching session store."""
-    from keylfd.demo import DemoSet
+    from keylfd.data.demonstration import DemoSet
 
     if Path(path).suffix in SESSION_SUFFIXES:
         if not Path(path).is_file():
@@ -154,7 +154,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from keylfd.trajectory import SampleBudgetError
+    from keylfd.execution.trajectory import SampleBudgetError
 
     if args.output:
         refuse_overwriting_input(args.output, [args.skill])

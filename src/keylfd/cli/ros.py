@@ -15,7 +15,7 @@ from keylfd.errors import DataError
 
 
 def _import(args: argparse.Namespace) -> int:
-    from keylfd._io import write_container
+    from keylfd.data.container import write_container
     from keylfd.ros.importer import ImportOptions, Topics, import_bags
 
     if args.output is None and args.observations is None:

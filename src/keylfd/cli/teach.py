@@ -41,7 +41,7 @@ def _sessions_list(args: argparse.Namespace) -> int:
 
 
 def _sessions_export(args: argparse.Namespace) -> int:
-    from keylfd._io import refuse_overwriting_input
+    from keylfd.data.container import refuse_overwriting_input
 
     refuse_overwriting_input(args.output, [args.db])
     if args.format == "bag":

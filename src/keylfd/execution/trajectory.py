@@ -27,9 +27,9 @@ import numpy as np
 from scipy.interpolate import BPoly
 from scipy.spatial.transform import Rotation, Slerp
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
-from keylfd.limits import ARM_LIMITS
+from keylfd.execution.limits import ARM_LIMITS
 
 FRAMES = ("robot", "object")
 CSV_HEADER = "t,x,y,z,qw,qx,qy,qz"
@@ -211,7 +211,7 @@ class Trajectory:
 #: Peak acceleration of the quintic rest-to-rest time scaling: this times distance / duration^2.
 QUINTIC_PEAK_ACCELERATION = 10.0 / math.sqrt(3.0)
 #: Segments are planned at most at this fraction of the arm's accelerations: the rest covers the
-#: finite differences of the samples that a driver checks (:func:`keylfd.limits.check_motion`).
+#: finite differences of the samples that a driver checks (:func:`keylfd.execution.limits.check_motion`).
 ACCELERATION_MARGIN = 0.5
 
 
@@ -234,7 +234,7 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
         peak acceleration (linear or angular) exceeds ``ACCELERATION_MARGIN``
         of ``limits``' (a short step between two close keyframes).
     frame : {"robot", "object"}
-    limits : keylfd.limits.MotionLimits
+    limits : keylfd.execution.limits.MotionLimits
         The arm whose accelerations bound the segments' durations.
 
     Returns

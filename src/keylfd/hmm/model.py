@@ -23,8 +23,7 @@ Conventions
 
 Parameters are read-only arrays; assigning a new array to one of them drops
 the cached Cholesky factors, which are otherwise computed once.
-``select_bic``, ``BicRow`` and ``Selection`` live in :mod:`keylfd.bic` and are
-re-exported here.
+Model selection by BIC is :mod:`keylfd.hmm.selection`; both are exported by :mod:`keylfd.hmm`.
 """
 
 from __future__ import annotations
@@ -34,10 +33,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from keylfd import hmm_em, hmm_init
+from keylfd.hmm import _em as hmm_em
+from keylfd.hmm import _init as hmm_init
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, NotFittedError
-from keylfd.hmm_cache import Cache, build_cache
-from keylfd.hmm_check import check_frames, check_params, check_random_state, check_sequences
+from keylfd.hmm._cache import Cache, build_cache
+from keylfd.hmm._checks import check_frames, check_params, check_random_state, check_sequences
 
 COVARIANCES = ("full", "diag")
 _PARAM_NAMES = ("startprob", "transmat", "endprob", "has_endprob", "means", "covars", "feature_mean", "feature_scale")
@@ -117,7 +117,7 @@ class GaussianHMM:
         Standardisation applied internally, z = (x - mean) / scale.
     history_ : list of float
         The MAP objective (log-likelihood in original units + log-prior, see
-        :func:`keylfd.hmm_em.baum_welch`) of every parameter set visited; it is
+        :func:`keylfd.hmm._em.baum_welch`) of every parameter set visited; it is
         non-decreasing except at re-seeds (``n_reseeds_``).  The last entry belongs
         to the fitted parameters.
     log_likelihood_ : float
@@ -374,6 +374,4 @@ class GaussianHMM:
         return model
 
 
-from keylfd.bic import BicRow, Selection, select_bic  # noqa: E402  (re-export; bic imports this module lazily)
-
-__all__ = ["GaussianHMM", "BicRow", "Selection", "select_bic", "check_sequences", "count_params", "COVARIANCES"]
+__all__ = ["COVARIANCES", "GaussianHMM", "count_params"]

@@ -23,8 +23,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from keylfd import poses
-from keylfd._io import read_container, write_container
+from keylfd.execution import poses
+from keylfd.data.container import read_container, write_container
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 
 Kind = Literal["kinesthetic", "goal_only"]

@@ -1,6 +1,6 @@
 """State-path planners of the action model: the paper's Algorithm 1 and two that keep the demonstrated structure.
 
-Alg. 1 (:func:`keylfd.action.state_path`) takes the most likely *path* from a
+Alg. 1 (:func:`keylfd.execution.action.state_path`) takes the most likely *path* from a
 prior to a terminal state; the shortest chain of likely transitions wins, so a
 state that the demonstrations visit between two visits of another one (above
 the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
@@ -10,7 +10,7 @@ the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
     (the median number of kinesthetic keyframes) under pi, T and zeta with no
     observations: argmax over s_1..s_L of log pi_s1 + sum log T + log zeta_sL,
     the Viterbi recursion with zero emission scores
-    (:func:`keylfd.hmm_em.viterbi`).  Revisits are allowed (the demonstrations
+    (:func:`keylfd.hmm._em.viterbi`).  Revisits are allowed (the demonstrations
     make them), self-transitions are not: the same pose twice is no motion, and
     with them the recursion spends the length in a state of large
     self-probability (measured: one-keyframe pour plans).  When no sequence of
@@ -26,23 +26,34 @@ Both need what the demonstrations did -- their lengths and their Viterbi
 paths under the action model -- which :func:`action_structure` computes and
 :class:`keylfd.skill.Skill` stores in ``info``.  A skill saved before that was
 stored plans with L = N (the number of states) and no required states.
+
+*Retry.*  :func:`retry_plans` yields different plans of one skill, best first:
+the state path of the skill's planner (:mod:`keylfd.execution.planning`, the library's
+default unless told), then the other planners' paths where they differ and
+keep every state most demonstrations visit, then trajectories whose keyframes
+are drawn from the states' emission Gaussians along the first path.  A path
+that leaves out a demonstrated step (Alg. 1's shortest chains often do) is
+not worth a try of its own: resampling the keyframes of a complete path
+varies what most often goes wrong (how far, how low, how much tilt).
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from keylfd import action
+from keylfd.execution import action
 from keylfd.errors import DataError, InvalidChoiceError
-from keylfd.hmm_em import viterbi
+from keylfd.hmm._em import viterbi
 from keylfd.ranges import check_int
+from keylfd.execution.trajectory import Trajectory
 
 __all__ = ["COMMON", "DEFAULT_PLANNER", "PLANNERS", "action_structure", "common_states", "coverage_path",
-           "plan_path", "typical_length", "viterbi_path"]
+           "Plan", "plan_path", "retry_plans", "typical_length", "viterbi_path"]
 
 #: Planner names: the paper's Alg. 1 and the two of this module.
 PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage")
@@ -189,3 +200,70 @@ def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNE
     if planner == "viterbi":
         return viterbi_path(model, typical_length(info, n), start_state)
     return coverage_path(model, common_states(info, n), start_state)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One plan of a skill: how it was made, its state path and its trajectory.
+
+    Attributes
+    ----------
+    kind : {"most_likely", "next_best", "sampled"}
+    path : StatePath
+    trajectory : Trajectory
+    keyframes : array, shape (K, 7)
+        The plan's keyframes in the object frame: x, y, z, qw, qx, qy, qz.
+    """
+
+    kind: str
+    path: action.StatePath
+    trajectory: Trajectory
+    keyframes: np.ndarray
+
+
+def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 3,
+                random_state: int | np.random.Generator | None = None, v_avg: float = 0.1, dt: float = 0.01,
+                angular_speed: float = 0.5, planner: str = DEFAULT_PLANNER) -> Iterator[Plan]:
+    """Up to ``tries`` different plans of ``skill`` (a :class:`keylfd.skill.Skill`), best first.
+
+    ``planner``'s state path (kind ``"most_likely"``); then the other planners' paths
+    (``"next_best"``) that differ from those and skip no state most demonstrations
+    visit (:func:`keylfd.common_states`); then keyframes sampled from the
+    emission Gaussians along the first path (``"sampled"``, ``random_state`` seeds them).
+    ``object_pose`` (shape (7,), robot frame) puts the trajectories in the robot frame.
+    """
+    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
+        raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    check_planner(planner)
+    model = skill.action_model
+    info = getattr(skill, "info", {}) or {}
+    best = plan_path(model, info, planner)
+    common = set(common_states(info, model.n_states))
+    candidates = [best]
+    for other in PLANNERS:
+        if other != planner:
+            try:
+                path = plan_path(model, info, other)
+            except DataError:
+                continue
+            if common <= set(path.states):
+                candidates.append(path)
+    kw = dict(v_avg=v_avg, dt=dt, angular_speed=angular_speed)
+    rng = np.random.default_rng(random_state)
+    means = np.asarray(model.means_, dtype=np.float64)
+    seen: set[tuple[int, ...]] = set()
+    made = 0
+    for i, path in enumerate(candidates):
+        if made == tries:
+            return
+        if path.states in seen:
+            continue
+        seen.add(path.states)
+        traj = action.trajectory(model, path, object_pose, **kw)
+        made += 1
+        yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(means[list(path.states)]))
+    while made < tries:
+        drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
+        traj = action.trajectory_through(drawn, object_pose, **kw)
+        made += 1
+        yield Plan("sampled", best, traj, action.keyframe_poses(drawn))

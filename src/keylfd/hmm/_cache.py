@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from keylfd import hmm_em
+from keylfd.hmm import _em as hmm_em
 from keylfd.errors import DataError
 
 

@@ -22,9 +22,9 @@ from typing import Protocol
 import numpy as np
 from scipy.sparse.csgraph import csgraph_from_dense, dijkstra
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import DataError, NotFittedError
-from keylfd.trajectory import Trajectory, spline
+from keylfd.execution.trajectory import Trajectory, spline
 
 __all__ = ["StatePath", "Trajectory", "nearest_prior_state", "sampled_trajectory", "spline", "state_path", "state_paths",
            "trajectory"]
@@ -154,7 +154,7 @@ def trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose:
     object_pose : array, shape (7,), optional
         Object pose in the robot frame; the result is then in the robot frame,
         otherwise in the object frame.
-    v_avg, dt, angular_speed : see :func:`keylfd.trajectory.spline`
+    v_avg, dt, angular_speed : see :func:`keylfd.execution.trajectory.spline`
     """
     states = _checked_states(model, path)
     return trajectory_through(np.asarray(model.means_, dtype=np.float64)[states], object_pose, v_avg, dt, angular_speed)

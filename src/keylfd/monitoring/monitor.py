@@ -268,7 +268,7 @@ def start_score(model: ScoringModel, observation: np.ndarray) -> float:
 
     The score behind the pre-condition check (paper Sec. 7.2): before executing, is the
     scene one the skill starts from?  On its own, over all 43 features, it does not tell an
-    already-closed box from an open one in the study; :mod:`keylfd.precondition` has rules that do.
+    already-closed box from an open one in the study; :mod:`keylfd.monitoring.precondition` has rules that do.
     """
     q = _observations(model, observation)
     if q.shape[0] != 1:

@@ -11,7 +11,7 @@ from sklearn.cluster import KMeans
 from sklearn.exceptions import ConvergenceWarning
 from threadpoolctl import ThreadpoolController
 
-from keylfd.hmm_em import Batch, Params
+from keylfd.hmm._em import Batch, Params
 
 _controller: ThreadpoolController | None = None
 

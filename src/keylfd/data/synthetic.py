@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from keylfd.demo import Demonstration, DemoSet
+from keylfd.data.demonstration import Demonstration, DemoSet
 
 #: Canonical action steps in the box frame: position (m) and rotation (rotvec, rad).
 ACTION_STEPS = np.array([

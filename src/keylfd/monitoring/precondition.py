@@ -3,7 +3,7 @@
 Before executing, the goal keyframe of the current scene (the first keyframe of
 an execution: centroid and yaw 0 by construction, everything else as perceived)
 is scored against the goal model's start states with
-:func:`keylfd.monitor.start_score`, s(q) = log sum_i pi_i N(q; mu_i, Sigma_i).
+:func:`keylfd.monitoring.monitor.start_score`, s(q) = log sum_i pi_i N(q; mu_i, Sigma_i).
 A scene whose object looks like the one the demonstrations started from is
 accepted; one that does not (the box already closed, the object of another
 shape or colour) is rejected.
@@ -69,11 +69,11 @@ import numpy as np
 from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
-from keylfd.demo import DemoSet
+from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError
 from keylfd.heldout import bic_fit, heldout_scores, min_minus_margin
 from keylfd.hmm import select_bic
-from keylfd.monitor import ScoringModel, start_score
+from keylfd.monitoring.monitor import ScoringModel, start_score
 from keylfd.ridge import with_goal_ridge
 
 #: Fewest demonstrations for the held-out rule (one held out, at least two to fit on).
@@ -103,7 +103,7 @@ def _log_gauss(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> float:
 
 
 def start_score_of(model: ScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
-    """log sum_i pi_i N(q; mu_i, Sigma_i) (:func:`keylfd.monitor.start_score`), optionally on a feature subset."""
+    """log sum_i pi_i N(q; mu_i, Sigma_i) (:func:`keylfd.monitoring.monitor.start_score`), optionally on a feature subset."""
     q = np.asarray(observation, dtype=np.float64).reshape(-1)
     with np.errstate(divide="ignore"):
         log_pi = np.log(np.asarray(model.startprob_, dtype=np.float64))

@@ -11,14 +11,12 @@ import math
 import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from keylfd.errors import DataError
-
-if TYPE_CHECKING:
-    from keylfd.hmm import GaussianHMM
+from keylfd.hmm._checks import check_sequences
+from keylfd.hmm.model import GaussianHMM, count_params
 
 _RESERVED = ("n_states", "covariance", "random_state")
 
@@ -90,8 +88,6 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
         ``n_failed`` and never stops the search; :class:`DataError` only if every
         fit at every N failed.
     """
-    from keylfd.hmm import GaussianHMM, check_sequences, count_params
-
     seqs = check_sequences(sequences)
     for key in _RESERVED:
         if key in hmm_kwargs:

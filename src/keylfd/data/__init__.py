@@ -1,0 +1,6 @@
+"""Keyframe demonstrations and their files.
+
+:mod:`.demonstration` ``Keyframe``, ``Demonstration``, ``DemoSet`` (saved as JSON + ``.npz``);
+:mod:`.container` the one file format behind every saved object (a manifest, arrays, a digest,
+written atomically); :mod:`.synthetic` demonstrations made up for tests and examples.
+"""

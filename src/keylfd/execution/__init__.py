@@ -1,0 +1,8 @@
+"""From a learned action model to a motion of the robot.
+
+:mod:`.poses` pose conventions (x, y, z, qw, qx, qy, qz) and frames; :mod:`.action` the
+paper's Algorithm 1 (state paths) and the trajectory through a path's states;
+:mod:`.planning` the planners (``alg1``, ``coverage``, ``viterbi``) and retry plans;
+:mod:`.trajectory` acceleration-bounded splines and their CSV files; :mod:`.limits` the arm's
+motion limits every trajectory is checked against.
+"""
