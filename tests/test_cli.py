@@ -24,6 +24,18 @@ def test_info_json(skill_file, capsys):
     assert out["action_model"]["n_features"] == 7 and out["goal_model"]["n_features"] == 43
     assert out["goal_model"]["bic"][0]["n_states"] >= 1
     assert len(out["action_model"]["startprob"]) == out["action_model"]["n_states"]
+    assert out["progress"] is None and out["precondition"] is None and out["config"]["restarts"] == 2
+
+
+def test_learn_can_save_early_stop_and_precondition(tmp_path, capsys):
+    demos = synthetic_demoset().save(tmp_path / "demos.npz")
+    assert main(["learn", str(demos), "-o", str(tmp_path / "s.npz"), "--restarts", "1", "--seed", "4",
+                 "--early-stop", "--precondition"]) == 0
+    assert "progress thresholds, pre-condition check" in " ".join(capsys.readouterr().out.split())
+    assert main(["info", str(tmp_path / "s.npz"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["config"]["restarts"] == 1 and out["config"]["random_state"] == 4
+    assert len(out["progress"]["thresholds"]) >= 1 and np.isfinite(out["precondition"]["threshold"])
 
 
 def test_plan_writes_csv_in_both_frames(skill_file, tmp_path):

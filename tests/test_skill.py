@@ -161,3 +161,51 @@ def test_skill_saved_before_the_ridge_choice_still_loads(tmp_path):
     np.savez(tmp_path / "old.npz", **{**arrays, "manifest": np.array(json.dumps(manifest))})
     back = Skill.load(tmp_path / "old.npz")
     assert back.goal_model.reg_covar == 1e-3 and "goal_ridge" not in back.info
+
+
+def test_config_is_what_learn_was_given_and_survives_save_load(tmp_path):
+    demos = synthetic_demoset()
+    s = Skill.learn(demos, goal_from="kinesthetic", restarts=2, random_state=3, goal_ridge=0.1, n_iter=40)
+    c = s.config
+    assert (c.goal_from, c.restarts, c.random_state, c.goal_ridge, c.hmm_kwargs) == \
+        ("kinesthetic", 2, 3, 0.1, {"n_iter": 40})
+    assert Skill.load(s.save(tmp_path / "s.npz")).config == c
+    with pytest.raises(InvalidChoiceError, match="hmm_kwargs"):
+        Skill.learn(demos, restarts=1, n_states=3)
+
+
+def test_progress_and_precondition_are_fitted_with_the_skills_settings_and_saved(skill, tmp_path):
+    from keylfd.monitoring.precondition import PreconditionCheck
+    from keylfd.monitoring.progress import fit_progress_threshold
+
+    demos = synthetic_demoset()
+    fitted = skill.fit_progress(demos).fit_precondition(demos)
+    c = skill.config
+    # The same as calling the fits by hand with the skill's own settings (independent path).
+    expected = fit_progress_threshold(demos.goal_sequences(), restarts=c.restarts, random_state=c.random_state or 0,
+                                      covariance=c.covariance, reg_covar=skill.goal_model.reg_covar)
+    assert fitted.progress == expected
+    check = PreconditionCheck.fit(demos, restarts=c.restarts, random_state=c.random_state or 0,
+                                  covariance=c.covariance, reg_covar=skill.goal_model.reg_covar)
+    assert fitted.precondition.threshold == check.threshold
+    back = Skill.load(fitted.save(tmp_path / "fitted.npz"))
+    assert back.progress == fitted.progress
+    assert back.precondition.threshold == fitted.precondition.threshold
+    assert back.precondition.scores == fitted.precondition.scores
+    q = demos[0].goals()[0]
+    assert back.precondition.check(back.goal_model, q) == fitted.precondition.check(fitted.goal_model, q)
+    assert skill.progress is None  # fit_* return copies
+
+
+@pytest.mark.parametrize("field, value", [("progress", {"thresholds": ["x"]}), ("progress", [1, 2]),
+                                          ("precondition", {"scores": []}), ("config", {"restarts": 0})])
+def test_load_rejects_a_damaged_progress_precondition_or_config(skill, tmp_path, field, value):
+    from keylfd.data.container import read_container, write_container
+    from keylfd.skill import SKILL_FORMAT, SKILL_VERSION
+
+    path = skill.save(tmp_path / "s.npz")
+    manifest, arrays = read_container(path, SKILL_FORMAT, SKILL_VERSION)
+    manifest[field] = value
+    write_container(path, SKILL_FORMAT, SKILL_VERSION, manifest, arrays)
+    with pytest.raises(FormatError, match=f"s.npz: {field}"):
+        Skill.load(path)

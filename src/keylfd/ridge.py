@@ -140,17 +140,25 @@ def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSea
     return RidgeChoice(search.grid[best], search.grid, tuple(means), k, False)
 
 
-def resolve_ridge(ridge: float | str, sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSearch(),
-                  covariance: str = "full", **hmm_kwargs: Any) -> RidgeChoice:
-    """``ridge="auto"``: :func:`choose_ridge`; a number: that ridge (no search)."""
+def check_ridge(ridge: object) -> float | str:
+    """A ridge setting: ``"auto"`` or a finite number > 0 (as a float); DataError otherwise."""
     if isinstance(ridge, str):
         if ridge != "auto":
             raise DataError(f"goal ridge: expected 'auto' or a number > 0, got {ridge!r}")
-        return choose_ridge(sequences, search, covariance, **hmm_kwargs)
+        return ridge
     if isinstance(ridge, bool) or not isinstance(ridge, (int, float, np.floating)) or not ridge > 0 \
             or not math.isfinite(ridge):
         raise DataError(f"goal ridge: expected 'auto' or a finite number > 0, got {ridge!r}")
-    return RidgeChoice(float(ridge))
+    return float(ridge)
+
+
+def resolve_ridge(ridge: float | str, sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSearch(),
+                  covariance: str = "full", **hmm_kwargs: Any) -> RidgeChoice:
+    """``ridge="auto"``: :func:`choose_ridge`; a number: that ridge (no search)."""
+    setting = check_ridge(ridge)
+    if isinstance(setting, str):
+        return choose_ridge(sequences, search, covariance, **hmm_kwargs)
+    return RidgeChoice(setting)
 
 
 def with_goal_ridge(sequences: Sequence[np.ndarray], hmm_kwargs: dict[str, Any], covariance: str = "full",

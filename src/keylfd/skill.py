@@ -6,11 +6,18 @@ over the kinesthetic demonstrations' end-effector poses in the object frame
 all demonstrations (``goal_from="all"``) or of the kinesthetic ones only
 (``"kinesthetic"``, the paper's "Reduced").
 
+A skill keeps how it was learned (:class:`keylfd.config.LearnConfig`), so that what is fitted
+later on the same demonstrations repeats it: early stop's progress thresholds
+(:meth:`Skill.fit_progress`) and the pre-condition check (:meth:`Skill.fit_precondition`), which
+a saved skill then carries too.
+
 File format (``Skill.save``): one ``.npz`` (``allow_pickle=False``) with a JSON
 manifest (format ``"keylfd.skill"``, version, both models' hyperparameters,
-BIC tables, thresholds, provenance, SHA-256 of the arrays) and the models'
-arrays prefixed ``action__`` / ``goal__``.  Written atomically; a file of
-another version, edited or truncated, is rejected with a FormatError.
+BIC tables, thresholds, the learning config, progress thresholds and pre-condition
+check when fitted, provenance, SHA-256 of the arrays) and the models' arrays prefixed
+``action__`` / ``goal__``.  Written atomically; a file of another version, edited or
+truncated, is rejected with a FormatError.  Files written before skills kept their config
+(or their progress thresholds) still load: the config is read from their ``info``.
 """
 
 from __future__ import annotations
@@ -24,20 +31,22 @@ from typing import Any
 import numpy as np
 
 from keylfd import __version__
-from keylfd.execution import action
-from keylfd.execution import planning as planners
-from keylfd.execution import poses
+from keylfd.config import GOAL_FROM, LearnConfig
 from keylfd.data.container import read_container, write_container
 from keylfd.data.demonstration import DemoSet
-from keylfd.errors import DataError, FormatError, InvalidChoiceError
-from keylfd.hmm import BicRow, GaussianHMM, select_bic
-from keylfd.monitoring.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, Verdict, monitor
-from keylfd.ridge import RidgeSearch, resolve_ridge
+from keylfd.errors import DataError, FormatError
+from keylfd.execution import action, poses
+from keylfd.execution import planning as planners
 from keylfd.execution.trajectory import Trajectory
+from keylfd.hmm import BicRow, GaussianHMM, select_bic
+from keylfd.monitoring.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, ProgressThreshold, Verdict, monitor
+from keylfd.monitoring.precondition import PreconditionCheck
+from keylfd.monitoring.progress import fit_progress_threshold
+from keylfd.ridge import RidgeSearch, resolve_ridge
 
 SKILL_FORMAT = "keylfd.skill"
 SKILL_VERSION = 1
-GOAL_FROM = ("all", "kinesthetic")
+__all__ = ["GOAL_FROM", "SKILL_FORMAT", "SKILL_VERSION", "Skill", "prepare_actions"]
 
 
 def prepare_actions(sequences: list[np.ndarray]) -> list[np.ndarray]:
@@ -60,7 +69,14 @@ class Skill:
     goal_threshold, action_threshold : float
         log tau for monitoring (defaults: the paper's -500 and -1000).
     info : dict
-        Provenance: skill name, teachers, numbers of demonstrations, learning settings.
+        Provenance for people: skill name, teachers, numbers of demonstrations, the settings as
+        learned, the action model's structure, the goal ridge's evidence.
+    config : LearnConfig
+        How both models were learned; what later fits on the same demonstrations repeat.
+    progress : ProgressThreshold or None
+        Early stop's progress-dependent thresholds (:meth:`fit_progress`).
+    precondition : PreconditionCheck or None
+        Whether a scene is one the skill starts from (:meth:`fit_precondition`).
     """
 
     action_model: GaussianHMM
@@ -70,6 +86,9 @@ class Skill:
     goal_threshold: float = GOAL_THRESHOLD
     action_threshold: float = ACTION_THRESHOLD
     info: dict[str, Any] = field(default_factory=dict)
+    config: LearnConfig = LearnConfig()
+    progress: ProgressThreshold | None = None
+    precondition: PreconditionCheck | None = None
 
     @classmethod
     def learn(cls, demoset: DemoSet, goal_from: str = "all", restarts: int = 10, random_state: int | None = None,
@@ -87,34 +106,64 @@ class Skill:
         """
         if not isinstance(demoset, DemoSet):
             raise DataError(f"Skill.learn: expected a DemoSet, got {type(demoset).__name__}")
-        if goal_from not in GOAL_FROM:
-            raise InvalidChoiceError("goal_from", goal_from, GOAL_FROM)
+        config = LearnConfig(goal_from, restarts, random_state, covariance, goal_ridge, ridge_search, hmm_kwargs)
         actions = demoset.action_sequences()
         goals = demoset.goal_sequences(include_goal_only=goal_from == "all")
         if len(actions) < 2:
-            raise DataError(f"Skill.learn: the action model needs at least 2 kinesthetic demonstrations, got {len(actions)}")
+            raise DataError("Skill.learn: the action model needs at least 2 kinesthetic demonstrations, "
+                            f"got {len(actions)}")
         if len(goals) < 2:
             raise DataError(f"Skill.learn: the goal model needs at least 2 goal demonstrations, got {len(goals)}")
         seeds = np.random.SeedSequence(random_state).generate_state(2)
         prepared = prepare_actions(actions)
         action_model, action_bic = select_bic(prepared, restarts=restarts, covariance=covariance,
                                               random_state=int(seeds[0]), progress=progress, **hmm_kwargs)
-        goal_kwargs = {k: v for k, v in hmm_kwargs.items() if k != "reg_covar"}
+        goal_kwargs = config.goal_kwargs
         choice = resolve_ridge(goal_ridge, goals, ridge_search, covariance, **goal_kwargs)
         goal_model, goal_bic = select_bic(goals, restarts=restarts, covariance=covariance,
-                                          random_state=int(seeds[1]), progress=progress, reg_covar=choice.ridge,
-                                          **goal_kwargs)
+                                          random_state=int(seeds[1]), progress=progress,
+                                          reg_covar=choice.ridge, **goal_kwargs)
+        search = {"search": ridge_search.as_dict()} if goal_ridge == "auto" else {}
         info = {
             "skills": demoset.skills, "teachers": demoset.teachers,
             "n_action_demonstrations": len(actions), "n_goal_demonstrations": len(goals),
             "goal_from": goal_from, "restarts": restarts, "covariance": covariance,
             "random_state": random_state, "keylfd_version": __version__,
             **planners.action_structure(action_model, prepared),
-            "goal_ridge": {"setting": goal_ridge if isinstance(goal_ridge, str) else float(goal_ridge),
-                           **choice.as_dict(), **({"search": ridge_search.as_dict()} if goal_ridge == "auto" else {})},
+            "goal_ridge": {"setting": config.as_dict()["goal_ridge"], **choice.as_dict(), **search},
         }
         return cls(action_model, goal_model, tuple(action_bic), tuple(goal_bic),
-                   float(goal_threshold), float(action_threshold), info)
+                   float(goal_threshold), float(action_threshold), info, config)
+
+    def goal_sequences(self, demoset: DemoSet) -> list[np.ndarray]:
+        """The goal keyframe sequences of ``demoset`` this skill's goal model learns from (``goal_from``)."""
+        return demoset.goal_sequences(include_goal_only=self.config.goal_from == "all")
+
+    def fit_progress(self, demoset: DemoSet, **rule: Any) -> Skill:
+        """A copy with early stop's progress thresholds, from held-out running scores of ``demoset``.
+
+        ``demoset`` is the one the skill was learned from; the held-out fits repeat the skill's
+        config (restarts, covariance, seed) and the goal model's ridge
+        (:func:`keylfd.monitoring.progress.fit_progress_threshold`; ``rule``: its margins, folds).
+        """
+        seed = self.config.random_state
+        progress = fit_progress_threshold(self.goal_sequences(demoset), restarts=self.config.restarts,
+                                          random_state=0 if seed is None else seed,
+                                          covariance=self.config.covariance,
+                                          reg_covar=float(self.goal_model.reg_covar), **rule)
+        return dataclasses.replace(self, progress=progress)
+
+    def fit_precondition(self, demoset: DemoSet, **options: Any) -> Skill:
+        """A copy with a pre-condition check learned from ``demoset``'s start keyframes.
+
+        :meth:`keylfd.monitoring.precondition.PreconditionCheck.fit` with the skill's restarts,
+        covariance, seed and goal ridge; ``options`` are the check's own (``versus_goal``,
+        ``features``, margins, ...).
+        """
+        seed = self.config.random_state
+        kw = {"restarts": self.config.restarts, "random_state": 0 if seed is None else seed,
+              "covariance": self.config.covariance, "reg_covar": float(self.goal_model.reg_covar), **options}
+        return dataclasses.replace(self, precondition=PreconditionCheck.fit(demoset, **kw))
 
     def plan(self, object_pose: np.ndarray | None = None, v_avg: float = 0.1, dt: float = 0.01,
              angular_speed: float = 0.5, start_pose: np.ndarray | None = None,
@@ -170,11 +219,14 @@ class Skill:
         for prefix, model in (("action", self.action_model), ("goal", self.goal_model)):
             arrays.update({f"{prefix}__{k}": np.asarray(v) for k, v in model.get_params_arrays().items()})
         manifest = {
-            "info": self.info, "goal_threshold": self.goal_threshold, "action_threshold": self.action_threshold,
+            "info": self.info, "config": self.config.as_dict(),
+            "goal_threshold": self.goal_threshold, "action_threshold": self.action_threshold,
             "action_hyperparams": self.action_model.get_hyperparams(),
             "goal_hyperparams": self.goal_model.get_hyperparams(),
             "action_bic": [dataclasses.asdict(r) for r in self.action_bic],
             "goal_bic": [dataclasses.asdict(r) for r in self.goal_bic],
+            "progress": None if self.progress is None else self.progress.as_dict(),
+            "precondition": None if self.precondition is None else self.precondition.as_dict(),
         }
         return write_container(path, SKILL_FORMAT, SKILL_VERSION, manifest, arrays)
 
@@ -195,8 +247,18 @@ class Skill:
             except (DataError, TypeError, KeyError) as err:
                 raise FormatError(f"{path}: {prefix} model: {err}") from None
         try:
-            return cls(models["action"], models["goal"], bic["action"], bic["goal"],
-                       float(manifest["goal_threshold"]), float(manifest["action_threshold"]),
-                       dict(manifest.get("info", {})))
+            info = dict(manifest.get("info", {}))
+            goal_threshold, action_threshold = float(manifest["goal_threshold"]), float(manifest["action_threshold"])
         except (KeyError, TypeError, ValueError) as err:
             raise FormatError(f"{path}: field {err} missing or invalid") from None
+        if "config" in manifest:
+            config = LearnConfig.from_dict(manifest["config"], where=f"{path}: config")
+        else:  # written before skills kept their config
+            config = LearnConfig.from_info(info, models["goal"].reg_covar)
+        progress = manifest.get("progress")
+        precondition = manifest.get("precondition")
+        return cls(models["action"], models["goal"], bic["action"], bic["goal"], goal_threshold, action_threshold,
+                   info, config,
+                   None if progress is None else ProgressThreshold.from_dict(progress, f"{path}: progress"),
+                   None if precondition is None else PreconditionCheck.from_dict(precondition,
+                                                                                 f"{path}: precondition"))

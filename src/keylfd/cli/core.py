@@ -51,6 +51,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="Baum-Welch restarts per number of states, 1..1000 (default 10)")
     p.add_argument("--covariance", choices=("full", "diag"), default="full")
     p.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1 (default 0)")
+    p.add_argument("--early-stop", action="store_true",
+                   help="also learn early stop's progress thresholds (held-out; needs >= 3 goal demonstrations)")
+    p.add_argument("--precondition", action="store_true",
+                   help="also learn the pre-condition check from the demonstrations' start keyframes")
     p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser("info", help="print a skill's models", description="Print both models of a skill: states, "
@@ -138,9 +142,15 @@ def cmd_learn(args: argparse.Namespace) -> int:
     demos = load_demos(args.demos, args.teacher, args.skill_name)
     skill = _skill_cls().learn(demos, goal_from=args.goal_from, restarts=args.restarts,
                                covariance=args.covariance, random_state=args.seed, progress=True)
+    if args.early_stop:
+        skill = skill.fit_progress(demos)
+    if args.precondition:
+        skill = skill.fit_precondition(demos)
     out = skill.save(args.output)
+    extras = "".join(f", {name}" for name, v in (("progress thresholds", skill.progress),
+                                                  ("pre-condition check", skill.precondition)) if v is not None)
     _console.print(f"learned: action model {skill.action_model.n_states} states, goal model "
-                   f"{skill.goal_model.n_states} states -> {out}")
+                   f"{skill.goal_model.n_states} states{extras} -> {out}")
     return 0
 
 
@@ -234,6 +244,11 @@ def print_skill(skill) -> None:
             bic.add_row(str(row.n_states), f"{row.log_likelihood:.2f}", f"{row.bic:.2f}", str(row.n_failed))
         _console.print(bic)
     _console.print(f"thresholds: goal log tau {skill.goal_threshold}, action log tau {skill.action_threshold}")
+    if skill.progress is not None:
+        _console.print(f"early stop: progress thresholds {_fmt(skill.progress.thresholds)}")
+    if skill.precondition is not None:
+        _console.print(f"pre-condition: start score >= {skill.precondition.threshold:.2f}")
+    _console.print(f"learned with: {json.dumps(skill.config.as_dict())}")
 
 
 def print_verdict(label: str, verdict: Verdict) -> None:
@@ -253,4 +268,7 @@ def skill_summary(skill) -> dict[str, Any]:
     return {"action_model": model_dict(skill.action_model, skill.action_bic),
             "goal_model": model_dict(skill.goal_model, skill.goal_bic),
             "goal_threshold": skill.goal_threshold, "action_threshold": skill.action_threshold,
+            "config": skill.config.as_dict(),
+            "progress": None if skill.progress is None else skill.progress.as_dict(),
+            "precondition": None if skill.precondition is None else skill.precondition.as_dict(),
             "info": skill.info}

@@ -20,8 +20,9 @@ from typing import Protocol
 import numpy as np
 from scipy.special import logsumexp
 
-from keylfd.errors import DataError
+from keylfd.errors import DataError, FormatError
 from keylfd.heldout import min_minus_margin
+from keylfd.ranges import check_int
 
 #: The paper's fixed thresholds (log tau).
 GOAL_THRESHOLD = -500.0
@@ -231,6 +232,22 @@ class ProgressThreshold:
     def fit(cls, model: ScoringModel, sequences: list[np.ndarray], **rule: float) -> ProgressThreshold:
         """Learn from the model's own training sequences (in-sample scores: optimistic)."""
         return cls.from_running([running_scores(model, s) for s in sequences], **rule)
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready form (a saved :class:`keylfd.skill.Skill` keeps it)."""
+        return {"thresholds": [float(t) for t in self.thresholds], "support": [int(n) for n in self.support]}
+
+    @classmethod
+    def from_dict(cls, d: object, where: str = "progress") -> ProgressThreshold:
+        """Inverse of :meth:`as_dict`; a FormatError naming ``where`` if it is not one."""
+        try:
+            if not isinstance(d, dict):
+                raise TypeError(f"expected an object, got {type(d).__name__}")
+            thresholds = tuple(float(t) for t in d["thresholds"])
+            support = tuple(check_int(n, "support", 0) for n in d.get("support", []))
+            return cls(thresholds, support)
+        except (KeyError, TypeError, ValueError, DataError) as err:
+            raise FormatError(f"{where}: expected {{thresholds: [finite numbers], support: [counts]}} ({err})") from None
 
 
 @dataclass(frozen=True)

@@ -70,10 +70,11 @@ from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
 from keylfd.data.demonstration import DemoSet
-from keylfd.errors import DataError
+from keylfd.errors import DataError, FormatError
 from keylfd.heldout import bic_fit, heldout_scores, min_minus_margin
 from keylfd.hmm import select_bic
 from keylfd.monitoring.monitor import ScoringModel, start_score
+from keylfd.ranges import check_int
 from keylfd.ridge import with_goal_ridge
 
 #: Fewest demonstrations for the held-out rule (one held out, at least two to fit on).
@@ -316,6 +317,26 @@ class PreconditionCheck:
                 "rule": "start score >= min(s) - max(abs_margin, rel_margin * (median(s) - min(s))), "
                         "s = held-out start scores; ratio rule: start - goal log ratio >= the threshold "
                         "best separating held-out first keyframes from held-out last keyframes"}
+
+
+    @classmethod
+    def from_dict(cls, d: object, where: str = "precondition") -> PreconditionCheck:
+        """Inverse of :meth:`as_dict` (None scores back to ``-inf``); a FormatError naming ``where``."""
+        def f(v: object) -> float:
+            return -math.inf if v is None else float(v)  # type: ignore[arg-type]
+        try:
+            if not isinstance(d, dict):
+                raise TypeError(f"expected an object, got {type(d).__name__}")
+            ratio = d.get("ratio_threshold")
+            feats = d.get("features")
+            return cls(float(d["threshold"]), None if ratio is None else float(ratio),
+                       tuple(f(v) for v in d.get("scores", [])), tuple(f(v) for v in d.get("start_ratios", [])),
+                       tuple(f(v) for v in d.get("end_ratios", [])), check_int(d.get("n_folds", 0), "n_folds", 0),
+                       bool(d.get("fallback", False)), float(d.get("rel_margin", 0.5)),
+                       float(d.get("abs_margin", 1.0)),
+                       None if feats is None else tuple(check_int(i, "features", 0) for i in feats))
+        except (KeyError, TypeError, ValueError, DataError) as err:
+            raise FormatError(f"{where}: not a pre-condition check ({err})") from None
 
 
 def _scores(model: ScoringModel, first: np.ndarray, features: tuple[int, ...] | None = None) -> tuple[float, float]:
