@@ -86,7 +86,7 @@ def hmmlearn_select(seqs: list[np.ndarray], restarts: int, random_state: int):
                         ll = model.score(X, lengths)
                     for w in caught:
                         counter.kinds[str(w.message)[:60]] += 1
-                except Exception as exc:  # noqa: BLE001 - any hmmlearn error is a failed fit here
+                except Exception as exc:  # any hmmlearn error is a failed fit here
                     counter.kinds[f"{type(exc).__name__}: {str(exc)[:40]}"] += 1
                     failures += 1
                     continue
@@ -151,7 +151,8 @@ def run(dim: int, repeats: int) -> None:
     print("keylfd   table: " + ", ".join(f"N={row.n_states} BIC={row.bic:.1f}" for row in table)
           + f" -> N={model.n_states} (last run); failed fits {our_failed} of {our_fits} (all runs)")
     print("hmmlearn table: " + ", ".join(f"N={n} BIC={b:.1f}" for n, _, b in h_table)
-          + f" -> N={h_model.n_components if h_model else None} (last run); failed fits {h_failed} of {h_fits}")
+          + f" -> N={h_model.n_components if h_model else None} (last run); "
+          f"failed fits {h_failed} of {h_fits}")
     print(f"hmmlearn warnings/errors (last run): {dict(h_warn) or 'none'}")
     t_ours, t_theirs = statistics.median(ours), statistics.median(theirs)
     ratio = statistics.median(b / a for a, b in zip(ours, theirs))
@@ -170,8 +171,9 @@ def run(dim: int, repeats: int) -> None:
     plain = GaussianHMM.from_params(model.startprob_, model.transmat_, None, model.means_, model.covars_)
     gap = abs(plain.score(X) - twin.score(X))
     s_ours, s_theirs, s_ratio = paired_times(lambda: model.score(X), lambda: twin.score(X), 500, 50)
-    print(f"score (6 keyframes, N={model.n_states}): keylfd {s_ours * 1e6:.1f} us, hmmlearn {s_theirs * 1e6:.1f} us "
-          f"-> ratio {s_ratio:.1f}x  (same parameters; |keylfd without zeta - hmmlearn| = {gap:.2e})")
+    print(f"score (6 keyframes, N={model.n_states}): keylfd {s_ours * 1e6:.1f} us, "
+          f"hmmlearn {s_theirs * 1e6:.1f} us -> ratio {s_ratio:.1f}x  "
+          f"(same parameters; |keylfd without zeta - hmmlearn| = {gap:.2e})")
 
 
 def main() -> None:

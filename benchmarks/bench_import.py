@@ -28,11 +28,11 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from _ros_bags import NEAR, START_NS, Recording, Style, write_bag  # noqa: E402  (the tests' bag writer)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the tests' bag writer
+from _ros_bags import NEAR, START_NS, Recording, Style, write_bag
 
-from keylfd.perception import perceive  # noqa: E402
-from keylfd.ros.importer import ImportOptions, import_bags  # noqa: E402
+from keylfd.perception import perceive
+from keylfd.ros.importer import ImportOptions, import_bags
 
 
 def recording(n_keyframes: int, rate: float, spacing: float = 1.0, seed: int = 0) -> Recording:
@@ -48,7 +48,8 @@ def recording(n_keyframes: int, rate: float, spacing: float = 1.0, seed: int = 0
     ee = world.ee_pose()
     world.close()
     rec = Recording(camera_pose=captures[0].camera_pose)
-    rec.commands += [(START_NS, "let's begin the experiment"), (START_NS + 1_000_000, "let's learn a new skill")]
+    rec.commands += [(START_NS, "let's begin the experiment"),
+                     (START_NS + 1_000_000, "let's learn a new skill")]
     n_keyframes -= n_keyframes % 3
     span = n_keyframes * spacing + 1.0
     for j in range(int(span * rate)):
@@ -67,7 +68,8 @@ def main() -> None:
     parser.add_argument("--keyframes", type=int, default=21)
     parser.add_argument("--rate", type=float, default=6.0, help="camera frame rate in the bag (Hz)")
     parser.add_argument("--spacing", type=float, default=1.0, help="seconds between keyframes")
-    parser.add_argument("--formats", nargs="+", default=["ros1", "sqlite3", "mcap"], choices=("ros1", "sqlite3", "mcap"))
+    parser.add_argument("--formats", nargs="+", default=["ros1", "sqlite3", "mcap"],
+                        choices=("ros1", "sqlite3", "mcap"))
     parser.add_argument("--repeats", type=int, default=2)
     args = parser.parse_args()
     console = Console(width=140)
@@ -75,7 +77,8 @@ def main() -> None:
     n_kf = sum(1 for _, c in rec.commands if c in ("start here", "go here", "end here"))
     table = Table("format", "bag size", "frames", "keyframes", "import (median)", "keyframes / s",
                   "keyframes / CPU s", "CPU per keyframe (perception)",
-                  title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz, keyframes {args.spacing:g} s apart")
+                  title=f"keylfd import, 640 x 480 RGB-D at {args.rate:g} Hz, "
+                        f"keyframes {args.spacing:g} s apart")
     tmp = Path(tempfile.mkdtemp(prefix="bench-import-"))
     try:
         for fmt in args.formats:
@@ -105,13 +108,15 @@ def main() -> None:
             wall = float(np.median(walls))
             table.add_row(fmt, f"{size / 1e6:.0f} MB", str(len(rec.frames)), str(n_kf), f"{wall:.2f} s",
                           f"[bold]{n_kf / wall:.1f}[/bold]", f"{n_kf / float(np.median(cpus)):.1f}",
-                          f"{1000 * float(np.median(cpus)) / n_kf:.0f} ms ({1000 * float(np.median(shares)):.0f} ms)")
+                          f"{1000 * float(np.median(cpus)) / n_kf:.0f} ms "
+                          f"({1000 * float(np.median(shares)):.0f} ms)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     console.print(table)
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     console.print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {platform.machine()}, "
-                  f"{os.cpu_count()} cores, load average {load}, Python {platform.python_version()}, numpy {np.__version__}")
+                  f"{os.cpu_count()} cores, load average {load}, Python {platform.python_version()}, "
+                  f"numpy {np.__version__}")
 
 
 if __name__ == "__main__":

@@ -23,11 +23,11 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-import numpy as np  # noqa: E402
-from threadpoolctl import threadpool_limits  # noqa: E402
+import numpy as np
+from threadpoolctl import threadpool_limits
 
-from keylfd.perception import describe, fit_table, perceive, segment_objects  # noqa: E402
-from raycast import cloud_of, solid_box  # noqa: E402
+from keylfd.perception import describe, fit_table, perceive, segment_objects
+from raycast import cloud_of, solid_box
 
 
 def _median_ms(fn, repeats: int) -> tuple[float, float, float]:

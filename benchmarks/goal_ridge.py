@@ -1,4 +1,6 @@
-"""How the goal model's ridge sets the scale of held-out log-likelihoods and the monitoring figures (run by hand).
+"""How the goal model's ridge sets the scale of held-out log-likelihoods and the monitoring figures.
+
+Run by hand.
 
 ``loo``: for each teacher's session store written by ``keylfd study --out DIR`` (``DIR/sessions/*.sqlite``),
 leave one demonstration out, learn the goal model (BIC, ``--restarts``) on the rest with each ``reg_covar``,
@@ -10,7 +12,8 @@ recorded Table-3 observations (``DIR/observations.npz``) and, if present, the mo
 (``DIR/benchmark_observations.npz``): no execution is re-run.  ``--table2`` also re-runs Table 2's folds.
 
     .venv/bin/python benchmarks/goal_ridge.py loo report --skill close_box [--teachers 4]
-    .venv/bin/python benchmarks/goal_ridge.py rescore report --ridge 0.001 [--table2 --jobs 2] [--out rescore.json]
+    .venv/bin/python benchmarks/goal_ridge.py rescore report --ridge 0.001 [--table2 --jobs 2] \
+        [--out rescore.json]
 """
 
 from __future__ import annotations
@@ -54,8 +57,8 @@ def loo(args: argparse.Namespace) -> None:
                 held_out.append(model.score(seqs[i]))
             medians.append(float(np.median(held_out)))
             accepted.extend(s >= GOAL_THRESHOLD for s in held_out)
-        print(f"reg_covar={ridge:g}: median held-out log-likelihood per teacher {np.round(medians, 0).tolist()}; "
-              f"accepted at -500: {np.mean(accepted):.0%}")
+        print(f"reg_covar={ridge:g}: median held-out log-likelihood per teacher "
+              f"{np.round(medians, 0).tolist()}; accepted at -500: {np.mean(accepted):.0%}")
 
 
 def _accuracy(ll: np.ndarray, labels: np.ndarray, tau: np.ndarray) -> float:
@@ -84,8 +87,8 @@ def rescore(args: argparse.Namespace) -> dict:
             bench = {k: npz[k] for k in npz.files}
     out: dict = {"ridge": args.ridge, "skills": {}}
     if args.table2:  # Table 2 again (every fold refitted with this ridge): the slow part
-        cv = cross_validate(demoset, skills=list(results["skills"]), restarts=restarts, seed=seed, n_jobs=args.jobs,
-                            goal_ridge=ridge)
+        cv = cross_validate(demoset, skills=list(results["skills"]), restarts=restarts, seed=seed,
+                            n_jobs=args.jobs, goal_ridge=ridge)
         out["table2_all"] = {s: {a: cv[s][a]["all"]["average"] for a in ("table2a", "table2b")} for s in cv}
         print(f"Table 2 All averages with ridge={args.ridge}: {out['table2_all']}")
     for skill, entry in results["skills"].items():
@@ -96,8 +99,9 @@ def rescore(args: argparse.Namespace) -> dict:
             models[t], ridges[t] = model, float(model.goal_model.reg_covar)
         taus = {t: cal[skill][t].threshold for t in teachers}
         execs = entry["executions"]
-        ll = np.array([models[e["teacher"]].monitor(table3[f"{e['teacher']}/{skill}/{e['trial']}"]).log_likelihood
-                       if len(table3[f"{e['teacher']}/{skill}/{e['trial']}"]) else -np.inf for e in execs])
+        observed = [table3[f"{e['teacher']}/{skill}/{e['trial']}"] for e in execs]
+        ll = np.array([models[e["teacher"]].monitor(obs).log_likelihood if len(obs) else -np.inf
+                       for e, obs in zip(execs, observed)])
         labels = np.array([e["success"] for e in execs], dtype=bool)
         tau_c = np.array([taus[e["teacher"]] for e in execs])
         res = {"ridges": ridges, "tau_c": taus,
@@ -117,8 +121,9 @@ def rescore(args: argparse.Namespace) -> dict:
         out["skills"][skill] = res
         print(f"{skill} ridge={args.ridge}: ridges {ridges}; Table 3 monitoring {res['table3_monitoring']}")
         if runs:
-            print(f"  benchmark median AUC {res['benchmark']['median_auc']}, accuracy {res['benchmark']['accuracy']}, "
-                  "per-teacher AUC " + str({t: v['auc'] for t, v in res['benchmark']['per_teacher'].items()}))
+            per_teacher = {t: v['auc'] for t, v in res['benchmark']['per_teacher'].items()}
+            print(f"  benchmark median AUC {res['benchmark']['median_auc']}, "
+                  f"accuracy {res['benchmark']['accuracy']}, per-teacher AUC {per_teacher}")
     return out
 
 
@@ -132,10 +137,12 @@ def main() -> None:
     p.add_argument("--restarts", type=int, default=3)
     p.add_argument("--ridges", default="1e-3,1e-2,1e-1,0.3,1,3")
     p = sub.add_parser("rescore", help="Table 3 and benchmark monitoring re-scored with another goal ridge")
-    p.add_argument("study", type=Path, help="a study's output directory (results.json, observations, sessions/)")
+    p.add_argument("study", type=Path,
+                   help="a study's output directory (results.json, observations, sessions/)")
     p.add_argument("--ridge", default="auto", help="'auto' or a number")
     p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--table2", action="store_true", help="also re-run Table 2's cross-validation with this ridge")
+    p.add_argument("--table2", action="store_true",
+                   help="also re-run Table 2's cross-validation with this ridge")
     p.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args()
     warnings.simplefilter("ignore")

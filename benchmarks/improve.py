@@ -69,9 +69,10 @@ def main(argv: list[str] | None = None) -> int:
     stats = improvement_stats(batches)
     print(markdown(stats))
     for b in batches:
-        print(b["teacher"], b["skill"], "tau", b["threshold"], "practice:",
-              " ".join(f"{p['pose']}{'K' if p['kept'] else '-'}{'' if p['success'] is None else int(p['success'])}"
-                       for p in b["practice"]), f"{b['seconds']:.0f}s", file=sys.stderr)
+        practice = " ".join(f"{p['pose']}{'K' if p['kept'] else '-'}"
+                            f"{'' if p['success'] is None else int(p['success'])}" for p in b["practice"])
+        print(b["teacher"], b["skill"], "tau", b["threshold"], "practice:", practice, f"{b['seconds']:.0f}s",
+              file=sys.stderr)
     print(f"wall time {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     if a.out:
         a.out.write_text(json.dumps({"stats": stats, "batches": batches}, indent=1))

@@ -25,14 +25,14 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from keylfd.monitor import GOAL_THRESHOLD, ProgressThreshold  # noqa: E402
-from keylfd.early import heldout_running  # noqa: E402
-from keylfd.study.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,  # noqa: E402
+from keylfd.monitor import GOAL_THRESHOLD, ProgressThreshold
+from keylfd.early import heldout_running
+from keylfd.study.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,
                                  executions_from_results, retry_batch, retry_stats)
-from keylfd.study.trials import SKILL_CODES, derived_seed  # noqa: E402
-from keylfd.study.online_report import markdown, plot_early, plot_retry  # noqa: E402
-from keylfd.study.results import read_results  # noqa: E402
-from keylfd.teach.store import Store  # noqa: E402
+from keylfd.study.trials import SKILL_CODES, derived_seed
+from keylfd.study.online_report import markdown, plot_early, plot_retry
+from keylfd.study.results import read_results
+from keylfd.teach.store import Store
 
 
 def load_demos(study: Path, teacher: str, skill: str):
@@ -41,7 +41,7 @@ def load_demos(study: Path, teacher: str, skill: str):
 
 
 def _heldout(args: tuple) -> tuple[str, str, list[list[float]]]:
-    """Held-out running scores of one teacher's demonstrations, seeded as ``progress_threshold`` seeds them."""
+    """Held-out running scores of one teacher's demonstrations, seeded as ``progress_threshold`` does."""
     warnings.simplefilter("ignore", RuntimeWarning)
     study, teacher, index, skill, restarts, seed = args
     demos = load_demos(Path(study), teacher, skill)
@@ -53,8 +53,9 @@ def _heldout(args: tuple) -> tuple[str, str, list[list[float]]]:
 def _retry(args: tuple) -> dict:
     warnings.simplefilter("ignore", RuntimeWarning)
     study, teacher, index, skill, n_trials, seed, restarts, tries, tau, thresholds = args
-    return retry_batch(teacher, index, skill, load_demos(Path(study), teacher, skill), n_trials, seed, restarts,
-                       tries=tries, final_threshold=tau, progress=ProgressThreshold(tuple(thresholds)))
+    return retry_batch(teacher, index, skill, load_demos(Path(study), teacher, skill), n_trials, seed,
+                       restarts, tries=tries, final_threshold=tau,
+                       progress=ProgressThreshold(tuple(thresholds)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -70,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     results = read_results(args.study / "results.json")
     meta = results["meta"]
-    seed, restarts, n_trials = int(meta["seed"]), int(meta["config"]["restarts"]), int(meta["config"]["n_trials"])
+    seed = int(meta["seed"])
+    restarts, n_trials = int(meta["config"]["restarts"]), int(meta["config"]["n_trials"])
     teachers = list(meta["teachers"])
     skills = sorted(results["skills"])
     executions, calibrated = executions_from_results(results)
@@ -94,15 +96,16 @@ def main(argv: list[str] | None = None) -> int:
             o = e["overall"]
             print(f"early stop {name} {skill}: failures detected early {o['failures_detected_early']}/"
                   f"{o['failures']}, false alarms {o['false_alarms']}/{o['successes']}, accuracy "
-                  + ", ".join(f"{r} end {a['end']:.3f} online {a['online']:.3f}" for r, a in o["accuracy"].items()))
+                  + ", ".join(f"{r} end {a['end']:.3f} online {a['online']:.3f}"
+                              for r, a in o["accuracy"].items()))
 
     args.out.mkdir(parents=True, exist_ok=True)
     retries: dict = {}
     text = markdown(early, None)
     for rule in args.rules:
         t1 = time.perf_counter()
-        work = [(str(args.study), t, teachers.index(t), args.retry_skill, n_trials, seed, restarts, args.tries,
-                 finals["paper"] if rule == "paper" else calibrated[(t, args.retry_skill)],
+        work = [(str(args.study), t, teachers.index(t), args.retry_skill, n_trials, seed, restarts,
+                 args.tries, finals["paper"] if rule == "paper" else calibrated[(t, args.retry_skill)],
                  progress[(t, args.retry_skill)].thresholds) for t in args.retry_teachers]
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             batches = list(pool.map(_retry, work))

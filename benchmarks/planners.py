@@ -44,13 +44,14 @@ def main() -> None:
         with Store(path, recover=False) as store:
             demos.extend(store.to_demoset(teacher=path.stem))
     demoset = DemoSet(demos)
-    work = [(p.stem, i, skill, demoset.filter(teacher=p.stem, skill=skill), args.trials, args.seed, args.restarts)
-            for skill in args.skills for i, p in enumerate(stores)]
+    work = [(p.stem, i, skill, demoset.filter(teacher=p.stem, skill=skill), args.trials, args.seed,
+             args.restarts) for skill in args.skills for i, p in enumerate(stores)]
     batches = map_tasks(_trials, work, args.jobs, "trials (teacher x skill)", True)
     out = {}
     for skill in args.skills:
         names = batches[0].by_planner.keys()
-        out[skill] = {n: planner_block([e for b in batches if b.skill == skill for e in b.by_planner[n]]) for n in names}
+        out[skill] = {n: planner_block([e for b in batches if b.skill == skill for e in b.by_planner[n]])
+                      for n in names}
         for n, block in out[skill].items():
             o = block["overall"]
             per = " ".join(f"{t}:{r['successes']}/{r['trials']}" for t, r in block["per_teacher"].items())
@@ -58,7 +59,8 @@ def main() -> None:
             for e in block["executions"]:
                 if e["failure_cause"]:
                     causes[e["failure_cause"]] = causes.get(e["failure_cause"], 0) + 1
-            print(f"{skill:9s} {n:9s} {o['successes']}/{o['trials']} = {o['rate']:.3f}  [{per}]  causes {causes}")
+            print(f"{skill:9s} {n:9s} {o['successes']}/{o['trials']} = {o['rate']:.3f}  [{per}]  "
+                  f"causes {causes}")
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
 

@@ -39,10 +39,11 @@ def main() -> None:
             t0 = time.perf_counter()
             rec = precondition_trials(teacher, index, skill, ds.filter(skill=skill), args.seed, args.restarts)
             records.append(rec)
-            print(f"{teacher} {skill} ({time.perf_counter() - t0:.1f} s){': ' + rec['error'] if rec['error'] else ''}")
+            error = ": " + rec["error"] if rec["error"] else ""
+            print(f"{teacher} {skill} ({time.perf_counter() - t0:.1f} s){error}")
             for rule, chk in rec["checks"].items():
-                print(f"   {rule}: threshold {chk['threshold']:.1f}, ratio threshold {chk['ratio_threshold']}, "
-                      f"fallback {chk['fallback']}")
+                print(f"   {rule}: threshold {chk['threshold']:.1f}, "
+                      f"ratio threshold {chk['ratio_threshold']}, fallback {chk['fallback']}")
             for s in rec["scenes"]:
                 cells = []
                 for rule, r in s["rules"].items():
@@ -50,8 +51,8 @@ def main() -> None:
                     ratio = "" if r["ratio"] is None else f"/{r['ratio']:.1f}"
                     cells.append(f"{rule} {'ok ' if r['accepted'] else 'rej'} {score}{ratio}")
                 found = "" if s["found"] else " NOT FOUND"
-                print(f"   {s['kind']:6s} pose {s['pose']} valid={s['valid']!s:5s} goal_holds={s['goal_holds']!s:5s}"
-                      f"{found} | " + " | ".join(cells))
+                print(f"   {s['kind']:6s} pose {s['pose']} valid={s['valid']!s:5s} "
+                      f"goal_holds={s['goal_holds']!s:5s}{found} | " + " | ".join(cells))
     print()
     print(markdown(precondition_stats(records)))
     if args.json is not None:

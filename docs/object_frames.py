@@ -16,15 +16,16 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from keylfd import poses  # noqa: E402
+from keylfd import poses
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 #: Points of interest per scene, in the object frame (metres), from the scene modules.
 MARKS = {
-    "touch": [("red block (x = -0.10)", (-0.10, 0.0, 0.0), 22), ("blue block (x = +0.10)", (0.10, 0.0, 0.0), -14)],
+    "touch": [("red block (x = -0.10)", (-0.10, 0.0, 0.0), 22),
+              ("blue block (x = +0.10)", (0.10, 0.0, 0.0), -14)],
     "close_box": [("hinge (x = -0.125, z = +0.075)", (-0.125, 0.0, 0.075), 16),
                   ("front (x = +0.125)", (0.125, 0.0, 0.0), 16)],
     "pour": [("bowl centre, rim at z = +0.035", (0.0, 0.0, 0.035), 16)],
@@ -71,7 +72,8 @@ def main() -> None:
         ax.set_ylim(c[1] + 120, c[1] - 120)
         ax.set_title(f"{skill}: origin {np.round(o, 3).tolist()} m (robot frame)", fontsize=9)
         ax.axis("off")
-    fig.suptitle("Object frames (x red, y green, z blue towards the camera; 10 cm arrows; overhead camera, pose 1)", fontsize=11)
+    fig.suptitle("Object frames (x red, y green, z blue towards the camera; 10 cm arrows; "
+                 "overhead camera, pose 1)", fontsize=11)
     fig.tight_layout()
     out = Path(__file__).with_name("object_frames.png")
     fig.savefig(out, dpi=80)

@@ -115,8 +115,8 @@ class Msgs:
     def image(self, ns: int, arr: np.ndarray, encoding: str) -> Any:
         data = np.ascontiguousarray(arr)
         h, w = data.shape[:2]
-        return self.g["sensor_msgs/msg/Image"](header=self.header(ns, OPTICAL), height=h, width=w, encoding=encoding,
-                                               is_bigendian=0, step=data.nbytes // h,
+        return self.g["sensor_msgs/msg/Image"](header=self.header(ns, OPTICAL), height=h, width=w,
+                                               encoding=encoding, is_bigendian=0, step=data.nbytes // h,
                                                data=np.frombuffer(data.tobytes(), dtype=np.uint8))
 
     def compressed(self, ns: int, rgb: np.ndarray) -> Any:
@@ -127,28 +127,30 @@ class Msgs:
 
     def info(self, ns: int, k: np.ndarray, w: int, h: int) -> Any:
         g = self.g
-        roi = g["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+        roi = g["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                    do_rectify=False)
         p = np.hstack([k, np.zeros((3, 1))]).ravel()
         fields = dict(d=np.zeros(5), k=k.ravel().copy(), r=np.eye(3).ravel(), p=p)
         if self.ros1:
             fields = {key.upper(): v for key, v in fields.items()}
         return g["sensor_msgs/msg/CameraInfo"](header=self.header(ns, OPTICAL), height=h, width=w,
-                                               distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi,
-                                               **fields)
+                                               distortion_model="plumb_bob", binning_x=0, binning_y=0,
+                                               roi=roi, **fields)
 
     def pose(self, ns: int, p: np.ndarray) -> Any:
         g = self.g
-        return g["geometry_msgs/msg/PoseStamped"](header=self.header(ns, BASE), pose=g["geometry_msgs/msg/Pose"](
+        pose = g["geometry_msgs/msg/Pose"](
             position=g["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
-            orientation=g["geometry_msgs/msg/Quaternion"](x=p[4], y=p[5], z=p[6], w=p[3])))
+            orientation=g["geometry_msgs/msg/Quaternion"](x=p[4], y=p[5], z=p[6], w=p[3]))
+        return g["geometry_msgs/msg/PoseStamped"](header=self.header(ns, BASE), pose=pose)
 
     def tf(self, ns: int, parent: str, child: str, p: np.ndarray) -> Any:
         g = self.g
-        tr = g["geometry_msgs/msg/Transform"](translation=g["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=p[2]),
-                                              rotation=g["geometry_msgs/msg/Quaternion"](x=p[4], y=p[5], z=p[6],
-                                                                                         w=p[3]))
-        stamped = g["geometry_msgs/msg/TransformStamped"](header=self.header(ns, parent), child_frame_id=child,
-                                                          transform=tr)
+        tr = g["geometry_msgs/msg/Transform"](
+            translation=g["geometry_msgs/msg/Vector3"](x=p[0], y=p[1], z=p[2]),
+            rotation=g["geometry_msgs/msg/Quaternion"](x=p[4], y=p[5], z=p[6], w=p[3]))
+        stamped = g["geometry_msgs/msg/TransformStamped"](header=self.header(ns, parent),
+                                                          child_frame_id=child, transform=tr)
         return g["tf2_msgs/msg/TFMessage"](transforms=[stamped])
 
     def string(self, text: str) -> Any:
@@ -156,8 +158,9 @@ class Msgs:
 
 
 TYPES = {"color": "sensor_msgs/msg/Image", "png": "sensor_msgs/msg/CompressedImage",
-         "depth": "sensor_msgs/msg/Image", "info": "sensor_msgs/msg/CameraInfo", "mask": "sensor_msgs/msg/Image",
-         "ee": "geometry_msgs/msg/PoseStamped", "tf": "tf2_msgs/msg/TFMessage", "tf_static": "tf2_msgs/msg/TFMessage",
+         "depth": "sensor_msgs/msg/Image", "info": "sensor_msgs/msg/CameraInfo",
+         "mask": "sensor_msgs/msg/Image", "ee": "geometry_msgs/msg/PoseStamped",
+         "tf": "tf2_msgs/msg/TFMessage", "tf_static": "tf2_msgs/msg/TFMessage",
          "command": "std_msgs/msg/String"}
 TOPICS = {"color": "/camera/color/image_raw", "png": "/camera/color/image_raw/compressed",
           "depth": "/camera/aligned_depth_to_color/image_raw", "info": "/camera/color/camera_info",
@@ -165,7 +168,9 @@ TOPICS = {"color": "/camera/color/image_raw", "png": "/camera/color/image_raw/co
           "command": "/keylfd/command"}
 
 
-def messages(rec: Recording, msgs: Msgs, style: Style, skip: tuple[str, ...] = ()) -> list[tuple[int, str, Any]]:
+def messages(
+    rec: Recording, msgs: Msgs, style: Style, skip: tuple[str, ...] = ()
+) -> list[tuple[int, str, Any]]:
     """(time ns, kind, message) of the whole recording; ``skip`` leaves kinds out (malformed bags)."""
     out: list[tuple[int, str, Any]] = []
     cam = poses.pose_from_matrix(rec.camera_pose)
@@ -204,7 +209,8 @@ def write_bag(rec: Recording, path: Path, fmt: str, style: Style = Style(), skip
     ros1 = fmt == "ros1"
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     if ros1:  # rosbags' Noetic store lacks tf2_msgs; its definition is one line
-        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"))
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms",
+                                       "tf2_msgs/msg/TFMessage"))
     rows = messages(rec, Msgs(ts, ros1), style, skip) if rows is None else rows
     if ros1:
         writer = Writer1(path)
@@ -227,8 +233,12 @@ Q = "0.1305 0 0.9914 0"  # fingers down, pitched 15 deg towards the box's front 
 
 
 def kinesthetic(dy: float) -> list[str]:
-    """Behind the lid, (unmarked) down under it, over it pushing it, on it: three keyframes, the arm guided between."""
-    path = [(-0.28, 0.375, "start here"), (-0.26, 0.125, None), (-0.08, 0.185, "go here"), (0.06, 0.135, "end here")]
+    """Behind the lid, (unmarked) down under it, over it pushing it, on it: three keyframes.
+
+    The arm is guided between them.
+    """
+    path = [(-0.28, 0.375, "start here"), (-0.26, 0.125, None), (-0.08, 0.185, "go here"),
+            (0.06, 0.135, "end here")]
     lines = ["close your hand", "release your arm"]
     for x, z, mark in path:
         lines += [f"move {x} {dy} {z} {Q}"] + ([mark] if mark else [])

@@ -115,7 +115,8 @@ def solid_box(x: float, y: float, size, yaw: float = 0.0, color=(200, 40, 40)) -
     return [Box((x, y, size[2] / 2), tuple(size), yaw, color)]
 
 
-def open_box(x: float, y: float, size, yaw: float = 0.0, color=(40, 40, 200), wall: float = 0.008) -> list[Box]:
+def open_box(x: float, y: float, size, yaw: float = 0.0, color=(40, 40, 200),
+             wall: float = 0.008) -> list[Box]:
     """A box without a top: a floor slab and four walls of thickness ``wall``."""
     lx, ly, lz = size
     c, s = np.cos(yaw), np.sin(yaw)
@@ -132,7 +133,8 @@ def open_box(x: float, y: float, size, yaw: float = 0.0, color=(40, 40, 200), wa
     ]
 
 
-def lid(x: float, y: float, size, yaw: float = 0.0, color=(230, 200, 30), thickness: float = 0.006) -> list[Box]:
+def lid(x: float, y: float, size, yaw: float = 0.0, color=(230, 200, 30),
+        thickness: float = 0.006) -> list[Box]:
     """A lid of the box ``size`` lying closed on top of it (it adds ``thickness`` to the height)."""
     return [Box((x, y, size[2] + thickness / 2), (size[0], size[1], thickness), yaw, color)]
 

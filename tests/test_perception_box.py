@@ -26,7 +26,8 @@ def _brute_force_rectangle(xy: np.ndarray) -> tuple[float, float]:
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_rotating_calipers_match_brute_force(seed):
     rng = np.random.default_rng(seed)
-    xy = rng.normal(size=(300, 2)) * [0.2, 0.05] @ Rotation.from_euler("z", rng.uniform(-3, 3)).as_matrix()[:2, :2]
+    xy = rng.normal(size=(300, 2)) * [0.2, 0.05]
+    xy = xy @ Rotation.from_euler("z", rng.uniform(-3, 3)).as_matrix()[:2, :2]
     _, length, width, angle = min_area_rectangle(xy)
     area, brute_angle = _brute_force_rectangle(xy)
     assert length * width == pytest.approx(area, rel=1e-4)
@@ -49,7 +50,8 @@ def test_sampling_shortfall_matches_a_simulated_lattice():
             a, b = pts @ d, pts @ p
             inside = (np.abs(a) <= edge / 2) & (np.abs(b) <= width / 2)
             shortfalls.append(width - np.ptp(b[inside]))
-        assert sampling_shortfall(edge, angle, spacing) == pytest.approx(np.mean(shortfalls), abs=0.25 * spacing)
+        assert sampling_shortfall(edge, angle, spacing) == pytest.approx(np.mean(shortfalls),
+                                                                         abs=0.25 * spacing)
 
 
 # (x, y, yaw) placements on the table; sizes are true sizes of the rendered box.
@@ -90,7 +92,7 @@ def test_square_yaw_follows_the_reference():
 
 
 def _box_with_open_lid(x: float, y: float, yaw: float) -> list[Box]:
-    """A closed 0.2 x 0.2 x 0.1 box and a lid standing up on its hinge along the box's -x edge (box yaw ``yaw``)."""
+    """A closed 0.2 x 0.2 x 0.1 box at yaw ``yaw``, its lid standing up on its hinge along the -x edge."""
     c, s = np.cos(yaw), np.sin(yaw)
     back = (x - c * 0.105, y - s * 0.105)  # just behind the -x wall, as a hinged lid leaning back
     return solid_box(x, y, (0.2, 0.2, 0.1), yaw) + [
@@ -104,7 +106,8 @@ def test_an_attached_part_resolves_the_square_frame(yaw_deg):
     p = perceive(cloud_of(_box_with_open_lid(0.55, 0.0, yaw)))
     np.testing.assert_allclose(p.box_pose[:2], [0.55, 0.0], atol=0.006)  # the box, not the (bigger) lid
     assert p.box_size[2] == pytest.approx(0.1, abs=0.006)
-    assert abs(np.degrees(wrap_turn(p.yaw - yaw))) < 2.0  # the full-circle frame, not one of its quarter turns
+    # the full-circle frame, not one of its quarter turns
+    assert abs(np.degrees(wrap_turn(p.yaw - yaw))) < 2.0
 
 
 def test_symmetric_frames_by_continuity_then_cue_then_nearest_zero():
@@ -117,10 +120,15 @@ def test_symmetric_frames_by_continuity_then_cue_then_nearest_zero():
     local = rng.uniform([-0.15, -0.05, 0.0], [0.15, 0.05, 0.1], size=(2000, 3))
     pts = local @ np.array([[np.cos(a), np.sin(a), 0], [-np.sin(a), np.cos(a), 0], [0, 0, 1]])
     pts += [0.5, 0.1, 0.0]
-    yaw = lambda **kw: np.degrees(upright_box(pts, table, **kw).yaw)  # noqa: E731
+
+    def yaw(**kw):
+        return np.degrees(upright_box(pts, table, **kw).yaw)
+
     assert yaw() == pytest.approx(-20.0, abs=1.0)  # nothing to go by: the frame nearest yaw 0
-    assert yaw(reference_yaw=np.radians(175.0)) == pytest.approx(160.0, abs=1.0)  # continuity on the full circle
+    # continuity on the full circle
+    assert yaw(reference_yaw=np.radians(175.0)) == pytest.approx(160.0, abs=1.0)
     behind = np.array([0.5, 0.1, 0.05]) + 0.3 * np.array([np.cos(a), np.sin(a), 0.0])  # a part on the +x side
     assert yaw(away_from=behind) == pytest.approx(-20.0, abs=1.0)
     assert yaw(away_from=2 * np.array([0.5, 0.1, 0.05]) - behind) == pytest.approx(160.0, abs=1.0)
-    assert yaw(reference_yaw=np.radians(150.0), away_from=behind) == pytest.approx(160.0, abs=1.0)  # continuity first
+    # continuity first
+    assert yaw(reference_yaw=np.radians(150.0), away_from=behind) == pytest.approx(160.0, abs=1.0)

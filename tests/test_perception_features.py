@@ -1,4 +1,4 @@
-"""The 43 features: analytic box features, PCL pair angles by brute force, histogram behaviour, grid normals."""
+"""The 43 features: analytic box features, PCL pair angles by brute force, histograms, grid normals."""
 
 from __future__ import annotations
 
@@ -33,7 +33,10 @@ def test_box_features_are_the_analytic_values():
 
 
 def _pcl_pair_angles(c, nc, p, n):
-    """Centroid-to-point angles, one point at a time as PCL's computePairFeatures does (u = centroid normal)."""
+    """Centroid-to-point angles, one point at a time as PCL's computePairFeatures does.
+
+    u is the centroid's normal.
+    """
     d = p - c
     d = d / np.linalg.norm(d)
     u = nc / np.linalg.norm(nc)
@@ -62,7 +65,8 @@ def test_histogram_blocks_sum_to_100_and_ignore_missing_normals():
     nrm[:20] = np.nan
     h = surface_histogram(pts, nrm)
     np.testing.assert_allclose(h.reshape(3, 9).sum(axis=1), 100.0)
-    np.testing.assert_array_equal(h, surface_histogram(pts[20:], nrm[20:]))  # rows without a normal play no part
+    # rows without a normal play no part
+    np.testing.assert_array_equal(h, surface_histogram(pts[20:], nrm[20:]))
     assert not surface_histogram(pts, np.full((200, 3), np.nan)).any()
 
 

@@ -15,13 +15,13 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from scipy.spatial.transform import Rotation  # noqa: E402
+from scipy.spatial.transform import Rotation
 
-from keylfd.perception import perceive  # noqa: E402
-from keylfd.sim.layout import OBJECT_CENTRE_XY  # noqa: E402
-from keylfd.sim.scenes import make_scene  # noqa: E402
-from keylfd.sim.scenes.poses import JITTER_XY, TablePlacement  # noqa: E402
-from keylfd.sim.world import World  # noqa: E402
+from keylfd.perception import perceive
+from keylfd.sim.layout import OBJECT_CENTRE_XY
+from keylfd.sim.scenes import make_scene
+from keylfd.sim.scenes.poses import JITTER_XY, TablePlacement
+from keylfd.sim.world import World
 
 #: Quarter-turn symmetry of the object of attention's shape, per scene (None: no symmetry).
 SYMMETRY_DEG = {"close_box": None, "pour": 90.0}
@@ -33,14 +33,18 @@ def _yaw_deg(q: np.ndarray) -> float:
 
 
 def _placements(skill: str, n_random: int = 20):
-    """The skill's 3 poses (seeded jitter), then ``n_random`` placements at random yaws at the centre of the table, jittered as the poses are."""
+    """The skill's 3 poses (seeded jitter), then ``n_random`` placements at random yaws.
+
+    The random placements are at the centre of the table, jittered as the poses are.
+    """
     for pose in (1, 2, 3):
         yield make_scene(skill, pose=pose, seed=pose)
     rng = np.random.default_rng(7)
     for _ in range(n_random):
         scene = make_scene(skill, pose=1, jitter=False)
         xy = OBJECT_CENTRE_XY[:2] + rng.uniform(-JITTER_XY, JITTER_XY, 2)
-        scene.nominal = TablePlacement("random", (float(xy[0]), float(xy[1])), float(rng.uniform(-np.pi, np.pi)))
+        scene.nominal = TablePlacement("random", (float(xy[0]), float(xy[1])),
+                                       float(rng.uniform(-np.pi, np.pi)))
         yield scene
 
 

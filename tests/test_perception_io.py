@@ -47,7 +47,8 @@ def test_reads_pcl_ascii_with_rgb_as_old_float_or_new_integer(tmp_path):
     for token in (f"{as_float:.9g}", str(packed)):
         path = tmp_path / "a.pcd"
         body = f"1 2 3 {token}\nnan nan nan {token}\n"
-        path.write_bytes(_pcl_header("x y z rgb", "4 4 4 4", "F F F F", "1 1 1 1", 2, 1, "ascii") + body.encode())
+        header = _pcl_header("x y z rgb", "4 4 4 4", "F F F F", "1 1 1 1", 2, 1, "ascii")
+        path.write_bytes(header + body.encode())
         cloud = read_pcd(path)
         assert cloud.shape == (1, 2)
         np.testing.assert_allclose(cloud.xyz[0, 0], [1, 2, 3])
@@ -87,10 +88,10 @@ def test_reads_pcl_binary_with_extra_fields_and_padding(tmp_path):
         (_pcl_header("x y z", "4 4 4", "F F F", "1 1 1", 1, 1, "binary_compressed") + b"\0" * 16, "DATA"),
         (_pcl_header("x y z", "4 4 4", "F F Q", "1 1 1", 1, 1, "ascii") + b"1 2 3\n", "TYPE"),
         (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nPOINTS 1\n", "DATA"),
-        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH one\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
-         "WIDTH"),
-        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
-         "POINTS"),
+        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH one\nHEIGHT 1\nPOINTS 1\n"
+         b"DATA ascii\n1 2 3\n", "WIDTH"),
+        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 1\n"
+         b"DATA ascii\n1 2 3\n", "POINTS"),
     ],
 )
 def test_bad_pcd_files_raise_format_error_naming_file_and_field(tmp_path, content, field):

@@ -61,7 +61,8 @@ def test_box_with_a_differently_coloured_lid_is_one_object():
 
 def test_bowl_and_its_beans_are_one_object_and_the_bowl_alone_is_whole():
     size = (0.15, 0.15, 0.07)
-    full = cloud_of(open_box(0.6, -0.05, size, 0.2, color=(230, 230, 240)) + beans(0.6, -0.05, size, 0.2), 640, 480)
+    full = cloud_of(open_box(0.6, -0.05, size, 0.2, color=(230, 230, 240)) + beans(0.6, -0.05, size, 0.2),
+                    640, 480)
     seg = _segments(full)
     assert len(seg.objects) == 1
     empty = cloud_of(open_box(0.6, -0.05, size, 0.2, color=(230, 230, 240)), 640, 480)
@@ -98,7 +99,8 @@ def test_an_arm_reaching_in_from_the_border_is_not_the_object():
 
 
 def test_something_floating_high_above_the_table_is_rejected():
-    scene = solid_box(0.45, 0.0, (0.08, 0.08, 0.05)) + [Box((0.7, 0.05, 0.6), (0.2, 0.2, 0.04), 0.0, (90, 60, 50))]
+    floating = Box((0.7, 0.05, 0.6), (0.2, 0.2, 0.04), 0.0, (90, 60, 50))
+    scene = solid_box(0.45, 0.0, (0.08, 0.08, 0.05)) + [floating]
     seg = _segments(cloud_of(scene))
     assert len(seg.objects) == 1 and len(seg.intruders) == 1
 
@@ -120,7 +122,7 @@ def test_bad_arguments_raise_clear_errors():
 
 
 def test_simulator_like_view_with_floor_beyond_the_table_and_an_arm():
-    """640 x 480 like the simulation: the table top covers ~60 % of the view, the floor (0.75 m lower) the rest."""
+    """640 x 480, as simulated: the table top fills ~60 % of the view, the floor (0.75 m lower) the rest."""
     arm = Box((-0.1, 0.1, 0.35), (0.9, 0.08, 0.08), 0.2, (70, 70, 80))  # from the robot's side, out of view
     scene = solid_box(0.6, 0.05, (0.2, 0.14, 0.09), 0.6) + [arm]
     cloud = cloud_of(scene, 640, 480, table_rect=(0.6, 0.0, 0.4, 0.55))
@@ -159,17 +161,20 @@ def test_ignored_pixels_are_never_the_object():
 def test_a_hand_touching_a_block_from_the_border_does_not_take_the_blocks_with_it():
     """The touch practice: a fingertip on the blue block, the arm reaching out of the view.
 
-    The hand is rejected as an intruder (it reaches the border); the blocks, of other colours, stay objects at
-    their full size even where the hand touches one (components are joined by colour, and intruders are never
-    merged with anything).  When the touch practice's last keyframe finds no object, it is because nothing of the
-    blocks is in view (tests/test_study_protocol.py), not because perception threw them away.
+    The hand is rejected as an intruder (it reaches the border); the blocks, of other colours, stay objects
+    at their full size even where the hand touches one (components are joined by colour, and intruders are
+    never merged with anything).  When the touch practice's last keyframe finds no object, it is because
+    nothing of the blocks is in view (tests/test_study_protocol.py), not because perception threw them away.
     """
     block = (0.04, 0.04, 0.04)
-    red, blue = solid_box(0.50, -0.06, block, color=(200, 40, 40)), solid_box(0.50, 0.06, block, color=(40, 70, 200))
+    red = solid_box(0.50, -0.06, block, color=(200, 40, 40))
+    blue = solid_box(0.50, 0.06, block, color=(40, 70, 200))
     # Fingertip resting on the blue block's top edge; the forearm rises from it out through the image border.
-    finger = Box((0.50, 0.08, 0.085), (0.02, 0.02, 0.09), 0.0, (220, 175, 140))  # z 0.04 (the block's top) .. 0.13
+    # z 0.04 (the block's top) .. 0.13
+    finger = Box((0.50, 0.08, 0.085), (0.02, 0.02, 0.09), 0.0, (220, 175, 140))
     arm = Box((0.50, 0.45, 0.125), (0.06, 0.72, 0.05), 0.0, (220, 175, 140))
-    cloud = cloud_of(red + blue + [finger, arm], 640, 480)  # the simulated Xtion's resolution: blocks of ~400 points
+    # the simulated Xtion's resolution: blocks of ~400 points
+    cloud = cloud_of(red + blue + [finger, arm], 640, 480)
     seg = _segments(cloud)
     assert len(seg.intruders) == 1
     sizes = []

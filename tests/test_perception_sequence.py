@@ -32,11 +32,13 @@ def test_centroid_and_yaw_relative_to_the_first_box():
     for k, (x, y, yaw) in enumerate(_moves()[1:], start=1):
         c, s = np.cos(yaw0), np.sin(yaw0)
         dx, dy = x - x0, y - y0
-        np.testing.assert_allclose(seq.features[k, CENTROID], [c * dx + s * dy, -s * dx + c * dy, 0.0], atol=0.005)
+        np.testing.assert_allclose(seq.features[k, CENTROID], [c * dx + s * dy, -s * dx + c * dy, 0.0],
+                                   atol=0.005)
         assert abs(np.degrees(seq.features[k, YAW] - (yaw - yaw0))) < 2
         # Box features that do not depend on the pose are those of the cloud-frame percept.
         np.testing.assert_array_equal(seq.features[k, 8:], seq.percepts[k].features[8:])
-    np.testing.assert_array_equal(seq.visible_fraction, [1.0, pytest.approx(1.0, abs=0.1), pytest.approx(1.0, abs=0.1)])
+    np.testing.assert_array_equal(seq.visible_fraction,
+                                  [1.0, pytest.approx(1.0, abs=0.1), pytest.approx(1.0, abs=0.1)])
 
 
 def test_square_yaw_does_not_flip_between_keyframes():

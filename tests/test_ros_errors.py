@@ -12,10 +12,10 @@ import pytest
 pytest.importorskip("mujoco", reason="the simulator (sim extra) renders the recorded frames")
 pytest.importorskip("rosbags", reason="the ros extra reads and writes the bags")
 
-from _ros_bags import START_NS, Msgs, Style, live_session, messages, write_bag  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from _ros_bags import START_NS, Msgs, Style, live_session, messages, write_bag
+from rosbags.typesys import Stores, get_typestore
 
-from keylfd.cli import main  # noqa: E402
+from keylfd.cli import main
 
 pytestmark = pytest.mark.slow
 ARGS = ["--teacher", "ann", "--skill", "close_box", "--mask-topic", "/keylfd/self_mask"]
@@ -64,7 +64,8 @@ def _bag(live, tmp_path, rows):
 
 def test_a_missing_topic_is_named(live, tmp_path, target, capsys):
     rows = [r for r in _rows(live) if r[1] != "depth"]
-    _fails([_bag(live, tmp_path, rows)], target, capsys, "no topic '/camera/aligned_depth_to_color/image_raw'")
+    _fails([_bag(live, tmp_path, rows)], target, capsys,
+           "no topic '/camera/aligned_depth_to_color/image_raw'")
 
 
 def test_no_camera_info(live, tmp_path, target, capsys):
@@ -73,7 +74,8 @@ def test_no_camera_info(live, tmp_path, target, capsys):
 
 
 def test_an_unknown_encoding_lists_the_known_ones(live, tmp_path, target, capsys):
-    rows = [(t, k, dataclasses.replace(m, encoding="yuv422") if k == "color" else m) for t, k, m in _rows(live)]
+    rows = [(t, k, dataclasses.replace(m, encoding="yuv422") if k == "color" else m)
+            for t, k, m in _rows(live)]
     _fails([_bag(live, tmp_path, rows)], target, capsys, "'yuv422'", "rgb8, bgr8", "/camera/color/image_raw")
 
 
@@ -96,7 +98,8 @@ def test_a_command_out_of_order(live, tmp_path, target, capsys):
 
 def test_text_that_is_no_command(live, tmp_path, target, capsys):
     rows = _rows(live)
-    rows.append((START_NS + 5, "command", Msgs(get_typestore(Stores.ROS2_HUMBLE), False).string("hello robot")))
+    hello = Msgs(get_typestore(Stores.ROS2_HUMBLE), False).string("hello robot")
+    rows.append((START_NS + 5, "command", hello))
     rows.sort(key=lambda r: r[0])
     _fails([_bag(live, tmp_path, rows)], target, capsys, "'hello robot'", "not one of the teaching commands")
 

@@ -7,16 +7,16 @@ import pytest
 
 pytest.importorskip("rosbags", reason="the ros extra reads and writes the bags")
 
-from _teach_fakes import FakeWorld, box_pose  # noqa: E402
-from rosbags.highlevel import AnyReader  # noqa: E402
+from _teach_fakes import FakeWorld, box_pose
+from rosbags.highlevel import AnyReader
 
-from keylfd.cli import main  # noqa: E402
-from keylfd.teach.session import Session  # noqa: E402
-from keylfd.teach.store import Store  # noqa: E402
+from keylfd.cli import main
+from keylfd.teach.session import Session
+from keylfd.teach.store import Store
 
 
 def teach(db, skills=("close_box",), teacher="ann"):
-    """Fake-world demonstrations (kinesthetic with a hand keyframe, goal-only) of each skill; times increase."""
+    """Fake-world demonstrations of each skill (kinesthetic with a hand keyframe, goal-only), in order."""
     world = FakeWorld()
     clock = iter(1_765_000_000.0 + 0.5 * np.arange(1000))
     with Store(db) as store:
@@ -74,7 +74,8 @@ def test_export_is_a_ros2_bag_and_its_import_gives_the_same_demonstrations(tmp_p
         clouds = [reader.deserialize(raw, c.msgtype) for c, _, raw in reader.messages(
             [c for c in reader.connections if c.topic == "/keylfd/object_points"])]
     assert topics == {
-        "/keylfd/command": ("std_msgs/msg/String", 2 + 3 + 9), "/keylfd/ee_pose": ("geometry_msgs/msg/PoseStamped", 6),
+        "/keylfd/command": ("std_msgs/msg/String", 2 + 3 + 9),
+        "/keylfd/ee_pose": ("geometry_msgs/msg/PoseStamped", 6),
         "/keylfd/object_points": ("sensor_msgs/msg/PointCloud2", 9),
         "/keylfd/goal": ("std_msgs/msg/Float64MultiArray", 9),
         "/keylfd/object_pose": ("geometry_msgs/msg/PoseStamped", 9),
@@ -85,8 +86,10 @@ def test_export_is_a_ros2_bag_and_its_import_gives_the_same_demonstrations(tmp_p
     _, raw = _demos(db)
     first = raw[0][0]
     cloud = clouds[0]
-    assert [f.name for f in cloud.fields] == ["x", "y", "z", "rgb"] and cloud.width == len(first["object_xyz"])
-    rec = np.frombuffer(cloud.data.tobytes(), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
+    assert [f.name for f in cloud.fields] == ["x", "y", "z", "rgb"]
+    assert cloud.width == len(first["object_xyz"])
+    rec = np.frombuffer(cloud.data.tobytes(),
+                        dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("rgb", "<u4")])
     np.testing.assert_array_equal(np.stack([rec["x"], rec["y"], rec["z"]], 1), first["object_xyz"])
     assert np.array_equal(rec["rgb"] >> 16, first["object_rgb"][:, 0])
 
@@ -101,7 +104,8 @@ def test_export_refuses_an_existing_output_and_a_mixed_selection(tmp_path, capsy
     out = tmp_path / "out"
     assert _export(db, out) == 2
     err = capsys.readouterr().err
-    assert "several skills (close_box, pour)" in err and len(err.strip().splitlines()) == 1 and not out.exists()
+    assert "several skills (close_box, pour)" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
     assert _export(db, out, "--skill", "pour") == 0
     assert _export(db, out, "--skill", "pour") == 2
     assert "exists already" in capsys.readouterr().err

@@ -15,12 +15,12 @@ import pytest
 pytest.importorskip("mujoco", reason="the simulator (sim extra) renders the recorded frames")
 pytest.importorskip("rosbags", reason="the ros extra reads and writes the bags")
 
-from _ros_bags import NEAR, START_NS, Style, live_session, write_bag  # noqa: E402
+from _ros_bags import NEAR, START_NS, Style, live_session, write_bag
 
-from keylfd.perception.features import FEATURE_NAMES  # noqa: E402
-from keylfd.ros.importer import ImportOptions, Topics, import_bags  # noqa: E402
-from keylfd.skill import Skill  # noqa: E402
-from keylfd.teach.store import Store  # noqa: E402
+from keylfd.perception.features import FEATURE_NAMES
+from keylfd.ros.importer import ImportOptions, Topics, import_bags
+from keylfd.skill import Skill
+from keylfd.teach.store import Store
 
 pytestmark = pytest.mark.slow
 
@@ -53,8 +53,8 @@ CASES = {
     # ROS 1 with bgr8 colour and the end effector in /tf; ROS 2 sqlite3 plain; ROS 2 mcap with PNG colour.
     "ros1": (Style(color="bgr8", ee="tf"), MASK, {"ee_frame": "tool0", "base_frame": "base_link"}),
     "sqlite3": (Style(), MASK, {}),
-    "mcap": (Style(color="png"), Topics(self_mask="/keylfd/self_mask", color="/camera/color/image_raw/compressed"),
-             {}),
+    "mcap": (Style(color="png"),
+             Topics(self_mask="/keylfd/self_mask", color="/camera/color/image_raw/compressed"), {}),
 }
 
 
@@ -65,7 +65,8 @@ def test_imported_session_learns_what_the_live_one_did(live, tmp_path, fmt):
     report, demos, raw = _import(live, tmp_path, fmt, style, topics, **opts)
     assert report.source == "images" and report.n_keyframes == 9
     assert report.skipped == ("'learn' at " + f"{(rec.commands[-1][0] - START_NS) * 1e-9:.3f} s",)
-    assert [d.kind for d in demos] == [d.kind for d in live_demos] == ["kinesthetic", "kinesthetic", "goal_only"]
+    assert ([d.kind for d in demos] == [d.kind for d in live_demos]
+            == ["kinesthetic", "kinesthetic", "goal_only"])
     assert [d.meta["commands"] for d in demos] == [d.meta["commands"] for d in live_demos]
     for d, e in zip(demos, live_demos):
         # The same frames through the same perception: equal up to the camera pose's trip through a
@@ -79,15 +80,15 @@ def test_imported_session_learns_what_the_live_one_did(live, tmp_path, fmt):
     assert [k["time"] for k in raw] == [k["time"] for k in live_raw]  # keyframes keep the recording's times
     np.testing.assert_allclose(raw[1]["object_xyz"], live_raw[1]["object_xyz"], atol=1e-6)
     if fmt == "sqlite3":  # learning is the expensive part: once is enough to show it follows
-        _same_skill(Skill.learn(demos, restarts=2, random_state=0), Skill.learn(live_demos, restarts=2,
-                                                                                 random_state=0), rtol=1e-6)
+        _same_skill(Skill.learn(demos, restarts=2, random_state=0),
+                    Skill.learn(live_demos, restarts=2, random_state=0), rtol=1e-6)
 
 
 def test_millimetre_depth_changes_the_goals_only_within_its_quantisation(live, tmp_path):
     """16UC1 depth rounds every point by up to 0.5 mm along its ray; the goals move by about that much.
 
-    Tolerances per feature group (measured when written, at another seed: centroid / sides / z <= 0.45 mm, yaw 0.0007 rad,
-    histogram bins <= 3.8 points):
+    Tolerances per feature group (measured when written, at another seed: centroid / sides / z
+    <= 0.45 mm, yaw 0.0007 rad, histogram bins <= 3.8 points):
 
     * centroid, box sides, volume-like geometry: 1.5 mm / matching units -- boxes fitted to points
       each moved <= 0.5 mm, on a table plane fitted to such points;

@@ -10,11 +10,11 @@ from scipy.spatial.transform import Rotation
 
 pytest.importorskip("rosbags", reason="the ros extra builds the messages")
 
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from rosbags.typesys import Stores, get_typestore
 
-from keylfd.ros import BagError  # noqa: E402
-from keylfd.ros import messages as m  # noqa: E402
-from keylfd.ros.tf import TfTree  # noqa: E402
+from keylfd.ros import BagError
+from keylfd.ros import messages as m
+from keylfd.ros.tf import TfTree
 
 G = get_typestore(Stores.ROS2_HUMBLE).types
 R1 = get_typestore(Stores.ROS1_NOETIC).types
@@ -26,8 +26,8 @@ def header(frame="cam"):
 
 def image(rows: np.ndarray, w: int, h: int, encoding: str, bigendian=0):
     step = rows.shape[1]
-    return G["sensor_msgs/msg/Image"](header=header(), height=h, width=w, encoding=encoding, is_bigendian=bigendian,
-                                      step=step, data=rows.ravel())
+    return G["sensor_msgs/msg/Image"](header=header(), height=h, width=w, encoding=encoding,
+                                      is_bigendian=bigendian, step=step, data=rows.ravel())
 
 
 def test_colour_encodings_with_row_padding():
@@ -35,7 +35,8 @@ def test_colour_encodings_with_row_padding():
     rgb = rng.integers(0, 256, (4, 5, 3), dtype=np.uint8)
     pad = np.zeros((4, 3), dtype=np.uint8)
     bgr_rows = np.hstack([rgb[..., ::-1].reshape(4, 15), pad])  # step 18 > 15: padded rows
-    np.testing.assert_array_equal(m.color_image(image(bgr_rows, 5, 4, "bgr8"), "sensor_msgs/msg/Image", 0).value, rgb)
+    bgr = m.color_image(image(bgr_rows, 5, 4, "bgr8"), "sensor_msgs/msg/Image", 0)
+    np.testing.assert_array_equal(bgr.value, rgb)
     rgba = np.concatenate([rgb, np.full((4, 5, 1), 9, np.uint8)], axis=2).reshape(4, 20)
     np.testing.assert_array_equal(m.color_image(image(rgba, 5, 4, "rgba8"), "", 0).value, rgb)
     with pytest.raises(BagError, match="'yuv422', expected one of rgb8, bgr8"):
@@ -58,14 +59,16 @@ def test_compressed_png_jpeg_and_garbage():
                                                    data=np.frombuffer(buf.getvalue(), dtype=np.uint8))
         out = m.color_image(msg, "sensor_msgs/msg/CompressedImage", 0).value
         assert np.abs(out.astype(int) - rgb).max() <= atol
-    bad = G["sensor_msgs/msg/CompressedImage"](header=header(), format="jpeg", data=np.arange(50, dtype=np.uint8))
+    bad = G["sensor_msgs/msg/CompressedImage"](header=header(), format="jpeg",
+                                               data=np.arange(50, dtype=np.uint8))
     with pytest.raises(BagError, match="cannot decode"):
         m.color_image(bad, "sensor_msgs/msg/CompressedImage", 0)
 
 
 def test_depth_millimetres_big_endian_and_metres():
     mm = np.array([[0, 1000, 1234], [65535, 1, 500]], dtype=np.uint16)
-    z = m.depth_image(image(mm.astype(">u2").view(np.uint8).reshape(2, 6), 3, 2, "16UC1", bigendian=1), "", 0).value
+    big_endian = mm.astype(">u2").view(np.uint8).reshape(2, 6)
+    z = m.depth_image(image(big_endian, 3, 2, "16UC1", bigendian=1), "", 0).value
     np.testing.assert_array_equal(z, [[np.nan, 1.0, 1.234], [65.535, 0.001, 0.5]])
     f = np.array([[np.nan, 0.0, 0.75]], dtype=np.float32)
     z = m.depth_image(image(f.view(np.uint8).reshape(1, 12), 3, 1, "32FC1"), "", 0).value
@@ -77,17 +80,18 @@ def test_depth_millimetres_big_endian_and_metres():
 def test_camera_info_in_ros1_and_ros2_and_uncalibrated():
     k = np.array([[600.0, 0, 320], [0, 601, 240], [0, 0, 1]])
     roi = G["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-    info = G["sensor_msgs/msg/CameraInfo"](header=header(), height=480, width=640, distortion_model="", d=np.zeros(5),
-                                           k=k.ravel(), r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0,
-                                           roi=roi)
+    info = G["sensor_msgs/msg/CameraInfo"](header=header(), height=480, width=640, distortion_model="",
+                                           d=np.zeros(5), k=k.ravel(), r=np.eye(3).ravel(), p=np.zeros(12),
+                                           binning_x=0, binning_y=0, roi=roi)
     out = m.camera_info(info, "", 0)
     np.testing.assert_array_equal(out.k, k)
     assert (out.width, out.height, out.frame) == (640, 480, "cam")
-    h1 = R1["std_msgs/msg/Header"](seq=1, stamp=R1["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="c")
-    ros1 = R1["sensor_msgs/msg/CameraInfo"](header=h1, height=480, width=640, distortion_model="", D=np.zeros(5),
-                                            K=k.ravel(), R=np.eye(3).ravel(), P=np.zeros(12), binning_x=0,
-                                            binning_y=0, roi=R1["sensor_msgs/msg/RegionOfInterest"](
-                                                x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
+    h1 = R1["std_msgs/msg/Header"](seq=1, stamp=R1["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
+                                   frame_id="c")
+    roi1 = R1["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+    ros1 = R1["sensor_msgs/msg/CameraInfo"](header=h1, height=480, width=640, distortion_model="",
+                                            D=np.zeros(5), K=k.ravel(), R=np.eye(3).ravel(), P=np.zeros(12),
+                                            binning_x=0, binning_y=0, roi=roi1)
     np.testing.assert_array_equal(m.camera_info(ros1, "", 0).k, k)
     with pytest.raises(BagError, match="uncalibrated"):
         m.camera_info(G["sensor_msgs/msg/CameraInfo"](**{**info.__dict__, "k": np.zeros(9)}), "", 0)
@@ -102,8 +106,8 @@ def test_point_cloud_with_other_layout_and_missing_fields():
     rec["x"], rec["y"], rec["z"] = xyz.T
     rec["rgb"] = (rgb[:, 0].astype(np.uint32) << 16) | (rgb[:, 1].astype(np.uint32) << 8) | rgb[:, 2]
     field = G["sensor_msgs/msg/PointField"]
-    fields = [field(name=n, offset=o, datatype=7, count=1) for n, o in (("i", 0), ("x", 4), ("y", 8), ("z", 12),
-                                                                          ("rgb", 20))]
+    fields = [field(name=n, offset=o, datatype=7, count=1)
+              for n, o in (("i", 0), ("x", 4), ("y", 8), ("z", 12), ("rgb", 20))]
     msg = G["sensor_msgs/msg/PointCloud2"](header=header("base"), height=1, width=2, fields=fields,
                                            is_bigendian=False, point_step=32, row_step=64,
                                            data=np.frombuffer(rec.tobytes(), np.uint8), is_dense=True)
@@ -150,8 +154,8 @@ def test_tf_chains_inverts_and_picks_the_nearest_dynamic_transform():
     got = tree.lookup("base", "optical", 0, 10)
     np.testing.assert_allclose(_matrix(got), _matrix(a) @ _matrix(b), atol=1e-12)
     got = tree.lookup("optical", "world", 0, 10)  # up and down the tree: inverses on the way
-    np.testing.assert_allclose(_matrix(got), np.linalg.inv(_matrix(a) @ _matrix(b)) @ np.linalg.inv(_matrix(c)),
-                               atol=1e-12)
+    up_and_down = np.linalg.inv(_matrix(a) @ _matrix(b)) @ np.linalg.inv(_matrix(c))
+    np.testing.assert_allclose(_matrix(got), up_and_down, atol=1e-12)
     np.testing.assert_array_equal(tree.lookup("base", "tool", 19 * S // 10, S), d1)
     np.testing.assert_array_equal(tree.lookup("base", "tool", 21 * S // 10, S), d2)
     with pytest.raises(BagError, match=r"no /tf message within 1\.000 s \(nearest 2\.000 s away\)"):

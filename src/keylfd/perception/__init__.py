@@ -16,7 +16,13 @@ from keylfd.perception.pcd import read_pcd, write_pcd
 from keylfd.perception.percept import Percept, PerceptionParams, describe, perceive
 from keylfd.perception.ply import read_ply, write_ply
 from keylfd.perception.segment import SegmentParams, Segmentation, segment_objects
-from keylfd.perception.sequence import GoalSequence, UsableSequences, goal_sequence, relative_features, usable_sequences
+from keylfd.perception.sequence import (
+    GoalSequence,
+    UsableSequences,
+    goal_sequence,
+    relative_features,
+    usable_sequences,
+)
 from keylfd.perception.table import TablePlane, fit_table
 
 __all__ = [

@@ -113,7 +113,8 @@ def _drop_interior(xy: np.ndarray) -> np.ndarray:
     """
     if len(xy) < 64:
         return xy
-    x, y = xy[:, 0].astype(np.float32), xy[:, 1].astype(np.float32)  # float32: a cheap, conservative pre-filter
+    # float32: a cheap, conservative pre-filter
+    x, y = xy[:, 0].astype(np.float32), xy[:, 1].astype(np.float32)
     extremes = []
     for proj in (x, x + y, y, y - x):  # 4 directions, min and max: 8 extremes
         extremes += [int(np.argmax(proj)), int(np.argmin(proj))]
@@ -127,12 +128,13 @@ def _drop_interior(xy: np.ndarray) -> np.ndarray:
         # strictly left of the CCW edge a->b: (b - a) x (p - a) > 0, i.e. ex*y - ey*x > ex*ay - ey*ax,
         # with a margin (1 mm) that keeps float32 round-off on the safe side
         ex, ey = b - a
-        inside &= np.float32(ex) * y - np.float32(ey) * x > np.float32(ex * a[1] - ey * a[0] + 1e-3 * np.hypot(ex, ey))
+        inside &= (np.float32(ex) * y - np.float32(ey) * x
+                   > np.float32(ex * a[1] - ey * a[0] + 1e-3 * np.hypot(ex, ey)))
     return xy[~inside]
 
 
 def sampling_shortfall(edge: float, angle: float, spacing: float) -> float:
-    """Expected amount by which the hull of a square pixel lattice's samples falls short across two parallel edges.
+    """Expected shortfall of the hull of a square pixel lattice's samples across two parallel edges.
 
     For edges of length ``edge`` at ``angle`` (rad) to the lattice, each
     lattice column crossing an edge contributes samples whose distances to it

@@ -57,14 +57,16 @@ class PointCloud:
         if not (finite | nan).all():
             raise DataError("PointCloud.xyz: infinite coordinates (missing points must be NaN)")
         # A point is either whole or missing: a partly-NaN point is made fully missing (copied only then).
-        n0, n1, n2 = nan[..., 0], nan[..., 1], nan[..., 2]  # elementwise: reductions over a length-3 axis are slow
+        # elementwise: reductions over a length-3 axis are slow
+        n0, n1, n2 = nan[..., 0], nan[..., 1], nan[..., 2]
         missing = n0 | n1 | n2
         if (missing & ~(n0 & n1 & n2)).any():
             xyz = np.where(missing[..., None], np.nan, xyz)
         if self.viewpoint is not None:
             vp = np.asarray(self.viewpoint, dtype=np.float64)
             if vp.shape != (3,) or not np.isfinite(vp).all():
-                raise DataError(f"PointCloud.viewpoint: expected a finite position, shape (3,), got {vp.shape}")
+                raise DataError(
+                    f"PointCloud.viewpoint: expected a finite position, shape (3,), got {vp.shape}")
             object.__setattr__(self, "viewpoint", vp)
         if self.self_mask is not None:
             mask = np.asarray(self.self_mask)
@@ -149,7 +151,8 @@ class PointCloud:
             raise DataError(f"from_rgbd: intrinsics: focal lengths must be positive, got fx={fx}, fy={fy}")
         pose = _check_matrix(camera_pose, "camera_pose")
         if np.isinf(depth).any() or (depth < 0).any():
-            raise DataError("from_rgbd: depth: expected metres >= 0 (0 or NaN = missing), got negative or infinite values")
+            raise DataError("from_rgbd: depth: expected metres >= 0 (0 or NaN = missing), "
+                            "got negative or infinite values")
         h, w = depth.shape
         z = np.where(depth > 0, depth, np.nan)
         u = np.arange(w, dtype=np.float64)[None, :]

@@ -15,7 +15,8 @@ N_BINS = 9
 FEATURE_NAMES: tuple[str, ...] = (
     "mean_r", "mean_g", "mean_b",  # 1. mean colour of the object's points, 0..255
     "n_points",  # 2. number of object points
-    "centroid_x", "centroid_y", "centroid_z",  # 3. box centre (cloud frame; first-box frame in a GoalSequence)
+    # 3. box centre (cloud frame; first-box frame in a GoalSequence)
+    "centroid_x", "centroid_y", "centroid_z",
     "yaw",  # 4. box rotation about the table normal, rad in [-pi, pi)
     "volume",  # 5. box volume l*w*h, m^3
     "surface_area",  # 6. box surface 2(lw + lh + wh), m^2
@@ -93,12 +94,14 @@ def _angles(points: tuple[np.ndarray, ...], normals: tuple[np.ndarray, ...]) -> 
     vn = np.sqrt(vx * vx + vy * vy + vz * vz)
     keep = (dist > 1e-9) & (vn > 1e-9 * dist)
     if not keep.all():
-        dx, dy, dz, nx, ny, nz, vx, vy, vz, dist, vn = (a[keep] for a in (dx, dy, dz, nx, ny, nz, vx, vy, vz, dist, vn))
+        dx, dy, dz, nx, ny, nz, vx, vy, vz, dist, vn = (
+            a[keep] for a in (dx, dy, dz, nx, ny, nz, vx, vy, vz, dist, vn))
     # w = u x v with v normalised by 1/|v|; alpha = v . n_p and w . n_p share that factor.
     wx, wy, wz = u[1] * vz - u[2] * vy, u[2] * vx - u[0] * vz, u[0] * vy - u[1] * vx
     alpha = (vx * nx + vy * ny + vz * nz) / vn  # alpha = v . n_p
     phi = (u[0] * dx + u[1] * dy + u[2] * dz) / dist  # phi = u . (p - c)/|p - c|
-    theta = np.arctan2(wx * nx + wy * ny + wz * nz, (u[0] * nx + u[1] * ny + u[2] * nz) * vn)  # atan2(w.n_p, u.n_p)
+    # theta = atan2(w . n_p, u . n_p)
+    theta = np.arctan2(wx * nx + wy * ny + wz * nz, (u[0] * nx + u[1] * ny + u[2] * nz) * vn)
     return alpha, phi, theta
 
 

@@ -165,4 +165,5 @@ def normal_planes(
     else:
         facing = nx * np.float32(up[0]) + ny * np.float32(up[1]) + nz * np.float32(up[2])
     scale = np.where(facing < 0, np.float32(-1.0), np.float32(1.0)) / np.where(ok, norm, np.float32(1.0))
-    return NormalPlanes(core, ok, (nx * scale, ny * scale, nz * scale), tuple(p[core] for p in planes), row_step)
+    return NormalPlanes(core, ok, (nx * scale, ny * scale, nz * scale), tuple(p[core] for p in planes),
+                        row_step)

@@ -76,7 +76,8 @@ def read_pcd(path: str | Path, frame: str = "world") -> PointCloud:
         raise FormatError(f"{path}: TYPE: expected {n_fields} entries like FIELDS, got {len(types)}")
     (width,), (height,), (points,) = (_ints(path, header, k, 1) for k in ("WIDTH", "HEIGHT", "POINTS"))
     if width <= 0 or height <= 0 or points != width * height:
-        raise FormatError(f"{path}: POINTS: expected WIDTH x HEIGHT = {width} x {height} > 0 points, got {points}")
+        raise FormatError(
+            f"{path}: POINTS: expected WIDTH x HEIGHT = {width} x {height} > 0 points, got {points}")
     for axis in "xyz":
         if axis not in names:
             raise FormatError(f"{path}: FIELDS: no '{axis}' field (got {' '.join(names)})")
@@ -91,14 +92,16 @@ def read_pcd(path: str | Path, frame: str = "world") -> PointCloud:
         rec = np.dtype(dtype)
         if len(body) < points * rec.itemsize:
             raise FormatError(
-                f"{path}: DATA: truncated, expected {points * rec.itemsize} bytes for POINTS {points}, got {len(body)}"
+                f"{path}: DATA: truncated, expected {points * rec.itemsize} bytes for POINTS {points}, "
+                f"got {len(body)}"
             )
         data = np.frombuffer(body, dtype=rec, count=points)
         cols = {n: data[n] for n in ("x", "y", "z", "rgb", "rgba") if n in names}
     elif kind == "ascii":
         cols = _ascii_columns(path, body, names, counts, points)
     else:
-        raise FormatError(f"{path}: DATA: '{' '.join(header['DATA'])}' not supported (expected ascii or binary)")
+        raise FormatError(
+            f"{path}: DATA: '{' '.join(header['DATA'])}' not supported (expected ascii or binary)")
     xyz = np.stack([np.asarray(cols[a], dtype=np.float64) for a in "xyz"], axis=1).reshape(height, width, 3)
     if np.isinf(xyz).any():
         raise FormatError(f"{path}: DATA: infinite coordinates")
@@ -122,7 +125,8 @@ def _split_header(path: Path, raw: bytes) -> tuple[dict[str, list[str]], bytes]:
         end = raw.find(b"\n", pos)
         if end < 0:
             missing = [k for k in _REQUIRED if k not in header]
-            raise FormatError(f"{path}: header: truncated before {missing[0] if missing else 'DATA'} (not a PCD file?)")
+            raise FormatError(
+                f"{path}: header: truncated before {missing[0] if missing else 'DATA'} (not a PCD file?)")
         line = raw[pos:end].decode("ascii", errors="replace").strip()
         pos = end + 1
         if not line or line.startswith("#"):
@@ -147,19 +151,23 @@ def _ints(path: Path, header: dict[str, list[str]], key: str, n: int) -> list[in
     return vals
 
 
-def _ascii_columns(path: Path, body: bytes, names: list[str], counts: list[int], points: int) -> dict[str, np.ndarray]:
+def _ascii_columns(
+    path: Path, body: bytes, names: list[str], counts: list[int], points: int
+) -> dict[str, np.ndarray]:
     width = sum(counts)
     try:
         table = np.loadtxt(body.decode("ascii", errors="replace").splitlines(), dtype=np.float64, ndmin=2)
     except ValueError as err:
-        raise FormatError(f"{path}: DATA: not {width} numbers per line as FIELDS/COUNT give ({err})") from None
+        raise FormatError(
+            f"{path}: DATA: not {width} numbers per line as FIELDS/COUNT give ({err})") from None
     if table.shape[0] < points:
         raise FormatError(f"{path}: DATA: truncated, {table.shape[0]} of POINTS {points} lines")
     if table.shape[1] != width:
         raise FormatError(f"{path}: DATA: {table.shape[1]} values per line, FIELDS/COUNT give {width}")
     table = table[:points]
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(int)
-    cols = {name: table[:, start] for name, start in zip(names, starts) if name in ("x", "y", "z", "rgb", "rgba")}
+    cols = {name: table[:, start] for name, start in zip(names, starts)
+            if name in ("x", "y", "z", "rgb", "rgba")}
     for key in ("rgb", "rgba"):
         if key in cols:
             v = np.nan_to_num(cols[key])

@@ -140,7 +140,8 @@ def perceive(
     roi : (lo, hi), arrays of shape (3,), optional
         Axis-aligned region of the cloud's frame the chosen object's centroid must lie in.
     reference_yaw : float, optional
-        Yaw (rad) whose nearest symmetric frame is kept (tracking), instead of the frame from an attached part.
+        Yaw (rad) whose nearest symmetric frame is kept (tracking), instead of the frame from an
+        attached part.
     expected_points : int, optional
         Point count of the unoccluded object (e.g. from an earlier keyframe), for ``visible_fraction``.
     ignore : array, shape (H, W), bool, optional
@@ -172,7 +173,8 @@ def perceive(
     if ignore is not None:
         ignore = np.asarray(ignore)
         if ignore.shape != (h, w) or ignore.dtype != bool:
-            raise DataError(f"perceive: ignore: expected a bool mask of shape {(h, w)}, got {ignore.dtype} {ignore.shape}")
+            raise DataError(f"perceive: ignore: expected a bool mask of shape {(h, w)}, "
+                            f"got {ignore.dtype} {ignore.shape}")
     if cloud.self_mask is not None:
         ignore = cloud.self_mask if ignore is None else ignore | cloud.self_mask
     seg = segment_objects(cloud.xyz, cloud.rgb, table, params.segment, ignore)
@@ -189,7 +191,8 @@ def perceive(
         largest = max((len(o) for o in seg.objects), default=0)
         raise ObjectNotFound(
             f"no object on the table: {seg.n_candidates} points above it, largest plausible segment "
-            f"{largest} points (need {params.min_object_points}), {len(seg.intruders)} rejected as hand/arm/cut off"
+            f"{largest} points (need {params.min_object_points}), "
+            f"{len(seg.intruders)} rejected as hand/arm/cut off"
         )
     pick = 0  # segments come largest first
     if target is not None:
@@ -206,7 +209,7 @@ def perceive(
 
 @dataclass(frozen=True, eq=False)
 class _Footprint:
-    """What :func:`hangs_on` needs of a segment: lowest and top height (m) and a subsample of its footprint."""
+    """What :func:`hangs_on` needs of a segment: lowest and top height (m), a subsample of its footprint."""
 
     low: float
     top: float
@@ -300,6 +303,7 @@ def _check_roi(roi: tuple[np.ndarray, np.ndarray] | None) -> tuple[np.ndarray, n
         lo, hi = (np.asarray(r, dtype=np.float64) for r in roi)
     except (TypeError, ValueError):
         raise DataError("perceive: roi: expected a pair (lo, hi) of 3-D corners") from None
-    if lo.shape != (3,) or hi.shape != (3,) or not (np.isfinite(lo).all() and np.isfinite(hi).all()) or np.any(lo > hi):
+    if (lo.shape != (3,) or hi.shape != (3,) or not (np.isfinite(lo).all() and np.isfinite(hi).all())
+            or np.any(lo > hi)):
         raise DataError("perceive: roi: expected finite corners lo <= hi, each shape (3,)")
     return lo, hi

@@ -29,7 +29,8 @@ def write_ply(path: str | Path, cloud: PointCloud, binary: bool = True) -> None:
     pts = cloud.points().astype(np.float32)
     cols = cloud.colors()
     header = (
-        f"ply\nformat {'binary_little_endian' if binary else 'ascii'} 1.0\ncomment keylfd frame {cloud.frame}\n"
+        f"ply\nformat {'binary_little_endian' if binary else 'ascii'} 1.0\n"
+        f"comment keylfd frame {cloud.frame}\n"
         f"element vertex {len(pts)}\nproperty float x\nproperty float y\nproperty float z\n"
         "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
     )
@@ -136,5 +137,6 @@ def _read_ascii(path: Path, body: bytes, skip: int, vertex: list) -> dict[str, n
     except ValueError as err:
         raise FormatError(f"{path}: element vertex: bad vertex line ({err})") from None
     if table.shape[1] != len(props):
-        raise FormatError(f"{path}: element vertex: {table.shape[1]} values per line, {len(props)} properties")
+        raise FormatError(
+            f"{path}: element vertex: {table.shape[1]} values per line, {len(props)} properties")
     return {p: table[:, i] for i, p in enumerate(props)}

@@ -232,7 +232,7 @@ def _merge(
 
 def _contents(kept: np.ndarray, members: dict[int, np.ndarray], points: np.ndarray, table: TablePlane,
               params: SegmentParams, hulls: dict[int, np.ndarray | None]) -> list[tuple[int, int]]:
-    """(host, content) pairs: a smaller component lying within a bigger one's footprint, no higher than its top.
+    """(host, content) pairs: a smaller component within a bigger one's footprint, no higher than its top.
 
     Beans on a bowl's bottom, a block in a box: separated from the walls by colour and by the
     bottom being too close to the table to be a candidate, they are still part of what the

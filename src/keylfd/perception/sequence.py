@@ -125,7 +125,8 @@ def goal_sequence(
         raise DataError("goal_sequence: clouds: expected at least one keyframe cloud, got none")
     masks = [None] * len(clouds) if ignore is None else list(ignore)
     if len(masks) != len(clouds):
-        raise DataError(f"goal_sequence: ignore: expected {len(clouds)} masks (one per cloud), got {len(masks)}")
+        raise DataError(
+            f"goal_sequence: ignore: expected {len(clouds)} masks (one per cloud), got {len(masks)}")
     percepts: list[Percept] = []
     most = 0
     for k, cloud in enumerate(clouds):
@@ -174,7 +175,8 @@ def usable_sequences(
     near : array, optional
         Passed to :func:`goal_sequence` for each demonstration.
     **kwargs
-        Further :func:`goal_sequence` arguments (``roi``, ``min_visible``, ``params``); no per-keyframe ``ignore``.
+        Further :func:`goal_sequence` arguments (``roi``, ``min_visible``, ``params``); no per-keyframe
+        ``ignore``.
     """
     seqs, kept, excluded = [], [], {}
     for i, clouds in enumerate(demonstrations):

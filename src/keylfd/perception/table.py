@@ -92,7 +92,8 @@ def fit_table(
     valid = np.flatnonzero(~np.isnan(sub[:, 0]))
     m = len(valid)
     if m < max(min_points, 3):
-        raise ObjectNotFound(f"no table: only {m} measured points on the sampling grid (need {max(min_points, 3)})")
+        raise ObjectNotFound(
+            f"no table: only {m} measured points on the sampling grid (need {max(min_points, 3)})")
     rng = np.random.default_rng(random_state)
     picks = valid[rng.integers(0, m, size=(n_hypotheses, 3))]
     p0 = sub[picks[:, 0]]
@@ -120,7 +121,8 @@ def fit_table(
         fraction = float((np.abs(sub @ normal + offset) < inlier_threshold).sum()) / m
     if fraction < min_inlier_fraction:
         raise ObjectNotFound(
-            f"no table: the best plane holds {fraction:.0%} of the measured points (need {min_inlier_fraction:.0%})"
+            f"no table: the best plane holds {fraction:.0%} of the measured points "
+            f"(need {min_inlier_fraction:.0%})"
         )
     if viewpoint is not None and abs(normal @ viewpoint + offset) > 0.05:
         sign = np.sign(normal @ viewpoint + offset)

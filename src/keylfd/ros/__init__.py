@@ -13,6 +13,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 from keylfd.errors import FormatError
 
 EXTRA = "reading and writing ROS bags needs the 'ros' extra (pip install 'keylfd[ros]')"
@@ -25,6 +27,7 @@ class BagError(FormatError):
 def require_rosbags() -> None:
     """Raise :class:`BagError` with one line naming the extra when ``rosbags`` is not installed."""
     try:
-        import rosbags  # noqa: F401
+        # imported, not only looked up: a broken install fails here too, with the same one line
+        importlib.import_module("rosbags")
     except ImportError:
         raise BagError(EXTRA) from None

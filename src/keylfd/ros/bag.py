@@ -82,7 +82,8 @@ class Stream:
         if not self.values:
             return -1, 2**62
         i = int(np.searchsorted(self.times, t))
-        best = min((j for j in (i - 1, i) if 0 <= j < len(self.times)), key=lambda j: abs(int(self.times[j]) - t))
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self.times)),
+                   key=lambda j: abs(int(self.times[j]) - t))
         return best, abs(int(self.times[best]) - t)
 
     def gap_text(self, t: int, gap: int) -> str:
@@ -171,7 +172,8 @@ class Bag:
                            + " or ".join(repr(m) for m in msgtypes))
         return msgtype
 
-    def _messages(self, topics: Sequence[str], ranges: Sequence[tuple[int | None, int | None]] = ((None, None),)):
+    def _messages(self, topics: Sequence[str],
+                  ranges: Sequence[tuple[int | None, int | None]] = ((None, None),)):
         conns = [c for c in self.reader.connections if c.topic in topics]
         if not conns:
             return  # (rosbags reads every topic when given no connection)
@@ -187,8 +189,8 @@ class Bag:
         try:
             return decode(msg, msgtype, t)
         except BagError as err:
-            raise BagError(f"{self.name}: topic {topic!r}, message at {(t - self.start_ns) * 1e-9:.3f} s: {err}") \
-                from None
+            at = (t - self.start_ns) * 1e-9
+            raise BagError(f"{self.name}: topic {topic!r}, message at {at:.3f} s: {err}") from None
 
     @staticmethod
     def _ranges(times: Sequence[int] | None, reach: int | None) -> list[tuple[int | None, int | None]]:
@@ -213,23 +215,25 @@ class Bag:
         rows: dict[str, list] = {topic: [] for topic in topics}
         for i, (conn, logged, msg) in enumerate(self._messages(list(topics), self._ranges(times, reach))):
             t = _stamp_ns(msg, logged, self.stamps)
-            rows[conn.topic].append((t, i, self._decode(conn.topic, topics[conn.topic], msg, conn.msgtype, t)))
+            value = self._decode(conn.topic, topics[conn.topic], msg, conn.msgtype, t)
+            rows[conn.topic].append((t, i, value))
         out = {}
         for topic, r in rows.items():
             r.sort(key=lambda row: (row[0], row[1]))  # stable: equal stamps keep the recorded order
-            out[topic] = Stream(topic, np.array([row[0] for row in r], dtype=np.int64), tuple(row[2] for row in r),
-                                None if times is None else reach)
+            out[topic] = Stream(topic, np.array([row[0] for row in r], dtype=np.int64),
+                                tuple(row[2] for row in r), None if times is None else reach)
         return out
 
     def stream(self, topic: str, decode: Decode) -> Stream:
         return self.streams({topic: decode})[topic]
 
     def nearest_gap(self, topic: str, t: int) -> int | None:
-        """Distance in ns from ``t`` to the nearest message of ``topic`` (a whole pass; None if it has none)."""
+        """Distance in ns from ``t`` to the nearest message of ``topic`` (a whole pass; None: no message)."""
         gaps = (abs(_stamp_ns(msg, logged, self.stamps) - t) for _, logged, msg in self._messages([topic]))
         return min(gaps, default=None)
 
-    def nearest(self, topics: dict[str, Decode], times: Sequence[int], reach: int | None = None) -> dict[str, Stream]:
+    def nearest(self, topics: dict[str, Decode], times: Sequence[int],
+                reach: int | None = None) -> dict[str, Stream]:
         """For each topic and query time (ns), the decoded message nearest that time; one pass.
 
         Each Stream holds only the chosen messages (each once); messages are decoded only when
@@ -237,8 +241,10 @@ class Bag:
         are read, so a long video costs a few seconds of it per keyframe, not all of it.
         """
         queries = np.asarray(sorted(set(int(t) for t in times)), dtype=np.int64)
-        best_gap = {topic: np.full(len(queries), np.iinfo(np.int64).max, dtype=np.int64) for topic in topics}
-        best: dict[str, list[tuple[int, Any, str] | None]] = {topic: [None] * len(queries) for topic in topics}
+        best_gap = {topic: np.full(len(queries), np.iinfo(np.int64).max, dtype=np.int64)
+                    for topic in topics}
+        best: dict[str, list[tuple[int, Any, str] | None]] = {topic: [None] * len(queries)
+                                                              for topic in topics}
         for conn, logged, msg in self._messages(list(topics), self._ranges(times, reach)):
             t = _stamp_ns(msg, logged, self.stamps)
             gap = np.abs(queries - t)
@@ -255,6 +261,6 @@ class Bag:
                 if b is not None and b[0] not in chosen:
                     chosen[b[0]] = self._decode(topic, decode, b[1], b[2], b[0])
             order = sorted(chosen)
-            out[topic] = Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order), reach,
-                                None if reach is None else functools.partial(self.nearest_gap, topic))
+            out[topic] = Stream(topic, np.array(order, dtype=np.int64), tuple(chosen[t] for t in order),
+                                reach, None if reach is None else functools.partial(self.nearest_gap, topic))
         return out

@@ -54,8 +54,8 @@ class BagCamera:
     """
 
     def __init__(self, color: Stream, depth: Stream, info: Stream, playhead: Playhead, tolerance: int, *,
-                 camera_pose: np.ndarray | None = None, tf: TfTree | None = None, base_frame: str | None = None,
-                 camera_frame: str | None = None, mask: Stream | None = None):
+                 camera_pose: np.ndarray | None = None, tf: TfTree | None = None,
+                 base_frame: str | None = None, camera_frame: str | None = None, mask: Stream | None = None):
         self.color, self.depth, self.info, self.mask = color, depth, info, mask
         self.playhead, self.tolerance = playhead, int(tolerance)
         self.fixed = None if camera_pose is None else poses.matrix_from_pose(camera_pose)
@@ -71,8 +71,8 @@ class BagCamera:
         try:
             return poses.matrix_from_pose(self.tf.lookup(self.base_frame, camera, t, self.tolerance))
         except BagError as err:
-            raise BagError(f"camera pose ({self.base_frame!r} -> {camera!r}): {err}; record /tf_static or give "
-                           "--camera-pose") from None
+            raise BagError(f"camera pose ({self.base_frame!r} -> {camera!r}): {err}; "
+                           "record /tf_static or give --camera-pose") from None
 
     def capture(self) -> Capture:
         color, t = _at(self.color, self.playhead, self.tolerance, "colour image")
@@ -115,7 +115,9 @@ class CloudFrame:
 
 
 class RecordedPercepts:
-    """Camera (``capture() -> CloudFrame``) and perception (``perceive(cloud, near=None)``) of an exported bag.
+    """Camera and perception of an exported bag: the percepts it recorded, played back.
+
+    ``capture() -> CloudFrame`` and ``perceive(cloud, near=None)``, as a live camera and perception.
 
     Parameters
     ----------

@@ -32,8 +32,9 @@ from keylfd.errors import DataError
 from keylfd.ros import BagError, require_rosbags
 from keylfd.teach.phrases import Command
 
-TOPICS = {"command": "/keylfd/command", "ee_pose": "/keylfd/ee_pose", "object_points": "/keylfd/object_points",
-          "goal": "/keylfd/goal", "object_pose": "/keylfd/object_pose", "object_size": "/keylfd/object_size"}
+TOPICS = {"command": "/keylfd/command", "ee_pose": "/keylfd/ee_pose",
+          "object_points": "/keylfd/object_points", "goal": "/keylfd/goal",
+          "object_pose": "/keylfd/object_pose", "object_size": "/keylfd/object_size"}
 TYPES = {"command": "std_msgs/msg/String", "ee_pose": "geometry_msgs/msg/PoseStamped",
          "object_points": "sensor_msgs/msg/PointCloud2", "goal": "std_msgs/msg/Float64MultiArray",
          "object_pose": "geometry_msgs/msg/PoseStamped", "object_size": "geometry_msgs/msg/Vector3Stamped"}
@@ -71,13 +72,13 @@ class _Msgs:
     def vector(self, ns: int, v: np.ndarray) -> Any:
         g = self.t
         dim = g["std_msgs/msg/MultiArrayDimension"](label="goal_features", size=len(v), stride=len(v))
-        return g["std_msgs/msg/Float64MultiArray"](layout=g["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0),
-                                                   data=np.asarray(v, dtype=np.float64))
+        layout = g["std_msgs/msg/MultiArrayLayout"](dim=[dim], data_offset=0)
+        return g["std_msgs/msg/Float64MultiArray"](layout=layout, data=np.asarray(v, dtype=np.float64))
 
     def size(self, ns: int, v: np.ndarray) -> Any:
         g = self.t
-        return g["geometry_msgs/msg/Vector3Stamped"](header=self.header(ns), vector=g["geometry_msgs/msg/Vector3"](
-            x=float(v[0]), y=float(v[1]), z=float(v[2])))
+        vector = g["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+        return g["geometry_msgs/msg/Vector3Stamped"](header=self.header(ns), vector=vector)
 
     def cloud(self, ns: int, xyz: np.ndarray, rgb: np.ndarray) -> Any:
         g = self.t
@@ -90,10 +91,13 @@ class _Msgs:
                   for i, name in enumerate(("x", "y", "z", "rgb"))]
         return g["sensor_msgs/msg/PointCloud2"](header=self.header(ns), height=1, width=n, fields=fields,
                                                 is_bigendian=False, point_step=16, row_step=16 * n,
-                                                data=np.frombuffer(rec.tobytes(), dtype=np.uint8), is_dense=True)
+                                                data=np.frombuffer(rec.tobytes(), dtype=np.uint8),
+                                                is_dense=True)
 
 
-def _timeline(demos: list[dict[str, Any]], data: dict[int, list[dict[str, Any]]]) -> list[tuple[int, str, Any]]:
+def _timeline(
+    demos: list[dict[str, Any]], data: dict[int, list[dict[str, Any]]]
+) -> list[tuple[int, str, Any]]:
     """(time ns, kind, payload) of every message in teaching order, strictly increasing in time.
 
     Keyframes keep their stored times; the commands that precede a keyframe ("let's begin ...",
@@ -103,7 +107,8 @@ def _timeline(demos: list[dict[str, Any]], data: dict[int, list[dict[str, Any]]]
     """
     events: list[tuple[str, Any]] = [("command", Command.BEGIN.phrase), ("command", Command.NEW_SKILL.phrase)]
     for d in demos:
-        events.append(("command", Command.GUIDE.phrase if d["kind"] == "kinesthetic" else Command.WATCH.phrase))
+        mode = Command.GUIDE if d["kind"] == "kinesthetic" else Command.WATCH
+        events.append(("command", mode.phrase))
         events.extend(("keyframe", k) for k in data[d["id"]])
     out: list[tuple[int, str, Any]] = []
     for i, (kind, payload) in enumerate(events):
@@ -132,7 +137,8 @@ def export_bag(store: Any, out: str | Path, *, teacher: str | None = None, skill
 
     out = Path(out)
     if out.exists():
-        raise BagError(f"{out}: exists already; a bag is never overwritten (remove it or choose another name)")
+        raise BagError(
+            f"{out}: exists already; a bag is never overwritten (remove it or choose another name)")
     demos = [d for d in store.list_demos() if d["complete"] and teacher in (None, d["teacher"])
              and skill in (None, d["skill"])]
     if not demos:
@@ -140,8 +146,8 @@ def export_bag(store: Any, out: str | Path, *, teacher: str | None = None, skill
     for key in ("teacher", "skill"):
         names = sorted({d[key] for d in demos})
         if len(names) > 1:
-            raise BagError(f"{store.path}: the demonstrations are of several {key}s ({', '.join(names)}); a bag "
-                           f"holds one teacher's session of one skill: give --teacher and --skill")
+            raise BagError(f"{store.path}: the demonstrations are of several {key}s ({', '.join(names)}); "
+                           f"a bag holds one teacher's session of one skill: give --teacher and --skill")
     data = {d["id"]: store.keyframe_data(d["id"]) for d in demos}
     demos.sort(key=lambda d: data[d["id"]][0]["time"])
     ts = get_typestore(Stores.ROS2_HUMBLE)

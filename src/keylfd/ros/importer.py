@@ -189,19 +189,21 @@ def _commands(bag: Bag, opts: ImportOptions, small: dict[str, Stream]) -> list[t
         return list(zip((int(t) for t in s.times), s.values))
     at = [float(t) for t in opts.keyframes_at]
     if len(at) < 2 or not all(np.isfinite(at)) or any(b <= a for a, b in zip(at, at[1:])) or at[0] < 0:
-        raise BagError(f"--keyframes-at {at}: expected at least 2 increasing times >= 0 (seconds from the start)")
+        raise BagError(
+            f"--keyframes-at {at}: expected at least 2 increasing times >= 0 (seconds from the start)")
     ns = [bag.start_ns + int(round(t * 1e9)) for t in at]
     mode = Command.WATCH if opts.goal_only else Command.GUIDE
     out = [(ns[0], Command.BEGIN.phrase), (ns[0], Command.NEW_SKILL.phrase), (ns[0], mode.phrase)]
-    out += [(t, Command.START.phrase if i == 0 else Command.END.phrase if i == len(ns) - 1 else Command.GO.phrase)
+    out += [(t, (Command.START if i == 0 else Command.END if i == len(ns) - 1 else Command.GO).phrase)
             for i, t in enumerate(ns)]
     return out
 
 
 def _tf(bag: Bag, opts: ImportOptions, small: dict[str, Stream], times: list[int], tol: int) -> TfTree:
     """Static transforms from pass 1; the dynamic ones near the command times (another windowed pass)."""
-    static = [e for msgs in small[opts.topics.tf_static].values for e in msgs] if opts.topics.tf_static in small \
-        else []
+    static = []
+    if opts.topics.tf_static in small:
+        static = [e for msgs in small[opts.topics.tf_static].values for e in msgs]
     dynamic = []
     if bag.has(opts.topics.tf):
         stream = bag.streams({opts.topics.tf: m.transforms}, times, reach=tol)[opts.topics.tf]
@@ -228,7 +230,8 @@ def _robot(bag: Bag, opts: ImportOptions, near: dict[str, Stream], tf: TfTree, p
     stream = near[topic]
     frames = {v.frame for v in stream.values}
     if len(frames) > 1:
-        raise BagError(f"{bag.name}: {topic!r} poses are in several frames ({', '.join(sorted(frames))}), expected one")
+        raise BagError(f"{bag.name}: {topic!r} poses are in several frames ({', '.join(sorted(frames))}), "
+                       "expected one")
     base = opts.base_frame or (frames.pop() if frames else None)
     return BagRobot(EePoses(stream=stream), playhead, tol), base
 
@@ -238,10 +241,11 @@ def _camera(opts: ImportOptions, near: dict[str, Stream], source: str, tf: TfTre
     """The camera (and, for a bag of percepts, the perception) serving the frames read in pass 2."""
     t = opts.topics
     if source == "percepts":
-        rec = RecordedPercepts(*(near[topic] for topic, *_ in _percept_topics(t)), playhead=playhead, tolerance=tol)
+        rec = RecordedPercepts(*(near[topic] for topic, *_ in _percept_topics(t)), playhead=playhead,
+                               tolerance=tol)
         return rec, rec
-    cam = BagCamera(near[t.color], near[t.depth], near[t.camera_info], playhead, tol, camera_pose=opts.camera_pose,
-                    tf=tf, base_frame=base, camera_frame=opts.camera_frame,
+    cam = BagCamera(near[t.color], near[t.depth], near[t.camera_info], playhead, tol,
+                    camera_pose=opts.camera_pose, tf=tf, base_frame=base, camera_frame=opts.camera_frame,
                     mask=None if t.self_mask is None else near[t.self_mask])
     return cam, None
 

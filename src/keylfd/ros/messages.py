@@ -72,14 +72,18 @@ def _pixels(msg: Any, channels: int, dtype: np.dtype, encodings: tuple[str, ...]
     row = w * channels * np.dtype(dtype).itemsize
     data = np.asarray(msg.data, dtype=np.uint8)
     if h <= 0 or w <= 0 or step < row or data.size < h * step:
-        raise BagError(f"{msg.encoding} image {w}x{h} (step {step}): has {data.size} bytes, expected {h * step}")
+        raise BagError(
+            f"{msg.encoding} image {w}x{h} (step {step}): has {data.size} bytes, expected {h * step}")
     rows = data[:h * step].reshape(h, step)[:, :row]
     dt = np.dtype(dtype).newbyteorder(">" if msg.is_bigendian else "<")
     return np.ascontiguousarray(rows).view(dt).reshape(h, w, channels).astype(dtype)
 
 
 def color_image(msg: Any, msgtype: str, t: int) -> Framed:
-    """Image (rgb8, bgr8, rgba8, bgra8) or CompressedImage (JPEG, PNG) -> Framed(frame, rgb (H, W, 3) uint8)."""
+    """Colour image -> Framed(frame, rgb (H, W, 3) uint8).
+
+    Image (rgb8, bgr8, rgba8, bgra8) or CompressedImage (JPEG, PNG).
+    """
     if msgtype == "sensor_msgs/msg/CompressedImage":
         try:
             from PIL import Image, UnidentifiedImageError
@@ -100,7 +104,10 @@ def color_image(msg: Any, msgtype: str, t: int) -> Framed:
 
 
 def depth_image(msg: Any, msgtype: str, t: int) -> Framed:
-    """Image 16UC1 (millimetres, 0 = missing) or 32FC1 (metres, NaN or 0 = missing) -> Framed(frame, metres)."""
+    """Depth image -> Framed(frame, metres (H, W), NaN = missing).
+
+    Image 16UC1 (millimetres, 0 = missing) or 32FC1 (metres, NaN or 0 = missing).
+    """
     enc = msg.encoding
     if enc not in DEPTH_ENCODINGS:
         raise BagError(f"depth image encoding {enc!r}, expected one of {', '.join(DEPTH_ENCODINGS)}")
@@ -129,9 +136,11 @@ class Intrinsics:
 
 
 def camera_info(msg: Any, msgtype: str, t: int) -> Intrinsics:
-    k = np.asarray(msg.k if hasattr(msg, "k") else msg.K, dtype=np.float64).reshape(3, 3)  # ROS 2 / ROS 1 name
+    # the field is k in ROS 2, K in ROS 1
+    k = np.asarray(msg.k if hasattr(msg, "k") else msg.K, dtype=np.float64).reshape(3, 3)
     if not np.isfinite(k).all() or k[0, 0] <= 0 or k[1, 1] <= 0:
-        raise BagError(f"camera info K {k.ravel().tolist()}: expected positive focal lengths (an uncalibrated camera?)")
+        raise BagError(f"camera info K {k.ravel().tolist()}: expected positive focal lengths "
+                       "(an uncalibrated camera?)")
     return Intrinsics(msg.header.frame_id, k, int(msg.width), int(msg.height))
 
 

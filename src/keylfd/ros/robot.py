@@ -45,7 +45,8 @@ class EePoses:
 
     def __init__(self, stream: Stream | None = None, tf: TfTree | None = None, ee_frame: str | None = None,
                  base_frame: str | None = None, missing: str = ""):
-        self.stream, self.tf, self.ee_frame, self.base_frame, self.missing = stream, tf, ee_frame, base_frame, missing
+        self.stream, self.tf, self.missing = stream, tf, missing
+        self.ee_frame, self.base_frame = ee_frame, base_frame
 
     def at(self, t: int, tolerance: int) -> np.ndarray:
         if self.tf is not None:

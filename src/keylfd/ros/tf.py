@@ -85,8 +85,8 @@ class TfTree:
         stream = self.dynamic[(parent, child)]
         i, gap = stream.nearest(t)
         if gap > tolerance:
-            raise BagError(f"transform {parent!r} -> {child!r}: no /tf message within {tolerance * 1e-9:.3f} s "
-                           f"({stream.gap_text(t, gap)})")
+            raise BagError(f"transform {parent!r} -> {child!r}: "
+                           f"no /tf message within {tolerance * 1e-9:.3f} s ({stream.gap_text(t, gap)})")
         return stream.values[i]
 
     def lookup(self, target: str, source: str, t: int, tolerance: int) -> np.ndarray:
