@@ -95,11 +95,14 @@ def test_reads_pcl_binary_with_extra_fields_and_padding(tmp_path):
     ],
 )
 def test_bad_pcd_files_raise_format_error_naming_file_and_field(tmp_path, content, field):
-    path = tmp_path / "bad.pcd"
+    _fails_naming_file_and_field(read_pcd, tmp_path / "bad.pcd", content, field)
+
+
+def _fails_naming_file_and_field(read, path, content: bytes, field: str) -> None:
     path.write_bytes(content)
     with pytest.raises(FormatError, match=field) as info:
-        read_pcd(path)
-    assert "bad.pcd" in str(info.value)
+        read(path)
+    assert path.name in str(info.value)
 
 
 def test_missing_file_is_a_format_error(tmp_path):
@@ -147,8 +150,4 @@ def test_reads_big_endian_ply_with_faces(tmp_path):
     ],
 )
 def test_bad_ply_files_raise_format_error(tmp_path, content, field):
-    path = tmp_path / "bad.ply"
-    path.write_bytes(content)
-    with pytest.raises(FormatError, match=field) as info:
-        read_ply(path)
-    assert "bad.ply" in str(info.value)
+    _fails_naming_file_and_field(read_ply, tmp_path / "bad.ply", content, field)

@@ -58,30 +58,14 @@ def _box_sum(a: np.ndarray, k: int) -> np.ndarray:
 
 
 def grid_normals(
-    xyz: np.ndarray,
-    mask: np.ndarray,
-    viewpoint: np.ndarray | None,
-    up: np.ndarray,
-    *,
-    radius: int = 2,
-    window: int = 5,
-    discontinuity: float = 3.0,
-    step: float = 0.02,
+    xyz: np.ndarray, mask: np.ndarray, viewpoint: np.ndarray | None, up: np.ndarray, **options: float
 ) -> np.ndarray:
-    """Unit normals of the masked pixels of an organized patch.
+    """Unit normals of the masked pixels of an organized patch, as one array over the whole patch.
 
     Parameters
     ----------
-    xyz : array, shape (h, w, 3)
-        Organized points (NaN where missing), typically a crop around the object.
-    mask : array, shape (h, w), bool
-        Object pixels; only they contribute and only they get normals.
-    viewpoint : array, shape (3,) or None
-        Normals are turned towards it; when None, towards ``up``.
-    up : array, shape (3,)
-        The table normal.
-    radius, window : int
-        Half-distance of the central differences and (odd) smoothing window, pixels.
+    xyz, mask, viewpoint, up, **options
+        As :func:`normal_planes` (options ``radius``, ``window``, ``discontinuity``, ``step``).
 
     Returns
     -------
@@ -91,8 +75,7 @@ def grid_normals(
     """
     h, w = mask.shape
     out = np.full((h, w, 3), np.nan)
-    found = normal_planes(xyz, mask, viewpoint, up, radius=radius, window=window,
-                          discontinuity=discontinuity, step=step)
+    found = normal_planes(xyz, mask, viewpoint, up, **options)
     if found is not None:
         for k in range(3):
             out[found.core[0], found.core[1], k] = np.where(found.ok, found.normals[k], np.nan)
@@ -112,7 +95,27 @@ def normal_planes(
 ) -> NormalPlanes | None:
     """Normals as float32 planes over the patch's core, the fast path of :func:`grid_normals`.
 
-    Returns None when no pixel gets a normal.
+    Parameters
+    ----------
+    xyz : array, shape (h, w, 3)
+        Organized points (NaN where missing), typically a crop around the object.
+    mask : array, shape (h, w), bool
+        Object pixels; only they contribute and only they get normals.
+    viewpoint : array, shape (3,) or None
+        Normals are turned towards it; when None, towards ``up``.
+    up : array, shape (3,)
+        The table normal.
+    radius, window : int
+        Half-distance of the central differences and (odd) smoothing window, pixels.
+    discontinuity : float
+        No normal where a smoothed difference is longer than this many times the object's median one.
+    step : float
+        No normal where the window or the stencil reaches a raw neighbour step longer than this, metres.
+
+    Returns
+    -------
+    NormalPlanes or None
+        None when no pixel gets a normal.
     """
     h, w = mask.shape
     r, half = radius, window // 2
