@@ -47,7 +47,8 @@ def test_reads_pcl_ascii_with_rgb_as_old_float_or_new_integer(tmp_path):
     for token in (f"{as_float:.9g}", str(packed)):
         path = tmp_path / "a.pcd"
         body = f"1 2 3 {token}\nnan nan nan {token}\n"
-        path.write_bytes(_pcl_header("x y z rgb", "4 4 4 4", "F F F F", "1 1 1 1", 2, 1, "ascii") + body.encode())
+        header = _pcl_header("x y z rgb", "4 4 4 4", "F F F F", "1 1 1 1", 2, 1, "ascii")
+        path.write_bytes(header + body.encode())
         cloud = read_pcd(path)
         assert cloud.shape == (1, 2)
         np.testing.assert_allclose(cloud.xyz[0, 0], [1, 2, 3])
@@ -87,18 +88,21 @@ def test_reads_pcl_binary_with_extra_fields_and_padding(tmp_path):
         (_pcl_header("x y z", "4 4 4", "F F F", "1 1 1", 1, 1, "binary_compressed") + b"\0" * 16, "DATA"),
         (_pcl_header("x y z", "4 4 4", "F F Q", "1 1 1", 1, 1, "ascii") + b"1 2 3\n", "TYPE"),
         (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nPOINTS 1\n", "DATA"),
-        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH one\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
-         "WIDTH"),
-        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2 3\n",
-         "POINTS"),
+        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH one\nHEIGHT 1\nPOINTS 1\n"
+         b"DATA ascii\n1 2 3\n", "WIDTH"),
+        (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 2\nHEIGHT 1\nPOINTS 1\n"
+         b"DATA ascii\n1 2 3\n", "POINTS"),
     ],
 )
 def test_bad_pcd_files_raise_format_error_naming_file_and_field(tmp_path, content, field):
-    path = tmp_path / "bad.pcd"
+    _fails_naming_file_and_field(read_pcd, tmp_path / "bad.pcd", content, field)
+
+
+def _fails_naming_file_and_field(read, path, content: bytes, field: str) -> None:
     path.write_bytes(content)
     with pytest.raises(FormatError, match=field) as info:
-        read_pcd(path)
-    assert "bad.pcd" in str(info.value)
+        read(path)
+    assert path.name in str(info.value)
 
 
 def test_missing_file_is_a_format_error(tmp_path):
@@ -146,8 +150,4 @@ def test_reads_big_endian_ply_with_faces(tmp_path):
     ],
 )
 def test_bad_ply_files_raise_format_error(tmp_path, content, field):
-    path = tmp_path / "bad.ply"
-    path.write_bytes(content)
-    with pytest.raises(FormatError, match=field) as info:
-        read_ply(path)
-    assert "bad.ply" in str(info.value)
+    _fails_naming_file_and_field(read_ply, tmp_path / "bad.ply", content, field)
