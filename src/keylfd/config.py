@@ -98,7 +98,7 @@ class LearnConfig:
             return cls(goal_from=d.get("goal_from", "all"), restarts=d.get("restarts", 10),
                        random_state=d.get("random_state"), covariance=d.get("covariance", "full"),
                        goal_ridge=d.get("goal_ridge", "auto"),
-                       ridge_search=RidgeSearch(**{k: tuple(v) if k == "grid" else v for k, v in search.items()}),
+                       ridge_search=RidgeSearch(**_search_kwargs(search)),
                        hmm_kwargs=dict(d.get("hmm_kwargs", {})))
         except (DataError, TypeError, ValueError) as err:
             raise FormatError(f"{where}: {err}") from None
@@ -120,3 +120,8 @@ class LearnConfig:
                               "covariance": info.get("covariance", "full"),
                               "goal_ridge": ridge.get("setting", float(goal_reg_covar)),
                               "ridge_search": search}, where="info")
+
+
+def _search_kwargs(search: Mapping[str, Any]) -> dict[str, Any]:
+    """RidgeSearch keywords from its JSON form (the grid back to a tuple)."""
+    return {k: tuple(v) if k == "grid" else v for k, v in search.items()}

@@ -77,7 +77,7 @@ def sequence_score(model: Any, sequence: np.ndarray) -> float:
     return value
 
 
-def heldout_scores(sequences: Sequence[np.ndarray], score: Score, fit: Fit, max_folds: int = 10,
+def heldout_scores(sequences: Sequence[np.ndarray], score: Score[T], fit: Fit, max_folds: int = 10,
                    random_state: int = 0) -> tuple[list[T | None], int]:
     """Score every sequence with a model fitted on the other folds.
 

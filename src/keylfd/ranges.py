@@ -35,18 +35,17 @@ def _describe(kind: str, low: float | None, high: float | None, low_open: bool =
 
 def check_int(value: object, name: str, low: int | None = None, high: int | None = None) -> int:
     """``value`` as an int if it is a whole number in ``low`` .. ``high`` (inclusive; None: unbounded)."""
-    ok = isinstance(value, numbers.Integral) and not isinstance(value, bool)
-    if ok and (low is None or value >= low) and (high is None or value <= high):
-        return int(value)
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        v = int(value)
+        if (low is None or v >= low) and (high is None or v <= high):
+            return v
     raise DataError(f"{name}: expected {_describe('a whole number', low, high)}, got {value!r}")
 
 
 def check_float(value: object, name: str, low: float | None = None, high: float | None = None,
                 low_open: bool = False) -> float:
     """``value`` as a float if it is a finite real in ``low`` .. ``high`` (``low`` excluded if ``low_open``)."""
-    ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(float(value))
-    if ok:
-        v = float(value)
+    if isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(v := float(value)):
         if (low is None or v > low or (v == low and not low_open)) and (high is None or v <= high):
             return v
     raise DataError(f"{name}: expected {_describe('a finite number', low, high, low_open)}, got {value!r}")

@@ -135,7 +135,8 @@ def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSea
     for ridge in search.grid:
         fit = bic_fit(search.restarts, covariance, reg_covar=ridge, **hmm_kwargs)
         scores, k = heldout_scores(seqs, sequence_score, fit, search.max_folds, search.random_state)
-        means.append(-math.inf if any(s is None for s in scores) else float(np.mean(scores)))
+        finite = [s for s in scores if s is not None]
+        means.append(-math.inf if len(finite) < len(scores) else float(np.mean(finite)))
     best = len(means) - 1 - int(np.argmax(means[::-1]))  # the last (largest) of the equal best
     return RidgeChoice(search.grid[best], search.grid, tuple(means), k, False)
 

@@ -44,7 +44,7 @@ def write_container(path: str | os.PathLike, fmt: str, version: int, manifest: d
         if a.dtype == object:
             raise ValueError(f"array {key!r} has dtype object; only numeric arrays are stored")
     head = {"format": fmt, "version": version, "sha256": _digest(arrays), **manifest}
-    payload = {"manifest": np.array(json.dumps(head, sort_keys=True))}
+    payload: dict[str, Any] = {"manifest": np.array(json.dumps(head, sort_keys=True))}
     payload.update(arrays)
     directory = path.parent if str(path.parent) else Path(".")
     directory.mkdir(parents=True, exist_ok=True)

@@ -158,7 +158,8 @@ class Demonstration:
         """Action keyframes, shape (T, 7); a goal-only demonstration has none (DataError)."""
         if self.kind != "kinesthetic":
             raise DataError("actions: a goal-only demonstration has no action keyframes")
-        return np.stack([kf.action for kf in self.keyframes])
+        # Every keyframe of a kinesthetic demonstration has one (__post_init__); the filter types it.
+        return np.stack([kf.action for kf in self.keyframes if kf.action is not None])
 
 
 class DemoSet(Sequence[Demonstration]):
@@ -185,7 +186,7 @@ class DemoSet(Sequence[Demonstration]):
     def __len__(self) -> int:
         return len(self._demos)
 
-    def __getitem__(self, index):  # type: ignore[override]
+    def __getitem__(self, index):
         if isinstance(index, slice):
             return DemoSet(self._demos[index])
         return self._demos[index]

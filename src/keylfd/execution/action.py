@@ -35,10 +35,20 @@ ROTATION_WEIGHT = 0.1
 
 
 class ActionModel(Protocol):
-    startprob_: np.ndarray
-    transmat_: np.ndarray
-    endprob_: np.ndarray | None
-    means_: np.ndarray
+    """What planning needs of an action model (a fitted :class:`keylfd.hmm.GaussianHMM` is one)."""
+
+    @property
+    def startprob_(self) -> np.ndarray: ...
+    @property
+    def transmat_(self) -> np.ndarray: ...
+    @property
+    def endprob_(self) -> np.ndarray | None: ...
+    @property
+    def means_(self) -> np.ndarray: ...
+    @property
+    def n_states(self) -> int: ...
+    def sample(self, random_state: int | np.random.Generator | None = None, max_len: int = 100,
+               path: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @dataclass(frozen=True)
@@ -109,7 +119,7 @@ def state_paths(model: ActionModel, start_state: int | None = None, min_prob: fl
             if z != p:
                 if not np.isfinite(dist[row, z]):
                     continue
-                states, log_path = _walk_back(pred[row], p, z), -dist[row, z]
+                states, log_path = _walk_back(pred[row], int(p), int(z)), -dist[row, z]
             else:
                 # p == z: the most likely single cycle p -> ... -> u -> p.
                 back = dist[row] - log_t[:, p]
@@ -117,7 +127,7 @@ def state_paths(model: ActionModel, start_state: int | None = None, min_prob: fl
                 u = int(np.argmin(back))
                 if not np.isfinite(back[u]):
                     continue
-                states, log_path = _walk_back(pred[row], p, u) + (int(p),), -back[u]
+                states, log_path = _walk_back(pred[row], int(p), u) + (int(p),), -back[u]
             found.append(StatePath(states, float(log_pi[p] + log_path + log_zeta[z])))
     found.sort(key=lambda s: -s.log_prob)
     return found

@@ -151,9 +151,9 @@ def coverage_path(model: Any, required: Sequence[int], start_state: int | None =
     prev: dict[tuple[int, int, int], tuple[int, int, int] | None] = {}
     heap: list[tuple[float, int, int, int]] = []
     moved_needed = 1 if n > 1 else 0
-    for s in np.flatnonzero(np.isfinite(log_pi)):
-        node = (int(s), bit.get(int(s), 0), 0)
-        cost = -float(log_pi[s])
+    for first in np.flatnonzero(np.isfinite(log_pi)):
+        node = (int(first), bit.get(int(first), 0), 0)
+        cost = -float(log_pi[first])
         if cost < dist.get(node, np.inf):
             dist[node], prev[node] = cost, None
             heapq.heappush(heap, (cost, *node))
@@ -161,29 +161,29 @@ def coverage_path(model: Any, required: Sequence[int], start_state: int | None =
     done: set[tuple[int, int, int]] = set()
     while heap:
         cost, s, mask, moved = heapq.heappop(heap)
-        node = (s, mask, moved)
-        if node in done or cost > dist[node]:
+        here = (s, mask, moved)
+        if here in done or cost > dist[here]:
             continue
-        done.add(node)
+        done.add(here)
         if cost >= best:
             break
         if mask == full and moved >= moved_needed and np.isfinite(log_zeta[s]) and cost - log_zeta[s] < best:
-            best, best_node = cost - float(log_zeta[s]), node
+            best, best_node = cost - float(log_zeta[s]), here
         for t in np.flatnonzero(np.isfinite(log_t[s])):
             if t == s:
                 continue
             nxt = (int(t), mask | bit.get(int(t), 0), 1)
             c = cost - float(log_t[s, t])
             if c < dist.get(nxt, np.inf):
-                dist[nxt], prev[nxt] = c, node
+                dist[nxt], prev[nxt] = c, here
                 heapq.heappush(heap, (c, *nxt))
     if best_node is None:
         raise DataError(f"coverage planner: no path from a prior to a terminal state visits the states {req}")
     states = []
-    node: tuple[int, int, int] | None = best_node
-    while node is not None:
-        states.append(node[0])
-        node = prev[node]
+    back: tuple[int, int, int] | None = best_node
+    while back is not None:
+        states.append(back[0])
+        back = prev[back]
     return action.StatePath(tuple(reversed(states)), -best)
 
 

@@ -66,4 +66,4 @@ def build_cache(startprob: np.ndarray, transmat: np.ndarray, endprob: np.ndarray
     smallest = min(float(p.min()) for p in probs)
     # The forward mass shrinks by at most `smallest` per step: renormalise long before e^-700.
     renorm = 0 if smallest <= 0 else int(min(64, max(1, 600 // max(-np.log(smallest), 1e-9))))
-    return Cache(probs, *logs, mean, W, b, log_norm, chol_z * scale[None, :, None], renorm)
+    return Cache(probs, logs[0], logs[1], logs[2], mean, W, b, log_norm, chol_z * scale[None, :, None], renorm)

@@ -201,7 +201,8 @@ class GaussianHMM:
         self.n_iter_, self.converged_, self.n_reseeds_ = res.n_iter, res.converged, res.n_reseeds
         return self
 
-    def _set_params(self, pi, T, zeta, has_endprob, means, covars, mean, scale) -> None:
+    def _set_params(self, pi: np.ndarray, T: np.ndarray, zeta: np.ndarray, has_endprob: bool, means: np.ndarray,
+                    covars: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> None:
         self.startprob_, self.transmat_, self.endprob_ = pi, T, zeta
         self.means_, self.covars_ = means, covars
         self.feature_mean_, self.feature_scale_ = mean, scale
@@ -232,7 +233,8 @@ class GaussianHMM:
         else:
             raise DataError(f"covars: expected shape ({N}, {D}, {D}) or ({N}, {D}), got {covars.shape}")
         model = cls(N, covariance=covariance)
-        model._set_params(*check_params(startprob, transmat, endprob, means, covars), np.zeros(D), np.ones(D))
+        pi, T, zeta, has, means, covars = check_params(startprob, transmat, endprob, means, covars)
+        model._set_params(pi, T, zeta, has, means, covars, np.zeros(D), np.ones(D))
         model._prepare()  # raises DataError now for covariances that are not positive definite
         return model
 
@@ -369,7 +371,8 @@ class GaussianHMM:
         params = check_params(a["startprob"], a["transmat"], a["endprob"] if has else None, means, a["covars"])
         if not np.isfinite(a["feature_mean"]).all() or not np.isfinite(a["feature_scale"]).all():
             raise DataError("GaussianHMM arrays: feature_mean/feature_scale contain NaN or infinite values")
-        model._set_params(*params, a["feature_mean"], a["feature_scale"])
+        pi, T, zeta, has, means, covars = params
+        model._set_params(pi, T, zeta, has, means, covars, a["feature_mean"], a["feature_scale"])
         model._prepare()
         return model
 

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from keylfd.errors import DataError
+from keylfd.ranges import check_int
 from keylfd.hmm._checks import check_sequences
 from keylfd.hmm.model import GaussianHMM, count_params
 
@@ -38,16 +40,11 @@ class BicRow:
     n_params: int
 
 
-@dataclass(frozen=True)
-class Selection:
+class Selection(NamedTuple):
     """Result of :func:`select_bic`; unpacks as ``model, table = select_bic(...)``."""
 
-    model: "GaussianHMM"
+    model: GaussianHMM
     table: tuple[BicRow, ...]
-
-    def __iter__(self) -> Iterator[object]:
-        yield self.model
-        yield self.table
 
 
 def _seed_sequence(random_state: object) -> np.random.SeedSequence:
@@ -60,7 +57,7 @@ def _seed_sequence(random_state: object) -> np.random.SeedSequence:
 
 def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: str = "full",
                random_state: int | np.random.Generator | None = None, max_states: int | None = None,
-               progress: bool = False, **hmm_kwargs: float | int) -> Selection:
+               progress: bool = False, **hmm_kwargs: Any) -> Selection:
     """Fit GaussianHMMs of growing size and keep the one with the lowest BIC.
 
     Parameters
@@ -92,11 +89,9 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
     for key in _RESERVED:
         if key in hmm_kwargs:
             raise DataError(f"select_bic: {key!r} is chosen by select_bic, do not pass it in hmm_kwargs")
-    if isinstance(restarts, bool) or not isinstance(restarts, (int, np.integer)) or restarts < 1:
-        raise DataError(f"restarts: expected an integer >= 1, got {restarts!r}")
-    if max_states is not None and (isinstance(max_states, bool) or not isinstance(max_states, (int, np.integer))
-                                   or max_states < 1):
-        raise DataError(f"max_states: expected an integer >= 1 or None, got {max_states!r}")
+    check_int(restarts, "restarts", 1)
+    if max_states is not None:
+        check_int(max_states, "max_states", 1)
     GaussianHMM(1, covariance=covariance, **hmm_kwargs)  # validates the hyperparameters once
     ss = _seed_sequence(random_state)
     allx = np.concatenate(seqs)

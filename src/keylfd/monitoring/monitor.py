@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from scipy.special import logsumexp
@@ -30,10 +30,16 @@ ACTION_THRESHOLD = -1000.0
 
 
 class ScoringModel(Protocol):
-    startprob_: np.ndarray
-    transmat_: np.ndarray
-    endprob_: np.ndarray | None
-    n_features_: int
+    """What monitoring needs of a goal model (a fitted :class:`keylfd.hmm.GaussianHMM` is one)."""
+
+    @property
+    def startprob_(self) -> np.ndarray: ...
+    @property
+    def transmat_(self) -> np.ndarray: ...
+    @property
+    def endprob_(self) -> np.ndarray | None: ...
+    @property
+    def n_features_(self) -> int: ...
 
     def score(self, X: np.ndarray) -> float: ...
     def forward(self, X: np.ndarray) -> np.ndarray: ...
@@ -229,7 +235,7 @@ class ProgressThreshold:
         return cls(tuple(thresholds), tuple(support))
 
     @classmethod
-    def fit(cls, model: ScoringModel, sequences: list[np.ndarray], **rule: float) -> ProgressThreshold:
+    def fit(cls, model: ScoringModel, sequences: list[np.ndarray], **rule: Any) -> ProgressThreshold:
         """Learn from the model's own training sequences (in-sample scores: optimistic)."""
         return cls.from_running([running_scores(model, s) for s in sequences], **rule)
 

@@ -64,6 +64,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -81,7 +82,16 @@ from keylfd.ridge import with_goal_ridge
 MIN_HELD_OUT = 3
 
 
-def _log_emission(model: ScoringModel, q: np.ndarray, features: tuple[int, ...] | None) -> np.ndarray:
+class GaussianScoringModel(ScoringModel, Protocol):
+    """A goal model with Gaussian emissions (marginals on a feature subset need their parameters)."""
+
+    @property
+    def means_(self) -> np.ndarray: ...
+    @property
+    def covars_(self) -> np.ndarray: ...
+
+
+def _log_emission(model: GaussianScoringModel, q: np.ndarray, features: tuple[int, ...] | None) -> np.ndarray:
     """log N(q; mu_i, Sigma_i) per state, shape (N,), on all features or the marginal on ``features``."""
     start_score(model, q)  # shape / finiteness checks of the whole observation
     if features is None:
@@ -103,7 +113,7 @@ def _log_gauss(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> float:
     return float(-0.5 * y @ y - np.log(np.diag(chol)).sum() - np.log(d).sum() - 0.5 * len(x) * np.log(2 * np.pi))
 
 
-def start_score_of(model: ScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
+def start_score_of(model: GaussianScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
     """log sum_i pi_i N(q; mu_i, Sigma_i) (:func:`keylfd.monitoring.monitor.start_score`), optionally on a feature subset."""
     q = np.asarray(observation, dtype=np.float64).reshape(-1)
     with np.errstate(divide="ignore"):
@@ -111,7 +121,7 @@ def start_score_of(model: ScoringModel, observation: np.ndarray, features: Seque
     return float(logsumexp(log_pi + _log_emission(model, q, _features(features))))
 
 
-def goal_score(model: ScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
+def goal_score(model: GaussianScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
     """log sum_i zeta_i N(q; mu_i, Sigma_i): how well one observation fits the states demonstrations end in.
 
     ``zeta`` is the model's ``endprob_`` (a distribution over last states, see :mod:`keylfd.hmm`);
@@ -284,11 +294,11 @@ class PreconditionCheck:
                    tuple(float(r) for r in ends) if versus_goal else (), k, bool(fallback),
                    float(rel_margin), float(abs_margin), feats)
 
-    def ratio(self, goal_model: ScoringModel, observation: np.ndarray) -> float:
+    def ratio(self, goal_model: GaussianScoringModel, observation: np.ndarray) -> float:
         """``start_score - goal_score`` of one observation (``-inf`` when the start score is)."""
         return _scores(goal_model, observation, self.features)[1]
 
-    def check(self, goal_model: ScoringModel, observation: np.ndarray) -> tuple[bool, float, float]:
+    def check(self, goal_model: GaussianScoringModel, observation: np.ndarray) -> tuple[bool, float, float]:
         """Is the skill executable from the scene whose goal keyframe is ``observation``, shape (D,)?
 
         Returns
@@ -339,7 +349,7 @@ class PreconditionCheck:
             raise FormatError(f"{where}: not a pre-condition check ({err})") from None
 
 
-def _scores(model: ScoringModel, first: np.ndarray, features: tuple[int, ...] | None = None) -> tuple[float, float]:
+def _scores(model: GaussianScoringModel, first: np.ndarray, features: tuple[int, ...] | None = None) -> tuple[float, float]:
     """(start score, start-minus-goal log ratio) of one keyframe; the ratio is -inf when the start score is."""
     s = start_score_of(model, first, features)
     if math.isnan(s):

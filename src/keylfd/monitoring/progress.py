@@ -16,6 +16,7 @@ Retrying with another plan is :func:`keylfd.execution.planning.retry_plans`.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
