@@ -15,7 +15,7 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.sim.scenes import close_box
-from keylfd.study.hand import WithTeacherHand
+from keylfd.sim.scenes.teacher_hand import WithTeacherHand
 from keylfd.study.teachers import BLOCK, PARKED, SPACING, GoalSchedule, TeacherProfile
 from keylfd.study.watching import wait_for_result
 

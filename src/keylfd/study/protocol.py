@@ -46,7 +46,7 @@ from keylfd.sim.scenes import close_box, make_scene
 from keylfd.sim.world import World
 from keylfd.study.goal_only import POUR_WAIT, give_goal_only, park as _park, mark as _mark
 from keylfd.study.results import Dropped
-from keylfd.study.hand import WithTeacherHand
+from keylfd.sim.scenes.teacher_hand import WithTeacherHand
 from keylfd.study.teachers import TeacherPath, TeacherProfile, goal_schedule, kinesthetic_path
 from keylfd.study.trials import SKILL_CODES, derived_seed
 from keylfd.study.tracking import TrackingPerceiver
