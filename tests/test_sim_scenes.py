@@ -76,10 +76,23 @@ def test_outcome_to_dict_is_json_ready():
 
 
 def _set_lid(world: World, deg: float) -> None:
-    m = world.model
-    world.data.qpos[m.jnt_qposadr[m.joint("box_hinge").id]] = np.radians(deg)
-    world.data.qvel[m.jnt_dofadr[m.joint("box_hinge").id]] = 0.0
-    mujoco.mj_forward(m, world.data)
+    world.scene.set_lid_angle_deg(world, deg)
+
+
+def test_set_lid_angle_turns_the_lid_stops_it_and_forwards_on_request():
+    w = _world("close_box", 2)
+    lid = w.model.body("box_lid").id
+    _set_lid(w, 80.0)
+    w.advance(0.1)  # falling shut: the hinge turns
+    hinge_dof = w.model.jnt_dofadr[w.model.joint("box_hinge").id]
+    assert abs(w.data.qvel[hinge_dof]) > 0.1
+    w.scene.set_lid_angle_deg(w, 30.0, forward=False)
+    assert w.scene.lid_angle_deg(w) == pytest.approx(30.0, abs=1e-9) and w.data.qvel[hinge_dof] == 0.0
+    before = w.data.xquat[lid].copy()
+    mujoco.mj_forward(w.model, w.data)  # forward=False left the derived poses to the caller
+    assert not np.allclose(w.data.xquat[lid], before)
+    w.scene.set_lid_angle_deg(w, 0.0)
+    assert w.outcome().success and w.scene.lid_angle_deg(w) == pytest.approx(0.0, abs=1e-9)
 
 
 def test_box_mass_size_and_colours():
@@ -90,7 +103,8 @@ def test_box_mass_size_and_colours():
     assert 0.3 <= body + lid <= 0.6
     size = w.scene.object_size(w)  # lid open behind the box: the box body alone
     np.testing.assert_allclose(size, close_box.SIZE, atol=1e-6)
-    colours = {tuple(m.mat_rgba[m.geom_matid[m.geom(g).id]]) for g in ("box_back", "box_lid_inside", "box_lid_outside")}
+    parts = ("box_back", "box_lid_inside", "box_lid_outside")
+    colours = {tuple(m.mat_rgba[m.geom_matid[m.geom(g).id]]) for g in parts}
     assert len(colours) == 3
 
 
@@ -163,12 +177,14 @@ def test_beans_start_in_the_cup_stay_there_and_never_touch_the_arm():
     assert not out.success and out.quantities["beans_in_cup"] == sc.n_beans
     m = w.model
     beans = [m.geom(f"bean{i}").id for i in range(sc.n_beans)]
-    arm = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith(("link", "hand", "left_", "right_"))
-           and not m.geom(g).name.startswith("cup")]
+    robot = ("link", "hand", "left_", "right_")
+    arm = [g for g in range(m.ngeom)
+           if m.body(m.geom_bodyid[g]).name.startswith(robot) and not m.geom(g).name.startswith("cup")]
     assert arm
     for b in beans:
         for g in arm:  # MuJoCo's contact filter: (contype_a & conaffinity_b) | (contype_b & conaffinity_a)
-            assert not (m.geom_contype[b] & m.geom_conaffinity[g]) and not (m.geom_contype[g] & m.geom_conaffinity[b])
+            assert not (m.geom_contype[b] & m.geom_conaffinity[g])
+            assert not (m.geom_contype[g] & m.geom_conaffinity[b])
         assert m.geom_contype[b] == CONTACT_LOOSE
     r = m.geom_size[beans[0], 0]
     assert 0.006 <= r <= 0.008

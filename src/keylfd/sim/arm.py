@@ -23,6 +23,8 @@ from keylfd.errors import SimulationError
 PANDA_READY = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
 #: Joint velocity limits in rad/s from Franka's published limits.
 PANDA_VELOCITY_LIMITS = (2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61)
+#: Joint types an arm joint may have (one position actuator each).
+_MOVABLE = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
 
 
 def default_arm_xml() -> Path:
@@ -125,34 +127,43 @@ class ArmBinding:
         if not joints:
             raise SimulationError(f"{where}: joint_names is empty")
         for j, name in zip(joints, spec.joint_names):
-            if int(model.jnt_type[j]) not in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)):
+            if int(model.jnt_type[j]) not in _MOVABLE:
                 raise SimulationError(f"{where}: joint {name!r} must be a hinge or slide joint")
         acts = []
         for j, name in zip(joints, spec.joint_names):
             found = [
                 a
                 for a in range(model.nu)
-                if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT) and model.actuator_trnid[a, 0] == j
+                if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+                and model.actuator_trnid[a, 0] == j
             ]
             pos = [
                 a
                 for a in found
                 if int(model.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_AFFINE)
                 and model.actuator_biasprm[a, 1] < 0
-                and abs(model.actuator_gainprm[a, 0] + model.actuator_biasprm[a, 1]) < 1e-9 * model.actuator_gainprm[a, 0]
+                and abs(model.actuator_gainprm[a, 0] + model.actuator_biasprm[a, 1])
+                < 1e-9 * model.actuator_gainprm[a, 0]
             ]
             if len(pos) != 1:
-                raise SimulationError(f"{where}: joint {name!r} needs exactly one position actuator, found {len(pos)}")
+                raise SimulationError(
+                    f"{where}: joint {name!r} needs exactly one position actuator, found {len(pos)}"
+                )
             acts.append(pos[0])
         acts_a = np.array(acts)
-        fingers = np.array([_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n, where, "finger actuator") for n in spec.finger_actuators], dtype=int)
+        actuator = mujoco.mjtObj.mjOBJ_ACTUATOR
+        fingers = np.array(
+            [_id(model, actuator, n, where, "finger actuator") for n in spec.finger_actuators], dtype=int
+        )
         lo_c = float(model.actuator_ctrlrange[fingers[0], 0]) if len(fingers) else 0.0
         hi_c = float(model.actuator_ctrlrange[fingers[0], 1]) if len(fingers) else 0.0
         home = spec.home_qpos
         if home is not None and len(home) != len(joints):
             raise SimulationError(f"{where}: home_qpos has {len(home)} values for {len(joints)} joints")
         if spec.velocity_limits is not None and len(spec.velocity_limits) != len(joints):
-            raise SimulationError(f"{where}: velocity_limits has {len(spec.velocity_limits)} values for {len(joints)} joints")
+            raise SimulationError(
+                f"{where}: velocity_limits has {len(spec.velocity_limits)} values for {len(joints)} joints"
+            )
         return cls(
             spec=spec,
             qpos_adr=model.jnt_qposadr[joints].copy(),
@@ -180,6 +191,29 @@ class ArmBinding:
         key = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_KEY, "home")
         q = model.key_qpos[key][self.qpos_adr] if key >= 0 else model.qpos0[self.qpos_adr]
         return np.clip(q, self.lower, self.upper)
+
+    def finger_joints(self, model: mujoco.MjModel) -> list[tuple[int, float]]:
+        """The joints the gripper actuators move, each with its transmission's divisor: ``(joint id, c)``.
+
+        A set-point ``u`` puts each joint at ``u / c``: ``c = 1`` for an actuator on a joint; for one
+        on a fixed tendon (``u`` is then the tendon's length), ``c`` is the sum of the tendon's coefficients.
+        """
+        out: list[tuple[int, float]] = []
+        for a in self.fingers:
+            trn, tid = int(model.actuator_trntype[a]), int(model.actuator_trnid[a, 0])
+            if trn == int(mujoco.mjtTrn.mjTRN_JOINT):
+                out.append((tid, 1.0))
+            elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+                adr, num = model.tendon_adr[tid], model.tendon_num[tid]
+                coef = float(model.wrap_prm[adr : adr + num].sum())
+                for w in range(adr, adr + num):
+                    if int(model.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT):
+                        out.append((int(model.wrap_objid[w]), coef))
+        return out
+
+    def finger_dofs(self, model: mujoco.MjModel) -> np.ndarray:
+        """Dof addresses, shape (f,), of the joints the gripper actuators move (see :meth:`finger_joints`)."""
+        return np.array([int(model.jnt_dofadr[j]) for j, _ in self.finger_joints(model)], dtype=int)
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str, where: str, what: str) -> int:

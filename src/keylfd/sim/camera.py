@@ -30,7 +30,6 @@ the white bowl (albedo 0.92) is no flat white square.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -40,9 +39,7 @@ from keylfd.errors import SimulationError
 from keylfd.perception.cloud import PointCloud
 from keylfd.robot import Capture
 from keylfd.sim import layout
-
-if TYPE_CHECKING:
-    from keylfd.sim.world import World
+from keylfd.sim.handle import WorldHandle
 
 #: MuJoCo camera axes (x right, y up, looking along -z) to OpenCV axes (x right, y down, z forward).
 MJ_TO_CV = np.diag([1.0, -1.0, -1.0])
@@ -156,7 +153,8 @@ class OverheadCamera:
 
     Parameters
     ----------
-    world : World
+    handle : WorldHandle
+        The World's model and state, its seed (the noise stream's) and the robot's own geoms.
     name : str
         Camera name in the model.
     noise : DepthNoise or None
@@ -165,27 +163,30 @@ class OverheadCamera:
         None gives the renderer's colours as they are (fixed exposure).
     """
 
-    def __init__(self, world: World, name: str, noise: DepthNoise | None = DepthNoise(),
+    def __init__(self, handle: WorldHandle, name: str, noise: DepthNoise | None = DepthNoise(),
                  exposure: Exposure | None = Exposure()):
-        self.world = world
+        self.handle = handle
         self.name = name
         self.noise = noise
         self.exposure = exposure
         self.width, self.height = layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT
-        self.cam_id = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+        self.cam_id = mujoco.mj_name2id(handle.model, mujoco.mjtObj.mjOBJ_CAMERA, name)
         if self.cam_id < 0:
             raise SimulationError(f"no camera named {name!r} in the model")
         try:
-            self.renderer = mujoco.Renderer(world.model, self.height, self.width)
+            self.renderer = mujoco.Renderer(handle.model, self.height, self.width)
         except Exception as err:  # no GL context: missing EGL/OSMesa, MUJOCO_GL unset on a headless machine
-            raise SimulationError(f"cannot create the renderer (set MUJOCO_GL=egl on a headless machine): {err}") from err
+            raise SimulationError(
+                f"cannot create the renderer (set MUJOCO_GL=egl on a headless machine): {err}"
+            ) from err
         flags = self.renderer.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         self._option = mujoco.MjvOption()
-        self.intrinsics = intrinsics_from_fovy(self.width, self.height, float(world.model.cam_fovy[self.cam_id]))
-        self.reseed(world.seed)
+        fovy = float(handle.model.cam_fovy[self.cam_id])
+        self.intrinsics = intrinsics_from_fovy(self.width, self.height, fovy)
+        self.reseed(handle.seed)
 
     def reseed(self, seed: int) -> None:
         """Restart the noise stream (called by ``World.reset``)."""
@@ -193,15 +194,15 @@ class OverheadCamera:
 
     def pose(self) -> np.ndarray:
         """Camera-to-robot transform, shape (4, 4), OpenCV axes (x right, y down, z forward)."""
-        d = self.world.data
+        d = self.handle.data
         m = np.eye(4)
         m[:3, :3] = d.cam_xmat[self.cam_id].reshape(3, 3) @ MJ_TO_CV
         m[:3, 3] = d.cam_xpos[self.cam_id]
         return m
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """RGB (H, W, 3) uint8 after the auto-exposure, and exact depth (H, W) metres along the optical axis."""
-        w, r = self.world, self.renderer
+        """RGB (H, W, 3) uint8 after the auto-exposure; exact depth (H, W), metres along the optical axis."""
+        w, r = self.handle, self.renderer
         mujoco.mj_kinematics(w.model, w.data)
         mujoco.mj_camlight(w.model, w.data)
         r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
@@ -217,7 +218,7 @@ class OverheadCamera:
 
     def geom_pixels(self, geoms: np.ndarray) -> np.ndarray:
         """Pixels showing any of the geoms (ids), bool (H, W), from the renderer's segmentation image."""
-        w, r = self.world, self.renderer
+        w, r = self.handle, self.renderer
         r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
         r.enable_segmentation_rendering()
         try:
@@ -229,10 +230,10 @@ class OverheadCamera:
 
     def self_mask(self) -> np.ndarray:
         """Pixels showing the robot's own links, bool (H, W): the simulator's stand-in for a self-filter."""
-        return self.geom_pixels(self.world.robot_geoms)
+        return self.geom_pixels(self.handle.robot_geoms)
 
     def capture(self) -> Capture:
-        """Render, add depth noise, back-project to a robot-frame :class:`PointCloud` with its ``self_mask``."""
+        """Render, add depth noise, back-project to a robot-frame :class:`PointCloud` with a ``self_mask``."""
         rgb, depth = self.render()
         mask = self.self_mask()
         if self.noise is not None:

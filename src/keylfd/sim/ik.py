@@ -74,13 +74,17 @@ class Kinematics:
         self.config = mink.Configuration(self.model)
         self._q_full = self.model.qpos0.copy()
         site = arm.ee_site
-        self.frame_task = mink.FrameTask(site, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1e-6)
+        self.frame_task = mink.FrameTask(
+            site, "site", position_cost=1.0, orientation_cost=0.5, lm_damping=1e-6
+        )
         cost = np.zeros(self.model.nv)
         cost[self.arm.dof_adr] = posture_cost
         self.posture_task = mink.PostureTask(self.model, cost=cost)
         # Fixed restart configurations (inside the limits) for poses that a warm start misses.
         span = self.arm.upper - self.arm.lower
-        self._restarts = np.random.default_rng(20240611).uniform(self.arm.lower + 0.1 * span, self.arm.upper - 0.1 * span, size=(32, self.arm.n))
+        self._restarts = np.random.default_rng(20240611).uniform(
+            self.arm.lower + 0.1 * span, self.arm.upper - 0.1 * span, size=(32, self.arm.n)
+        )
         vmax = arm.velocity_limits or (2.0,) * self.arm.n
         self._limits_solve = [mink.ConfigurationLimit(self.model)]
         self._limits_track = [
@@ -154,7 +158,7 @@ class Kinematics:
             if res.reachable and alt.reachable:
                 better = self.limit_margin(alt.q) > self.limit_margin(res.q)
             else:
-                better = alt.reachable or alt.position_error + 0.1 * alt.orientation_error < res.position_error + 0.1 * res.orientation_error
+                better = alt.reachable or _score(alt) < _score(res)
             if better:
                 res = alt
         return IKResult(res.q, res.position_error, res.orientation_error, res.reachable, total)
@@ -164,7 +168,37 @@ class Kinematics:
         span = self.arm.upper - self.arm.lower
         return float(np.min(np.minimum(q - self.arm.lower, self.arm.upper - q) / span))
 
-    def _solve_from(self, target: np.ndarray, q_init: np.ndarray, max_iterations: int, position_tol: float, angle_tol: float) -> IKResult:
+    def solve_chain(self, poses: np.ndarray, q_init: np.ndarray) -> tuple[np.ndarray, list[int]]:
+        """Solve ``poses`` (S, 7) in order, each from the previous solution (the first from ``q_init``).
+
+        No restarts: a pose reachable only with a very different arm shape counts as unreachable,
+        because a tracking controller could not get there continuously.
+
+        Returns
+        -------
+        q : array, shape (S, n)
+            The solutions (the closest configuration found where a pose is unreachable).
+        unreachable : list of int
+            Indices of the poses not reached within the tolerances.
+        """
+        q = np.asarray(q_init, dtype=float).copy()
+        qs = np.empty((len(poses), self.arm.n))
+        bad: list[int] = []
+        for i, p in enumerate(poses):
+            res = self.solve(p, q)
+            qs[i] = q = res.q
+            if not res.reachable:
+                bad.append(i)
+        return qs, bad
+
+    def _solve_from(
+        self,
+        target: np.ndarray,
+        q_init: np.ndarray,
+        max_iterations: int,
+        position_tol: float,
+        angle_tol: float,
+    ) -> IKResult:
         q = np.clip(np.asarray(q_init, dtype=float), self.arm.lower, self.arm.upper)
         self._set(q)
         self._set_targets(target, q)
@@ -180,8 +214,11 @@ class Kinematics:
                 stall += 1
             if (dp < position_tol / 20 and da < angle_tol / 20) or stall >= 8:
                 break
-            # Minimum-norm damped steps from the warm start keep the arm shape; a posture pull would bias the pose.
-            v = mink.solve_ik(self.config, [self.frame_task], 1.0, _SOLVER, damping=1e-3, limits=self._limits_solve)
+            # Minimum-norm damped steps from the warm start keep the arm shape; a posture pull would bias
+            # the pose.
+            v = mink.solve_ik(
+                self.config, [self.frame_task], 1.0, _SOLVER, damping=1e-3, limits=self._limits_solve
+            )
             self.config.integrate_inplace(v, 1.0)
             q = self.config.data.qpos[self.arm.qpos_adr].copy()
         else:
@@ -198,13 +235,22 @@ class Kinematics:
         """
         self._set(q)
         self._set_targets(target, q_posture)
-        v = mink.solve_ik(self.config, [self.frame_task, self.posture_task], dt, _SOLVER, damping=1e-4, limits=self._limits_track)
+        tasks = [self.frame_task, self.posture_task]
+        v = mink.solve_ik(self.config, tasks, dt, _SOLVER, damping=1e-4, limits=self._limits_track)
         return v[self.arm.dof_adr]
 
 
 def solve(kinematics: Kinematics, target: np.ndarray, q_init: np.ndarray) -> IKResult:
-    """Joint configuration reaching ``target`` (7,) from ``q_init`` and its residual; see :meth:`Kinematics.solve`."""
+    """Joint configuration reaching ``target`` (7,) from ``q_init``, with its residual.
+
+    See :meth:`Kinematics.solve`.
+    """
     return kinematics.solve(target, q_init)
+
+
+def _score(res: IKResult) -> float:
+    """How far an unreachable solution misses (metres, plus 0.1 m per radian): restarts keep the smallest."""
+    return res.position_error + 0.1 * res.orientation_error
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:

@@ -4,7 +4,9 @@ A :class:`Scene` adds the objects of one skill to the World's ``MjSpec``,
 puts them in their initial state after every reset, keeps the contact
 bookkeeping its success predicate needs, and says from physics alone whether
 the skill succeeded (:class:`Outcome`).  The World owns the arm, the table and
-the camera; a scene owns everything else.
+the camera; a scene owns everything else.  The World passes itself to a scene's
+``reset``, ``after_step``, ``object_pose`` and ``outcome``; a scene uses only its
+``model`` and ``data`` (:class:`keylfd.sim.handle.Physics`), so no scene imports the World.
 
 Object frames
 -------------
@@ -29,14 +31,14 @@ needs every physics step sets ``after_every_physics_step = True``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-if TYPE_CHECKING:  # the World imports scenes, not the other way round
-    from keylfd.sim.world import World
+from keylfd.sim.handle import Physics
+from keylfd.sim.layout import OBJECT_CENTRE_XY, TABLE_TOP_Z
 
 #: Contact bit of the arm, the table and ordinary objects (MuJoCo's default).
 CONTACT_DEFAULT = 1
@@ -78,16 +80,16 @@ class Scene(Protocol):
     def build(self, spec: mujoco.MjSpec, hand: mujoco.MjsBody, rng: np.random.Generator) -> None:
         """Add bodies/geoms/joints to ``spec.worldbody`` (or to ``hand``); ``rng`` jitters the object pose."""
 
-    def reset(self, world: World) -> None:
+    def reset(self, world: Physics) -> None:
         """Set the scene's state (object joints, loose parts) after ``mj_resetData``."""
 
-    def after_step(self, world: World) -> None:
+    def after_step(self, world: Physics) -> None:
         """Contact bookkeeping, called by the World after its physics steps."""
 
-    def object_pose(self, world: World) -> np.ndarray:
+    def object_pose(self, world: Physics) -> np.ndarray:
         """True pose of the object of attention, shape (7,): x, y, z, qw, qx, qy, qz, robot frame."""
 
-    def outcome(self, world: World) -> Outcome:
+    def outcome(self, world: Physics) -> Outcome:
         """The physics success predicate with its measured quantities."""
 
     def home_pose(self) -> np.ndarray | None:
@@ -102,19 +104,17 @@ class EmptyScene:
     def build(self, spec: mujoco.MjSpec, hand: mujoco.MjsBody, rng: np.random.Generator) -> None:
         del spec, hand, rng
 
-    def reset(self, world: World) -> None:
+    def reset(self, world: Physics) -> None:
         del world
 
-    def after_step(self, world: World) -> None:
+    def after_step(self, world: Physics) -> None:
         del world
 
-    def object_pose(self, world: World) -> np.ndarray:
-        from keylfd.sim.layout import OBJECT_CENTRE_XY, TABLE_TOP_Z
-
+    def object_pose(self, world: Physics) -> np.ndarray:
         del world
         return np.array([*OBJECT_CENTRE_XY, TABLE_TOP_Z, 1.0, 0.0, 0.0, 0.0])
 
-    def outcome(self, world: World) -> Outcome:
+    def outcome(self, world: Physics) -> Outcome:
         del world
         return Outcome(False, {}, "the empty scene has no goal")
 
@@ -147,7 +147,7 @@ def box_geom_corners(model: mujoco.MjModel, data: mujoco.MjData, geom_ids: np.nd
 
 
 def upright_box_pose(points: np.ndarray, x_axis_world: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Upright bounding box of ``points`` (n, 3) with its x axis along the horizontal part of ``x_axis_world``.
+    """Upright bounding box of ``points`` (n, 3), its x axis along the horizontal part of ``x_axis_world``.
 
     Returns
     -------

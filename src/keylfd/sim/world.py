@@ -2,11 +2,19 @@
 
 :class:`World` implements :class:`keylfd.robot.Robot` and
 :class:`keylfd.robot.Camera`.  Poses are in the robot frame, which is MuJoCo's
-world frame (the arm's base at the origin, z up).  See ``README_DEV.md`` for the
-contract with the scenes.
+world frame (the arm's base at the origin, z up).
+
+The World owns the MuJoCo model and state and steps them.  Its motions are plans
+(:class:`~keylfd.sim.plans.Plan`) solved by IK (:mod:`keylfd.sim.ik`) and tracked by
+:mod:`keylfd.sim.control`; :mod:`keylfd.sim.camera` renders.  Those parts see the World
+only through a :class:`~keylfd.sim.handle.WorldHandle`, the scenes through
+:class:`~keylfd.sim.handle.Physics`, so none of them imports this module.  See
+``README_DEV.md`` for the contract with the scenes.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -17,22 +25,33 @@ from keylfd.poses import check_pose
 from keylfd.robot import Capture, KeyframeCallback, TrackingReport, TrajectoryLike
 from keylfd.sim import layout
 from keylfd.sim.arm import ArmBinding, ArmSpec
-from keylfd.sim.control import COMPLIANT_GAIN, ArmController, Plan, straight_line
+from keylfd.sim.control import COMPLIANT_GAIN, ArmController
+from keylfd.sim.handle import WorldHandle
 from keylfd.sim.ik import Kinematics
+from keylfd.sim.plans import Plan, approach_plan, plan_from_trajectory, pose_distance, straight_line
 from keylfd.sim.scene import EmptyScene, Outcome, Scene
 from keylfd.sim.workplace import CAMERA_NAME, add_workplace
 
+if TYPE_CHECKING:  # rendering is optional: the camera module is imported on first use
+    from keylfd.sim.camera import OverheadCamera
+
 #: Largest |qvel| entry (rad/s or m/s) not treated as an explosion.
 MAX_QVEL = 1e3
-_BAD_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQPOS)
+_BAD_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+)
 #: Teacher's hand speed when guiding the compliant arm.
 GUIDE_SPEED = 0.25
-#: How ``follow`` brings the arm to a trajectory's first pose: peak speeds and IK sampling period.
-APPROACH_SPEED, APPROACH_ANGULAR_SPEED, APPROACH_DT = 0.2, 1.0, 0.01
 
 
 class World:
     """One simulated episode: physics, arm control, camera.
+
+    Its parts get a :class:`~keylfd.sim.handle.WorldHandle` (:attr:`handle`), made anew with
+    every model the World compiles; its scene gets the World itself, as a
+    :class:`~keylfd.sim.handle.Physics` (``model``, ``data``).
 
     ``follow`` refuses a trajectory beyond :attr:`motion_limits` (the arm's,
     :data:`keylfd.limits.ARM_LIMITS`) before moving, as a real arm's driver does.
@@ -66,14 +85,16 @@ class World:
         control_substeps: int = 5,
     ):
         if timestep <= 0 or control_substeps < 1:
-            raise DataError(f"World: timestep must be > 0 and control_substeps >= 1, got {timestep}, {control_substeps}")
+            raise DataError(
+                f"World: timestep must be > 0 and control_substeps >= 1, got {timestep}, {control_substeps}"
+            )
         self.scene: Scene = EmptyScene() if scene is None else scene
         self.arm_spec = ArmSpec.default() if arm is None else arm
         self.has_camera = camera
         self.timestep = float(timestep)
         self.control_substeps = int(control_substeps)
         self.kinematics = Kinematics(self.arm_spec)
-        self._camera = None
+        self._camera: OverheadCamera | None = None
         self._build(int(seed))
         self.reset()
 
@@ -99,12 +120,16 @@ class World:
         self.data = mujoco.MjData(self.model)
         # Geoms of the robot's links and of what is rigidly part of its hand (the pour cup): what a real
         # robot's self-filter knows from its kinematic model and tool definition.
-        root = self.model.body_rootid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, self.arm_spec.hand_body)]
+        hand_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, self.arm_spec.hand_body)
+        root = self.model.body_rootid[hand_id]
         self.robot_geoms = np.flatnonzero(self.model.body_rootid[self.model.geom_bodyid] == root)
         self.arm = ArmBinding.bind(self.model, self.arm_spec)
         self._rng_after_build = rng.bit_generator.state
         self.rng = rng
-        self.controller = ArmController(self)
+        self.handle = WorldHandle(
+            self.model, self.data, self.arm, seed, self.robot_geoms, self.control_dt, self._tick
+        )
+        self.controller = ArmController(self.handle, self.kinematics)
         self._per_step = bool(getattr(self.scene, "after_every_physics_step", False))
         if self._camera is not None:
             self._camera.close()
@@ -123,9 +148,13 @@ class World:
         q = self.arm.home(m)
         home = self.scene.home_pose()
         if home is not None:
-            res = self.kinematics.solve(check_pose(home, f"scene {self.scene.name}: home_pose"), q, restarts=32, prefer_margin=True)
+            home = check_pose(home, f"scene {self.scene.name}: home_pose")
+            res = self.kinematics.solve(home, q, restarts=32, prefer_margin=True)
             if not res.reachable:
-                raise SimulationError(f"scene {self.scene.name!r}: home_pose is not reachable (off by {res.position_error:.4f} m)")
+                raise SimulationError(
+                    f"scene {self.scene.name!r}: home_pose is not reachable "
+                    f"(off by {res.position_error:.4f} m)"
+                )
             q = res.q
         d.qpos[self.arm.qpos_adr] = q
         self._set_fingers(self.arm.hand_open)
@@ -140,17 +169,10 @@ class World:
     def _set_fingers(self, value: float) -> None:
         """Put the fingers at the gripper set-point ``value`` directly (joint or fixed-tendon actuators)."""
         m, d = self.model, self.data
-        for a in self.arm.fingers:
-            d.ctrl[a] = value
-            trn, tid = int(m.actuator_trntype[a]), int(m.actuator_trnid[a, 0])
-            if trn == int(mujoco.mjtTrn.mjTRN_JOINT):
-                d.qpos[m.jnt_qposadr[tid]] = value
-            elif trn == int(mujoco.mjtTrn.mjTRN_TENDON):
-                adr, num = m.tendon_adr[tid], m.tendon_num[tid]
-                coef = m.wrap_prm[adr : adr + num].sum()
-                for w in range(adr, adr + num):
-                    if int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT) and coef > 0:
-                        d.qpos[m.jnt_qposadr[m.wrap_objid[w]]] = value / coef
+        d.ctrl[self.arm.fingers] = value
+        for joint, divisor in self.arm.finger_joints(m):
+            if divisor > 0:
+                d.qpos[m.jnt_qposadr[joint]] = value / divisor
 
     # -- stepping ----------------------------------------------------------------------------
 
@@ -161,6 +183,7 @@ class World:
 
     @property
     def control_dt(self) -> float:
+        """Seconds of one control tick (``control_substeps`` physics steps)."""
         return self.timestep * self.control_substeps
 
     def step(self, n: int = 1) -> None:
@@ -173,13 +196,20 @@ class World:
             self.scene.after_step(self)
 
     def advance(self, seconds: float) -> None:
-        """Hold the servo set-points for ``seconds`` in control ticks (``after_step`` once per tick; faster than ``step``)."""
+        """Hold the servo set-points for ``seconds`` in control ticks.
+
+        ``after_step`` runs once per tick: faster than ``step``.
+        """
         ticks = int(round(float(seconds) / self.control_dt))
         for _ in range(ticks):
-            self._advance(self.control_substeps)
+            self._tick()
 
-    def _advance(self, k: int) -> None:
-        """One control tick: ``k`` physics steps, then ``scene.after_step`` once (or after each, if the scene asks)."""
+    def _tick(self) -> None:
+        """One control tick: ``control_substeps`` physics steps, then ``scene.after_step`` once.
+
+        A scene that asks for it (``after_every_physics_step``) sees every physics step.
+        """
+        k = self.control_substeps
         if self._per_step:
             self.step(k)
             return
@@ -203,7 +233,8 @@ class World:
         self._warnings = counts
         # MuJoCo resets the state after a bad qacc/qvel/qpos, so report the time the steps started at.
         raise SimulationError(
-            f"scene {self.scene.name!r}: physics diverged at step {self.n_steps} (t = {t_before:.3f} s): {', '.join(bad)}"
+            f"scene {self.scene.name!r}: physics diverged at step {self.n_steps} "
+            f"(t = {t_before:.3f} s): {', '.join(bad)}"
         )
 
     # -- scene -------------------------------------------------------------------------------
@@ -231,10 +262,8 @@ class World:
 
     def hand_opening(self) -> float:
         """Distance between the fingers in metres (sum of the finger joint positions)."""
-        from keylfd.sim.control import _finger_dofs
-
-        dofs = _finger_dofs(self)
-        return float(self.data.qpos[self.model.dof_jntid[dofs]].sum()) if len(dofs) else 0.0
+        adr = [int(self.model.jnt_qposadr[j]) for j, _ in self.arm.finger_joints(self.model)]
+        return float(self.data.qpos[adr].sum()) if adr else 0.0
 
     def follow(
         self,
@@ -256,54 +285,38 @@ class World:
         """
         if self.controller.compliant:
             raise CommandError("follow: the arm is compliant (being taught); call set_compliant(False) first")
-        plan = _plan_from_trajectory(trajectory)
+        plan = plan_from_trajectory(trajectory)
         check_motion(trajectory, self.motion_limits, where="follow")
         # The approach and the trajectory are solved as one chain of warm-started IK
         # solutions, so the arm reaches the first pose in the configuration the rest
         # of the trajectory continues from (no jump between two IK branches).
-        approach = self._approach_plan(plan.poses[0])
+        approach = approach_plan(self.ee_pose(), plan.poses[0])
         n_app = 0 if approach is None else len(approach.poses)
         chain = plan.poses if approach is None else np.concatenate([approach.poses, plan.poses])
-        qs, bad = self._solve_all(chain)
+        qs, bad = self.kinematics.solve_chain(chain, self.controller.q_cmd)
         bad_traj = tuple(i - n_app for i in bad if i >= n_app)
         if bad and not execute_unreachable:
             return TrackingReport(0.0, 0.0, False, bad_traj or (0,), executed=False)
         if approach is not None:
             self.controller.run(Plan(approach.times, approach.poses, approach.keyframe_index, qs[:n_app]))
         plan = Plan(plan.times, plan.poses, plan.keyframe_index, qs[n_app:])
-        return self.controller.run(plan, on_keyframe, reachable=not bad, unreachable=bad_traj)
+        reached = None if on_keyframe is None else (lambda k: on_keyframe(k, self))
+        return self.controller.run(plan, reached, reachable=not bad, unreachable=bad_traj)
 
     def move_to(self, pose: np.ndarray, speed: float = 0.2, angular_speed: float = 1.0) -> TrackingReport:
         """Straight-line move of the end effector to ``pose`` (7,), peak speed ``speed`` m/s."""
         if self.controller.compliant:
-            raise CommandError("move_to: the arm is compliant (being taught); call set_compliant(False) first")
+            raise CommandError(
+                "move_to: the arm is compliant (being taught); call set_compliant(False) first"
+            )
         if speed <= 0 or angular_speed <= 0:
             raise DataError(f"move_to: speed and angular_speed must be > 0, got {speed}, {angular_speed}")
         goal = check_pose(pose, "move_to: pose")
         plan = straight_line(self.ee_pose(), goal, speed, angular_speed)
-        qs, bad = self._solve_all(plan.poses)
+        qs, bad = self.kinematics.solve_chain(plan.poses, self.controller.q_cmd)
         if bad:
             return TrackingReport(0.0, 0.0, False, tuple(bad), executed=False)
         return self.controller.run(Plan(plan.times, plan.poses, plan.keyframe_index, qs))
-
-    def _approach_plan(self, first: np.ndarray) -> Plan | None:
-        """A straight move from the current pose to ``first``, sampled densely enough for warm-started IK."""
-        cur = self.ee_pose()
-        dp, da = _pose_dist(cur, first)
-        if dp < 2e-3 and da < np.radians(1.0):
-            return None
-        return straight_line(cur, first, APPROACH_SPEED, APPROACH_ANGULAR_SPEED, dt=APPROACH_DT)
-
-    def _solve_all(self, poses: np.ndarray) -> tuple[np.ndarray, list[int]]:
-        q = self.controller.q_cmd.copy()
-        qs = np.empty((len(poses), self.arm.n))
-        bad: list[int] = []
-        for i, p in enumerate(poses):
-            res = self.kinematics.solve(p, q)
-            qs[i] = q = res.q
-            if not res.reachable:
-                bad.append(i)
-        return qs, bad
 
     def set_compliant(self, compliant: bool) -> None:
         """Release the arm for teaching (soft servos, follows :meth:`guide`) or hold where it is now."""
@@ -324,10 +337,11 @@ class World:
         self.controller.hold(self.controller.measured_q())
         plan = straight_line(self.ee_pose(), goal, speed, 1.5)
         rep = self.controller.run(plan)
-        dp, da = _pose_dist(self.ee_pose(), goal)
+        dp, da = pose_distance(self.ee_pose(), goal)
         ok = bool(dp <= 5e-3 and da <= np.radians(2.0))
+        missed = () if ok else (len(plan.times) - 1,)
         return TrackingReport(
-            rep.max_position_error, rep.max_orientation_error, ok, () if ok else (len(plan.times) - 1,), duration=rep.duration
+            rep.max_position_error, rep.max_orientation_error, ok, missed, duration=rep.duration
         )
 
     def open_hand(self) -> None:
@@ -341,13 +355,14 @@ class World:
     # -- Camera protocol ---------------------------------------------------------------------
 
     @property
-    def camera(self):  # noqa: ANN201 - OverheadCamera, imported lazily (rendering is optional)
+    def camera(self) -> OverheadCamera:
+        """The overhead RGB-D camera, its renderer made on first use."""
         if not self.has_camera:
             raise SimulationError("this World was built with camera=False")
         if self._camera is None:
             from keylfd.sim.camera import OverheadCamera
 
-            self._camera = OverheadCamera(self, CAMERA_NAME)
+            self._camera = OverheadCamera(self.handle, CAMERA_NAME)
         return self._camera
 
     def capture(self) -> Capture:
@@ -360,28 +375,3 @@ class World:
             self._camera.close()
             self._camera = None
 
-
-def _pose_dist(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
-    return float(np.linalg.norm(a[:3] - b[:3])), float(2 * np.arccos(min(1.0, abs(float(np.dot(a[3:], b[3:]))))))
-
-
-def _plan_from_trajectory(traj: TrajectoryLike) -> Plan:
-    frame = getattr(traj, "frame", None)
-    if frame != "robot":
-        raise DataError(f"follow: trajectory frame must be 'robot' (convert object-frame keyframes first), got {frame!r}")
-    times = np.asarray(traj.times, dtype=float)
-    pos = np.asarray(traj.positions, dtype=float)
-    quat = np.asarray(traj.quaternions, dtype=float)
-    kf = np.asarray(traj.keyframe_index)
-    s = len(times)
-    if times.ndim != 1 or s == 0 or pos.shape != (s, 3) or quat.shape != (s, 4):
-        raise DataError(f"follow: expected times (S,), positions (S, 3), quaternions (S, 4); got {times.shape}, {pos.shape}, {quat.shape}")
-    if not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
-        raise DataError("follow: trajectory times must be finite and strictly increasing")
-    if kf.ndim != 1 or (kf.size and (not np.issubdtype(kf.dtype, np.integer) or kf.min() < 0 or kf.max() >= s or np.any(np.diff(kf) < 0))):
-        raise DataError(f"follow: keyframe_index must be increasing sample indices in 0..{s - 1}")
-    poses = check_pose(np.concatenate([pos, quat], axis=1), "follow: trajectory")
-    for i in range(1, s):
-        if np.dot(poses[i - 1, 3:], poses[i, 3:]) < 0:
-            poses[i, 3:] = -poses[i, 3:]
-    return Plan(times - times[0], poses, kf.astype(int))

@@ -29,6 +29,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from keylfd.sim.handle import Physics
 from keylfd.sim.layout import TABLE_TOP_Z
 from keylfd.sim.scene import Outcome, body_pose, box_geom_corners, tilt_deg, upright_box_pose, yaw_quat
 from keylfd.sim.scenes.poses import PlacedScene
@@ -70,7 +71,8 @@ def object_offset(angle_deg: float = REST_ANGLE_DEG) -> np.ndarray:
     hx, hz = -SIZE[0] / 2, SIZE[2]
     along = np.array([np.cos(a), np.sin(a)])  # lid direction from the hinge in (x, z)
     normal = np.array([-np.sin(a), np.cos(a)])  # lid's outward (closed: up) normal
-    lid = [np.array([hx, hz]) + s * SIZE[0] * along + t * LID_THICKNESS * normal for s in (0, 1) for t in (0, 1)]
+    hinge = np.array([hx, hz])
+    lid = [hinge + s * SIZE[0] * along + t * LID_THICKNESS * normal for s in (0, 1) for t in (0, 1)]
     xs = [SIZE[0] / 2, -SIZE[0] / 2] + [p[0] for p in lid]
     zs = [0.0, SIZE[2]] + [p[1] for p in lid]
     return np.array([(min(xs) + max(xs)) / 2, 0.0, (min(zs) + max(zs)) / 2])
@@ -109,7 +111,9 @@ class CloseBoxScene(PlacedScene):
         for part, rgba in COLOURS.items():
             spec.add_material(name=f"box_{part}", rgba=list(rgba))
         p = self.placement_
-        box = spec.worldbody.add_body(name="box", pos=[p.xy[0], p.xy[1], TABLE_TOP_Z], quat=list(yaw_quat(p.yaw)))
+        box = spec.worldbody.add_body(
+            name="box", pos=[p.xy[0], p.xy[1], TABLE_TOP_Z], quat=list(yaw_quat(p.yaw))
+        )
         box.add_freejoint(name="box_free")
         hx, hy, hz = SIZE / 2
         w = WALL / 2
@@ -163,11 +167,10 @@ class CloseBoxScene(PlacedScene):
             "hinge": mujoco.mj_name2id(model, name.mjOBJ_JOINT, "box_hinge"),
             "free": mujoco.mj_name2id(model, name.mjOBJ_JOINT, "box_free"),
         }
-        self._geoms = np.array(
-            [mujoco.mj_name2id(model, name.mjOBJ_GEOM, f"box_{g}") for g in ("bottom", "back", "front", "left", "right", "lid_inside", "lid_outside")]
-        )
+        parts = ("bottom", "back", "front", "left", "right", "lid_inside", "lid_outside")
+        self._geoms = np.array([mujoco.mj_name2id(model, name.mjOBJ_GEOM, f"box_{g}") for g in parts])
 
-    def reset(self, world) -> None:
+    def reset(self, world: Physics) -> None:
         model, data = world.model, world.data
         self._resolve(model)
         p = self.placement_ if self.placement_ is not None else self.nominal
@@ -181,16 +184,16 @@ class CloseBoxScene(PlacedScene):
         self._start_xy = np.array(p.xy, dtype=float)
         self.max_tilt_deg_ = 0.0
 
-    def after_step(self, world) -> None:
+    def after_step(self, world: Physics) -> None:
         # The largest tilt during the episode: a box that was knocked over and fell back shows here.
         self.max_tilt_deg_ = max(self.max_tilt_deg_, tilt_deg(self.box_pose(world)[3:]))
 
-    def lid_angle_deg(self, world) -> float:
+    def lid_angle_deg(self, world: Physics) -> float:
         """Hinge angle in degrees, 0 = closed."""
         self._resolve(world.model)
         return float(np.degrees(world.data.qpos[world.model.jnt_qposadr[self._ids["hinge"]]]))
 
-    def set_lid_angle_deg(self, world, angle_deg: float, forward: bool = True) -> None:
+    def set_lid_angle_deg(self, world: Physics, angle_deg: float, forward: bool = True) -> None:
         """Turn the lid kinematically to ``angle_deg`` (0 = closed) and stop it there.
 
         ``forward=False`` leaves ``mj_forward`` to the caller (a caller that steps next needs none).
@@ -201,32 +204,37 @@ class CloseBoxScene(PlacedScene):
         if forward:
             mujoco.mj_forward(world.model, world.data)
 
-    def box_pose(self, world) -> np.ndarray:
+    def box_pose(self, world: Physics) -> np.ndarray:
         """Pose of the box body (box coordinates), shape (7,), robot frame."""
         self._resolve(world.model)
         return body_pose(world.model, world.data, self._ids["box"])
 
-    def _upright_box(self, world) -> tuple[np.ndarray, np.ndarray]:
+    def _upright_box(self, world: Physics) -> tuple[np.ndarray, np.ndarray]:
         self._resolve(world.model)
         m, d = world.model, world.data
         geoms = self._geoms if self.lid_angle_deg(world) < LID_OVER_BOX_DEG else self._geoms[:5]
         x_axis = d.xmat[self._ids["box"]].reshape(3, 3)[:, 0]
         return upright_box_pose(box_geom_corners(m, d, geoms), x_axis)
 
-    def object_pose(self, world) -> np.ndarray:
+    def object_pose(self, world: Physics) -> np.ndarray:
         return self._upright_box(world)[0]
 
-    def object_size(self, world) -> np.ndarray:
-        """Full side lengths, shape (3,), of the object's upright bounding box (what perception should measure)."""
+    def object_size(self, world: Physics) -> np.ndarray:
+        """Full side lengths, shape (3,), of the object's upright bounding box: what perception should see."""
         return self._upright_box(world)[1]
 
-    def outcome(self, world) -> Outcome:
+    def outcome(self, world: Physics) -> Outcome:
         lid = self.lid_angle_deg(world)
         pose = self.box_pose(world)
         tilt = tilt_deg(pose[3:])
         start = self._start_xy if self._start_xy is not None else np.array(self.nominal.xy)
         shift = float(np.linalg.norm(pose[:2] - start))
-        q = {"lid_angle_deg": lid, "box_tilt_deg": tilt, "box_shift_m": shift, "box_max_tilt_deg": self.max_tilt_deg_}
+        q = {
+            "lid_angle_deg": lid,
+            "box_tilt_deg": tilt,
+            "box_shift_m": shift,
+            "box_max_tilt_deg": self.max_tilt_deg_,
+        }
         failed = []
         if lid >= CLOSED_DEG:
             failed.append(f"lid open at {lid:.1f} deg (needs < {CLOSED_DEG:g})")

@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from keylfd.sim.handle import Physics
 from keylfd.sim.layout import TABLE_CENTRE_XY, TABLE_HALF_XY, TABLE_TOP_Z
 from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE, Outcome, yaw_quat
 from keylfd.sim.scenes.poses import PlacedScene
@@ -128,7 +129,9 @@ class PourScene(PlacedScene):
         for part, rgba in COLOURS.items():
             spec.add_material(name=f"pour_{part}", rgba=list(rgba))
         p = self.placement_
-        bowl = spec.worldbody.add_body(name="bowl", pos=[p.xy[0], p.xy[1], TABLE_TOP_Z], quat=list(yaw_quat(p.yaw)))
+        bowl = spec.worldbody.add_body(
+            name="bowl", pos=[p.xy[0], p.xy[1], TABLE_TOP_Z], quat=list(yaw_quat(p.yaw))
+        )
         self._walls(bowl, "bowl", BOWL_SIZE, BOWL_WALL, axis=2, centre=np.array([0, 0, BOWL_SIZE[2] / 2]))
         # Bean-only table top: the World's table keeps the default contact bit only.
         spec.worldbody.add_geom(
@@ -160,7 +163,9 @@ class PourScene(PlacedScene):
             )
 
     @staticmethod
-    def _walls(body: mujoco.MjsBody, name: str, size: np.ndarray, wall: float, axis: int, centre: np.ndarray) -> None:
+    def _walls(
+        body: mujoco.MjsBody, name: str, size: np.ndarray, wall: float, axis: int, centre: np.ndarray
+    ) -> None:
         """An open container: a bottom at -size[axis]/2 along ``axis`` and four side walls."""
         half = size / 2
         others = [a for a in range(3) if a != axis]
@@ -206,7 +211,7 @@ class PourScene(PlacedScene):
         self._model_id = id(model)
 
     def bean_grid(self) -> np.ndarray:
-        """Starting bean centres in cup coordinates, shape (n_beans, 3): layers of 4 x 4 from the bottom up."""
+        """Starting bean centres, shape (n_beans, 3), cup coordinates: layers of 4 x 4 from the bottom up."""
         step = 2 * BEAN_RADIUS + 0.001
         inner = CUP_SIZE[1] - 2 * CUP_WALL
         per_row = int((inner - step / 2) // step)  # room for the half-step layer shift
@@ -225,7 +230,7 @@ class PourScene(PlacedScene):
         return np.array(out)
 
     def bowl_grid(self) -> np.ndarray:
-        """Bean centres of a filled bowl in bowl coordinates, shape (n_beans, 3): one square layer on its bottom.
+        """Bean centres of a filled bowl in bowl coordinates, shape (n_beans, 3): a layer on its bottom.
 
         Bowl coordinates: origin at the centre of the bowl's bottom face on the table, z up.  At most
         8 x 8 beans, 2.2 cm apart (0.8 cm gaps): every centre lies well inside the interior.
@@ -235,7 +240,7 @@ class PourScene(PlacedScene):
         z = BOWL_WALL + BEAN_RADIUS + 0.0005
         return np.array([[a, b, z] for a in offsets for b in offsets][: self.n_beans])
 
-    def reset(self, world) -> None:
+    def reset(self, world: Physics) -> None:
         model, data = world.model, world.data
         self._resolve(model)
         mujoco.mj_kinematics(model, data)
@@ -249,16 +254,18 @@ class PourScene(PlacedScene):
             d = self._bean_dof[i]
             data.qvel[d : d + 6] = 0.0
 
-    def after_step(self, world) -> None:
+    def after_step(self, world: Physics) -> None:
         del world
 
-    def bean_positions(self, world) -> np.ndarray:
+    def bean_positions(self, world: Physics) -> np.ndarray:
         """Bean centres, shape (n_beans, 3), robot frame."""
         self._resolve(world.model)
         q = world.data.qpos
         return np.stack([q[a : a + 3] for a in self._bean_qpos])
 
-    def _in_box(self, world, body: int, size: np.ndarray, wall: float, axis: int, centre: np.ndarray) -> np.ndarray:
+    def _in_box(
+        self, world: Physics, body: int, size: np.ndarray, wall: float, axis: int, centre: np.ndarray
+    ) -> np.ndarray:
         d = world.data
         local = (self.bean_positions(world) - d.xpos[body]) @ d.xmat[body].reshape(3, 3) - centre
         half = size / 2 - wall
@@ -270,29 +277,29 @@ class PourScene(PlacedScene):
                 inside &= np.abs(local[:, a]) < half[a]
         return inside
 
-    def beans_in_bowl(self, world) -> np.ndarray:
+    def beans_in_bowl(self, world: Physics) -> np.ndarray:
         """Mask, shape (n_beans,): bean centre inside the bowl's interior volume."""
         self._resolve(world.model)
         return self._in_box(world, self._bowl, BOWL_SIZE, BOWL_WALL, 2, np.array([0, 0, BOWL_SIZE[2] / 2]))
 
-    def beans_in_cup(self, world) -> np.ndarray:
+    def beans_in_cup(self, world: Physics) -> np.ndarray:
         """Mask, shape (n_beans,): bean centre inside the cup's interior volume."""
         self._resolve(world.model)
         return self._in_box(world, self._cup, CUP_SIZE, CUP_WALL, 0, np.zeros(3))
 
-    def object_pose(self, world) -> np.ndarray:
+    def object_pose(self, world: Physics) -> np.ndarray:
         self._resolve(world.model)
         d = world.data
         centre = d.xpos[self._bowl] + d.xmat[self._bowl].reshape(3, 3) @ np.array([0, 0, BOWL_SIZE[2] / 2])
         x = d.xmat[self._bowl].reshape(3, 3)[:, 0]
         return np.concatenate([centre, yaw_quat(float(np.arctan2(x[1], x[0])))])
 
-    def object_size(self, world) -> np.ndarray:
+    def object_size(self, world: Physics) -> np.ndarray:
         """Full side lengths, shape (3,), of the bowl's upright bounding box."""
         del world
         return BOWL_SIZE.copy()
 
-    def outcome(self, world) -> Outcome:
+    def outcome(self, world: Physics) -> Outcome:
         in_bowl = int(self.beans_in_bowl(world).sum())
         in_cup = int(self.beans_in_cup(world).sum())
         n = self.n_beans

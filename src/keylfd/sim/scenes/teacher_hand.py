@@ -1,11 +1,12 @@
 """The teacher's body in the simulated world: a hand (palm and forearm), an upper body and their own cup.
 
-:class:`WithTeacherHand` wraps a task scene and adds mocap bodies the protocol
-moves: the palm sits on the arm while the teacher guides it and at the lid's
-edge or around the cup in goal-only demonstrations, its forearm reaching out of
-the camera's view, so perception rejects it as an intruder but it occludes what
-lies below; the upper-body slab is for leaning right over the object; the cup
-is the teacher's own for goal-only pours.  None of them collides with the arm.
+:class:`WithTeacherHand` wraps a task scene and adds mocap bodies that the simulated
+teachers (:mod:`keylfd.study`) move: the palm sits on the arm while the teacher guides
+it and at the lid's edge or around the cup in goal-only demonstrations, its forearm
+reaching out of the camera's view, so perception rejects it as an intruder but it
+occludes what lies below; the upper-body slab is for leaning right over the object;
+the cup is the teacher's own for goal-only pours.  None of them collides with the arm.
+Out of use, they wait at :data:`PARKED`, under the table.
 """
 
 from __future__ import annotations
@@ -14,10 +15,13 @@ import mujoco
 import numpy as np
 
 from keylfd import poses
-from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE
+from keylfd.sim.handle import Physics
+from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE, Outcome
 from keylfd.sim.scenes import pour
-from keylfd.study.teachers import PARKED
 
+#: Where the teacher's hand and body wait when they are not in the scene: under the table, out of
+#: the camera's view.
+PARKED = np.array([0.6, 0.0, -0.5])
 #: Body of the teacher's hand in the simulated world.
 HAND_BODY = "teacher_hand"
 LEAN_BODY = "teacher_lean"
@@ -75,7 +79,7 @@ class WithTeacherHand:
 
     @staticmethod
     def _add_cup(spec: mujoco.MjSpec) -> None:
-        """The teacher's own cup (pour, goal-only): the robot's cup's shape, a mocap body, in cup coordinates."""
+        """The teacher's own cup (pour, goal-only): a mocap body of the robot cup's shape, cup coordinates."""
         cup = spec.worldbody.add_body(name=CUP_BODY, mocap=True, pos=list(PARKED + [0.3, 0.0, 0.0]))
         half, w = pour.CUP_SIZE / 2, pour.CUP_WALL / 2
         walls = [([-half[0] + w, 0, 0], [w, half[1], half[2]]),
@@ -87,15 +91,15 @@ class WithTeacherHand:
             cup.add_geom(name=f"teacher_cup{k}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=pos, size=size,
                          rgba=list(CUP_COLOUR), contype=bits, conaffinity=bits, friction=[0.5, 0.005, 0.0001])
 
-    def place_cup(self, world, tool_pose: np.ndarray) -> None:
+    def place_cup(self, world: Physics, tool_pose: np.ndarray) -> None:
         """Put the teacher's cup where the robot's cup would be with its tool at ``tool_pose`` (7,)."""
         cup = poses.compose(tool_pose, CUP_IN_TOOL)
         m = int(world.model.body_mocapid[mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_BODY, CUP_BODY)])
         world.data.mocap_pos[m] = cup[:3]
         world.data.mocap_quat[m] = cup[3:]
 
-    def take_beans(self, world, tool_pose: np.ndarray) -> None:
-        """The teacher fills their cup: the cup at ``tool_pose``'s place, the beans (all of them) moved into it."""
+    def take_beans(self, world: Physics, tool_pose: np.ndarray) -> None:
+        """The teacher fills their cup: the cup put at ``tool_pose``'s place, all the beans moved into it."""
         self.place_cup(world, tool_pose)
         mujoco.mj_kinematics(world.model, world.data)
         cup = poses.compose(tool_pose, CUP_IN_TOOL)
@@ -108,39 +112,43 @@ class WithTeacherHand:
             world.data.qvel[d:d + 6] = 0.0
         mujoco.mj_forward(world.model, world.data)
 
-    def reset(self, world) -> None:
+    def reset(self, world: Physics) -> None:
         self._scene.reset(world)
         self.place_hand(world, PARKED, 0.0)
         self.place_body(world, PARKED)
 
-    def after_step(self, world) -> None:
+    def after_step(self, world: Physics) -> None:
         self._scene.after_step(world)
 
-    def object_pose(self, world) -> np.ndarray:
+    def object_pose(self, world: Physics) -> np.ndarray:
         return self._scene.object_pose(world)
 
-    def outcome(self, world):
+    def outcome(self, world: Physics) -> Outcome:
         return self._scene.outcome(world)
 
-    def home_pose(self):
+    def home_pose(self) -> np.ndarray | None:
         return self._scene.home_pose()
 
-    def _mocap_ids(self, world) -> tuple[int, int]:
+    def _mocap_ids(self, world: Physics) -> tuple[int, int]:
         if self._model_id != id(world.model):
-            ids = [mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_BODY, b) for b in (HAND_BODY, LEAN_BODY)]
+            body = mujoco.mjtObj.mjOBJ_BODY
+            ids = [mujoco.mj_name2id(world.model, body, b) for b in (HAND_BODY, LEAN_BODY)]
             self._mocap = tuple(int(world.model.body_mocapid[b]) for b in ids)
             self._model_id = id(world.model)
         return self._mocap
 
-    def place_hand(self, world, position: np.ndarray, yaw: float) -> None:
-        """Put the palm's centre at ``position`` (3,), robot frame, the forearm pointing along ``yaw`` (rad)."""
+    def place_hand(self, world: Physics, position: np.ndarray, yaw: float) -> None:
+        """Put the palm's centre at ``position`` (3,), robot frame, with the forearm along ``yaw`` (rad)."""
         m = self._mocap_ids(world)[0]
         world.data.mocap_pos[m] = np.asarray(position, dtype=float)
         world.data.mocap_quat[m] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
         mujoco.mj_kinematics(world.model, world.data)
 
-    def place_body(self, world, position: np.ndarray) -> None:
-        """Put the leaning upper body over ``position`` (3,): from 15 cm before it out along +x (across the table)."""
+    def place_body(self, world: Physics, position: np.ndarray) -> None:
+        """Put the leaning upper body over ``position`` (3,): from 15 cm before it out along +x.
+
+        The body reaches across the table, out of the camera's view.
+        """
         m = self._mocap_ids(world)[1]
         world.data.mocap_pos[m] = np.asarray(position, dtype=float)
         world.data.mocap_quat[m] = [1.0, 0.0, 0.0, 0.0]

@@ -19,6 +19,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from keylfd.sim.handle import Physics
 from keylfd.sim.layout import TABLE_TOP_Z
 from keylfd.sim.scene import Outcome, box_geom_corners, subtree_geoms, upright_box_pose, yaw_quat
 from keylfd.sim.scenes.poses import PlacedScene, TablePlacement
@@ -62,7 +63,8 @@ class TouchScene(PlacedScene):
         self.hand_name_ = hand.name
         for i, (centre, rgba) in enumerate(zip(self.block_positions(), COLOURS)):
             spec.add_material(name=f"touch_block{i}", rgba=list(rgba))
-            body = spec.worldbody.add_body(name=f"block{i}", pos=list(centre), quat=list(yaw_quat(self.placement_.yaw)))
+            quat = list(yaw_quat(self.placement_.yaw))
+            body = spec.worldbody.add_body(name=f"block{i}", pos=list(centre), quat=quat)
             body.add_freejoint(name=f"block{i}_free")
             body.add_geom(
                 name=f"block{i}",
@@ -85,7 +87,7 @@ class TouchScene(PlacedScene):
         self._is_hand = is_hand
         self._model_id = id(model)
 
-    def reset(self, world) -> None:
+    def reset(self, world: Physics) -> None:
         model, data = world.model, world.data
         self._resolve(model)
         q = yaw_quat((self.placement_ or self.nominal).yaw)
@@ -96,7 +98,7 @@ class TouchScene(PlacedScene):
             data.qvel[d : d + 6] = 0.0
         self.touched_ = []
 
-    def after_step(self, world) -> None:
+    def after_step(self, world: Physics) -> None:
         self._resolve(world.model)
         data = world.data
         n = data.ncon
@@ -111,14 +113,14 @@ class TouchScene(PlacedScene):
             if hit.any():
                 self.touched_.append(i)
 
-    def object_pose(self, world) -> np.ndarray:
+    def object_pose(self, world: Physics) -> np.ndarray:
         self._resolve(world.model)
         m, d = world.model, world.data
         centres = d.geom_xpos[self._blocks]
         pose, _ = upright_box_pose(box_geom_corners(m, d, self._blocks), centres[1] - centres[0])
         return pose
 
-    def outcome(self, world) -> Outcome:
+    def outcome(self, world: Physics) -> Outcome:
         order = list(self.touched_)
         q = {"touched_first": float(0 in order), "touched_second": float(1 in order),
              "touched_in_order": float(order[:2] == [0, 1])}
