@@ -64,7 +64,8 @@ def main() -> None:
         rows = [expert_rtf(skill, pose, seed, **options) for seed in range(args.repeats)]
         med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
         ok = sum(r["success"] for r in rows)
-        print(f"{label:<56} {med['sim_s']:6.1f} {med['rtf_cpu']:7.1f}x {med['rtf_wall']:8.1f}x {ok:>5.0f}/{len(rows)}")
+        print(f"{label:<56} {med['sim_s']:6.1f} {med['rtf_cpu']:7.1f}x {med['rtf_wall']:8.1f}x "
+              f"{ok:>5.0f}/{len(rows)}")
     cap = capture_ms()
     print(f"{'640x480 RGB-D capture + cloud (target <= 50 ms)':<56} {cap['capture_ms_wall']:6.1f} ms wall, "
           f"{cap['capture_ms_cpu']:.1f} ms cpu")

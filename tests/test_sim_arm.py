@@ -133,7 +133,8 @@ def test_armspec_errors_name_the_missing_part():
     with pytest.raises(SimulationError, match="elbow"):
         Kinematics(bad)
     with pytest.raises(SimulationError, match="tcp"):
-        Kinematics(ArmSpec(xml_path=default_arm_xml(), joint_names=("joint1",), ee_site="tcp", hand_body="hand"))
+        spec = ArmSpec(xml_path=default_arm_xml(), joint_names=("joint1",), ee_site="tcp", hand_body="hand")
+        Kinematics(spec)
 
 
 def test_ik_restarts_find_poses_a_warm_start_misses(kin):

@@ -45,7 +45,8 @@ def test_intrinsics_match_the_xtion_field_of_view(box_world):
     cap = box_world.capture()
     k = cap.intrinsics
     h, w = cap.depth.shape
-    assert (w, h) == (layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT) and cap.rgb.shape == (h, w, 3) and cap.rgb.dtype == np.uint8
+    assert (w, h) == (layout.IMAGE_WIDTH, layout.IMAGE_HEIGHT)
+    assert cap.rgb.shape == (h, w, 3) and cap.rgb.dtype == np.uint8
     fovy = np.degrees(2 * np.arctan((h / 2) / k[1, 1]))
     fovx = np.degrees(2 * np.arctan((w / 2) / k[0, 0]))
     assert fovy == pytest.approx(45.0, abs=1e-9) and fovx == pytest.approx(58.0, abs=0.5)
@@ -69,7 +70,8 @@ def test_rendered_depth_is_distance_along_the_optical_axis(box_world):
 
 
 def _inside(xyz, centre, half, margin):
-    return (np.abs(xyz[..., 0] - centre[0]) < half[0] - margin) & (np.abs(xyz[..., 1] - centre[1]) < half[1] - margin)
+    inside_x = np.abs(xyz[..., 0] - centre[0]) < half[0] - margin
+    return inside_x & (np.abs(xyz[..., 1] - centre[1]) < half[1] - margin)
 
 
 def test_cloud_puts_table_and_box_top_at_their_heights(box_world):
@@ -171,10 +173,11 @@ _OBJECT_BODIES = {"touch": ("block0", "block1"), "close_box": ("box",), "pour": 
 
 
 def _object_pixels(world, names) -> np.ndarray:
-    """Pixels (H, W) bool showing the object's geoms, from the simulator's segmentation image (ground truth)."""
+    """Pixels (H, W) bool showing the object's geoms, from the renderer's segmentation (ground truth)."""
     m = world.model
     ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in names]
-    return world.camera.geom_pixels([g for g in range(m.ngeom) if int(m.body_rootid[m.geom_bodyid[g]]) in ids])
+    geoms = [g for g in range(m.ngeom) if int(m.body_rootid[m.geom_bodyid[g]]) in ids]
+    return world.camera.geom_pixels(geoms)
 
 
 def _scale_lights(world, factor: float) -> None:
@@ -207,13 +210,15 @@ def test_exposure_undoes_a_uniform_change_of_brightness():
     from keylfd.sim.camera import Exposure
 
     rng = np.random.default_rng(0)
-    base = np.repeat(rng.integers(20, 160, (60, 80, 1)), 3, axis=2).astype(np.uint8)  # greys: luminance = value
+    # Greys: luminance = value.
+    base = np.repeat(rng.integers(20, 160, (60, 80, 1)), 3, axis=2).astype(np.uint8)
     e = Exposure()
     out = e.apply(base)
     lum = out.astype(float) @ [0.299, 0.587, 0.114]
     assert np.median(lum[::2, ::2]) == pytest.approx(e.target, abs=1.0)
     dim = np.rint(base * 0.7).astype(np.uint8)
-    # The same image at 70 % comes back to within the 8-bit rounding, 0.5 * gain + 0.5 per pixel (+ the median's).
+    # The same image at 70 % comes back to within the 8-bit rounding, 0.5 * gain + 0.5 per pixel
+    # (+ the median's).
     assert np.abs(e.apply(dim).astype(float) - out).max() <= 0.5 * e.gain(dim) + 0.5 + 2.0
     assert e.gain(np.zeros((4, 4, 3), np.uint8)) == e.max_gain
     x = np.linspace(0.0, 480.0, 1001, dtype=np.float32)
@@ -224,17 +229,18 @@ def test_exposure_undoes_a_uniform_change_of_brightness():
 
 @pytest.mark.parametrize("skill", ["touch", "close_box", "pour"])
 def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(skill):
-    """Mean object colour (perception's features 0-2) moves by at most 2.5 of 255 when every light is scaled by 0.7 or 1.3.
+    """Mean object colour (perception's features 0-2) moves by <= 2.5 of 255 with every light at 0.7 or 1.3.
 
     Why 2.5: MuJoCo renders linearly and nothing clips in the render (the lights leave headroom), so the
-    auto-exposure's gain undoes the change exactly up to rounding -- the 8-bit render (0.5 of a unit times the
-    gain, ~1.4 / 0.7 = 2 at 70 % light, then compressed by the tone curve's slope <= 1) plus the exposed image's
-    rounding (0.5), and the metered median's own rounding (0.5 of ~118, i.e. 0.4 % of a colour of up to ~235:
-    1.0); the mean over hundreds of pixels averages the first two down, leaving about the median's 1.0.
+    auto-exposure's gain undoes the change exactly up to rounding -- the 8-bit render (0.5 of a unit times
+    the gain, ~1.4 / 0.7 = 2 at 70 % light, then compressed by the tone curve's slope <= 1) plus the exposed
+    image's rounding (0.5), and the metered median's own rounding (0.5 of ~118, i.e. 0.4 % of a colour of up
+    to ~235: 1.0); the mean over hundreds of pixels averages the first two down, leaving about the median's
+    1.0.
 
     The features are computed (:func:`keylfd.perception.percept.describe`) on the object's pixels from the
-    simulator's segmentation, so that only the colours can differ; and perception's own segmentation finds the
-    same pixels under the three lights (its colour thresholds see the same exposed image).
+    simulator's segmentation, so that only the colours can differ; and perception's own segmentation finds
+    the same pixels under the three lights (its colour thresholds see the same exposed image).
     """
     from keylfd.perception import perceive
     from keylfd.perception import fit_table

@@ -51,7 +51,9 @@ def test_bad_skill_and_pose_are_usage_errors(capsys):
 
 
 def test_expert_json(capsys):
-    code, out, _ = _run(["sim", "expert", "--skill", "close_box", "--pose", "2", "--seed", "1", "--json"], capsys)
+    code, out, _ = _run(
+        ["sim", "expert", "--skill", "close_box", "--pose", "2", "--seed", "1", "--json"], capsys
+    )
     assert code == 0
     res = json.loads(out)
     assert res["success"] is True
@@ -109,7 +111,9 @@ def test_replay_of_an_expert_trajectory(tmp_path, capsys, frame):
         kf = P.object_to_robot(world.object_pose(), kf)
     traj = spline(kf, v_avg=0.15, dt=0.01, angular_speed=1.2, frame=frame)
     path = traj.write_csv(tmp_path / "traj.csv")
-    code, out, _ = _run(["sim", "replay", "--skill", "touch", "--pose", "2", "--seed", "3", str(path), "--json"], capsys)
+    code, out, _ = _run(
+        ["sim", "replay", "--skill", "touch", "--pose", "2", "--seed", "3", str(path), "--json"], capsys
+    )
     assert code == 0
     res = json.loads(out)
     assert res["tracking"]["executed"] is True, res
@@ -129,7 +133,8 @@ def test_replay_perceived_object_pose(tmp_path, capsys):
                          "perceived", "--json"], capsys)
     assert code == 0
     res = json.loads(out)
-    # The perceived box (yaw ~41 deg, inside perception's half-turn range) places the expert as the true pose does.
+    # The perceived box (yaw ~41 deg, inside perception's half-turn range) places the expert as the true
+    # pose does.
     assert res["pose_source"] == "perceived"
     np.testing.assert_allclose(res["object_pose"][:3], world.object_pose()[:3], atol=0.01)
     assert res["success"] is True, res["reason"]
@@ -174,8 +179,8 @@ def test_replay_refuses_a_spike_or_step_naming_the_file_row(tmp_path, capsys, fa
     bad = Trajectory(traj.times, pos, traj.quaternions, traj.keyframe_index, "robot")
     if frame == "object":
         placed = P.robot_to_object(world.object_pose(), bad.poses())
-        bad = Trajectory(bad.times, placed[:, :3], P.align_quaternion_signs(placed[:, 3:]), bad.keyframe_index,
-                         "object")
+        quats = P.align_quaternion_signs(placed[:, 3:])
+        bad = Trajectory(bad.times, placed[:, :3], quats, bad.keyframe_index, "object")
     path = bad.write_csv(tmp_path / f"{fault}.csv")
     code, out, err = _run(["sim", "replay", "--skill", "close_box", "--pose", "1", str(path)], capsys)
     assert code == 2 and out == "", out

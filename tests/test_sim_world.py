@@ -260,7 +260,8 @@ def test_tracks_orientation_changes_and_reports_velocity_limited_lag(world):
     t = np.linspace(0.0, 2.0, 41)
     s = 0.5 - 0.5 * np.cos(np.pi * t / 2.0)
     # Move 15 cm while turning the hand 60 deg about its approach axis.
-    rots = Rotation.from_quat(start[3:], scalar_first=True) * Rotation.from_euler("z", np.radians(60) * s[:, None])
+    turn = Rotation.from_euler("z", np.radians(60) * s[:, None])
+    rots = Rotation.from_quat(start[3:], scalar_first=True) * turn
     pos = start[:3] + s[:, None] * np.array([0.15, 0.05, -0.1])
     traj = SimpleNamespace(times=t, positions=pos, quaternions=rots.as_quat(scalar_first=True),
                            keyframe_index=np.array([0, 40]), frame="robot")

@@ -140,7 +140,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         if report.unreachable:
             report = replace(report, unreachable=tuple(max(i - lead, 0) for i in report.unreachable))
         settle(world, args.settle)
-        _print_result(args, world, world.outcome(), report, {"object_pose": placed_by, "pose_source": args.object_pose})
+        placement = {"object_pose": placed_by, "pose_source": args.object_pose}
+        _print_result(args, world, world.outcome(), report, placement)
     finally:
         world.close()
     return 0
@@ -173,7 +174,9 @@ def _perceived_pose(world) -> np.ndarray:
     return perceive(world.capture().cloud, near=world.object_pose()[:3]).box_pose
 
 
-def _print_result(args: argparse.Namespace, world, outcome, report, extra: dict[str, Any] | None = None) -> None:
+def _print_result(
+    args: argparse.Namespace, world, outcome, report, extra: dict[str, Any] | None = None
+) -> None:
     tracking = {k: v for k, v in asdict(report).items() if k != "observations"}
     tracking["unreachable"] = list(tracking["unreachable"])
     if args.json:

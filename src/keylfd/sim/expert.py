@@ -55,7 +55,8 @@ def touch_keyframes() -> np.ndarray:
     top = BLOCK / 2  # object-frame z of the block tops (the frame is at half the block height)
     out = []
     for x in (-SPACING / 2, SPACING / 2):
-        out += [_pose([x, 0, top + 0.06], DOWN), _pose([x, 0, top + 0.003], DOWN), _pose([x, 0, top + 0.06], DOWN)]
+        above, on = _pose([x, 0, top + 0.06], DOWN), _pose([x, 0, top + 0.003], DOWN)
+        out += [above, on, above]
     return np.array(out)
 
 
@@ -78,7 +79,8 @@ def close_box_keyframes(clearance: bool = True, pitch_deg: float = 15.0) -> np.n
     the lid to over the box, which catches the box's back wall.
     """
     if clearance:
-        box = [(-0.28, 0.05, 0.45), (-0.26, 0, 0.20), (-0.08, 0, 0.26), (0.06, 0, 0.21), (0.06, 0, 0.17), (0.06, 0, 0.35)]
+        box = [(-0.28, 0.05, 0.45), (-0.26, 0, 0.20), (-0.08, 0, 0.26),
+               (0.06, 0, 0.21), (0.06, 0, 0.17), (0.06, 0, 0.35)]
     else:
         box = [(-0.28, 0.05, 0.45), (-0.30, 0, 0.10), (-0.21, 0, 0.10), (0.05, 0, 0.25), (0.05, 0, 0.35)]
     offset = close_box.object_offset()
@@ -86,7 +88,9 @@ def close_box_keyframes(clearance: bool = True, pitch_deg: float = 15.0) -> np.n
     return np.array([_pose(np.subtract(p, offset), rot) for p in box])
 
 
-def pour_keyframes(tilt_deg: float = 120.0, back: float = 0.0, height: float = 0.17, yaw_deg: float = 90.0) -> np.ndarray:
+def pour_keyframes(
+    tilt_deg: float = 120.0, back: float = 0.0, height: float = 0.17, yaw_deg: float = 90.0
+) -> np.ndarray:
     """Above the bowl, tip the cup by ``tilt_deg``, upright again, up; object frame.
 
     ``yaw_deg`` turns the whole motion about the bowl's z-axis (the bowl is
@@ -108,7 +112,7 @@ def pour_keyframes(tilt_deg: float = 120.0, back: float = 0.0, height: float = 0
 
 
 def expert_keyframes(skill: str, **options) -> np.ndarray:
-    """The expert's keyframes, shape (K, 7), object frame, for ``skill``; options as the per-skill functions."""
+    """The expert's keyframes for ``skill``, shape (K, 7), object frame; see the per-skill functions."""
     table = {"touch": touch_keyframes, "close_box": close_box_keyframes, "pour": pour_keyframes}
     if skill not in table:
         raise InvalidChoiceError("skill", skill, sorted(table))
@@ -162,7 +166,7 @@ def expert_trajectory(skill: str, object_pose: np.ndarray, start: np.ndarray | N
 
 
 def prepare_hand(world) -> None:
-    """Close the gripper for the skills done with closed fingers; leave it open (holding the cup) otherwise."""
+    """Close the gripper for the skills done with closed fingers; else leave it open (holding the cup)."""
     if world.scene.name in CLOSED_HAND:
         world.close_hand()
 

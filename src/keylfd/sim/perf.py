@@ -13,13 +13,16 @@ import numpy as np
 from keylfd.sim.world import World
 
 
-def circle_trajectory(world: World, duration: float = 4.0, radius: float = 0.1, height: float = 0.2) -> SimpleNamespace:
+def circle_trajectory(
+    world: World, duration: float = 4.0, radius: float = 0.1, height: float = 0.2
+) -> SimpleNamespace:
     """A horizontal circle above the table with the hand pointing down (a robot-frame trajectory)."""
     t = np.linspace(0.0, duration, int(duration * 20) + 1)
     phase = 2 * np.pi * t / duration
     pos = np.stack([0.5 + radius * np.cos(phase), radius * np.sin(phase), np.full_like(t, height)], axis=1)
     quat = np.repeat(world.ee_pose()[None, 3:], len(t), axis=0)
-    return SimpleNamespace(times=t, positions=pos, quaternions=quat, keyframe_index=np.array([0, len(t) - 1]), frame="robot")
+    ends = np.array([0, len(t) - 1])
+    return SimpleNamespace(times=t, positions=pos, quaternions=quat, keyframe_index=ends, frame="robot")
 
 
 def arm_tracking_rtf(duration: float = 4.0) -> dict[str, float]:

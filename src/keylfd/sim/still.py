@@ -57,7 +57,9 @@ def is_still(world, dofs: tuple[np.ndarray, np.ndarray] | None = None) -> bool:
     qvel = world.data.qvel
     if len(lin):
         v = qvel[lin]
-        if float(np.max(np.abs(v[:, 2]))) >= STILL_SPEED or float(np.max(np.hypot(v[:, 0], v[:, 1]))) >= ROLL_SPEED:
+        if float(np.max(np.abs(v[:, 2]))) >= STILL_SPEED:
+            return False
+        if float(np.max(np.hypot(v[:, 0], v[:, 1]))) >= ROLL_SPEED:
             return False
     return not (len(turn) and float(np.max(np.abs(qvel[turn]))) >= STILL_TURN)
 

@@ -95,7 +95,10 @@ class PlacedScene:
         self.placement_: TablePlacement | None = None
 
     def _place(self, rng: np.random.Generator) -> TablePlacement:
-        """Draw this episode's placement (at ``build``): the scene's own seed wins over the World's generator."""
+        """Draw this episode's placement (at ``build``), kept as ``placement_``.
+
+        The scene's own seed, if it has one, wins over the World's generator ``rng``.
+        """
         if self.seed is not None:
             rng = np.random.default_rng(self.seed)
         self.placement_ = self.nominal.jittered(rng if self.jitter else None)
