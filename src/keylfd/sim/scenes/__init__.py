@@ -1,6 +1,9 @@
 """The task scenes: ``touch`` (practice), ``close_box`` and ``pour`` (the paper's two skills).
 
 ``make_scene(name, pose, seed)`` builds one; ``SCENES`` maps the names to their classes.
+:mod:`~keylfd.sim.scenes.poses` holds the three placements of every skill, and
+:mod:`~keylfd.sim.scenes.teacher_hand` wraps a scene to add the simulated teacher's hand,
+upper body and cup (imported explicitly: it is no scene of its own).
 
 Objects of attention and their frames (origin at the centre of the upright
 bounding box, z up; see each module):
