@@ -16,7 +16,8 @@ import tempfile
 import zipfile
 import zlib
 from pathlib import Path
-from typing import Any
+from collections.abc import Callable
+from typing import Any, BinaryIO
 
 import numpy as np
 
@@ -46,12 +47,23 @@ def write_container(path: str | os.PathLike, fmt: str, version: int, manifest: d
     head = {"format": fmt, "version": version, "sha256": _digest(arrays), **manifest}
     payload: dict[str, Any] = {"manifest": np.array(json.dumps(head, sort_keys=True))}
     payload.update(arrays)
+    return atomic_write(path, lambda fh: np.savez_compressed(fh, **payload))
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], object]) -> Path:
+    """Write a file so that ``path`` holds either its old content or the whole new one.
+
+    ``write(fh)`` fills a temporary file in the same directory (created if missing); it is
+    flushed, fsynced and renamed over ``path``.  If ``write`` raises, the temporary file is
+    removed and ``path`` is untouched: nothing half-written is ever seen under its name.
+    """
+    path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     directory.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
         with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **payload)
+            write(fh)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)

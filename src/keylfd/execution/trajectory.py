@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import numpy as np
 from scipy.interpolate import BPoly
 from scipy.spatial.transform import Rotation, Slerp
 
+from keylfd.data.container import atomic_write
 from keylfd.execution import poses
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.execution.limits import ARM_LIMITS
@@ -144,16 +144,8 @@ class Trajectory:
 
     def write_csv(self, path: str | os.PathLike) -> Path:
         """Write :meth:`to_csv` to ``path``, atomically."""
-        path = Path(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(self.to_csv())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        text = self.to_csv().encode()
+        return atomic_write(path, lambda fh: fh.write(text))
 
     @classmethod
     def read_csv(cls, path: str | os.PathLike) -> Trajectory:
