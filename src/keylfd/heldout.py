@@ -34,7 +34,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from keylfd.errors import DataError
-from keylfd.ranges import check_int
+from keylfd.ranges import check_float, check_int
 
 T = TypeVar("T")
 #: ``fit(training sequences, seed) -> model``; raises DataError when every fit failed.
@@ -140,10 +140,7 @@ class MarginRule:
     def __post_init__(self) -> None:
         check_int(self.max_folds, "max_folds", 2)
         for name in ("rel_margin", "abs_margin"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not np.isfinite(value) \
-                    or value < 0:
-                raise DataError(f"{name}: expected a finite number >= 0, got {value!r}")
+            check_float(getattr(self, name), name, 0.0)
 
     def threshold(self, values: np.ndarray) -> float:
         """:func:`min_minus_margin` of the finite ``values``."""

@@ -232,8 +232,7 @@ def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 
     emission Gaussians along the first path (``"sampled"``, ``random_state`` seeds them).
     ``object_pose`` (shape (7,), robot frame) puts the trajectories in the robot frame.
     """
-    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
-        raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    check_int(tries, "tries", 1)
     check_planner(planner)
     model = skill.action_model
     info = getattr(skill, "info", {}) or {}

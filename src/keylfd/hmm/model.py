@@ -38,6 +38,7 @@ from keylfd.hmm import _init as hmm_init
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, NotFittedError
 from keylfd.hmm._cache import Cache, build_cache
 from keylfd.hmm._checks import check_frames, check_params, check_random_state, check_sequences
+from keylfd.ranges import check_float, check_int
 
 COVARIANCES = ("full", "diag")
 _PARAM_NAMES = ("startprob", "transmat", "endprob", "has_endprob", "means", "covars", "feature_mean", "feature_scale")
@@ -135,17 +136,13 @@ class GaussianHMM:
 
     def __init__(self, n_states: int, covariance: str = "full", reg_covar: float = 1e-3, n_iter: int = 100,
                  tol: float = 1e-4, pseudocount: float = 1e-2, random_state: RandomState = None):
-        if isinstance(n_states, bool) or not isinstance(n_states, (int, np.integer)) or n_states < 1:
-            raise DataError(f"n_states: expected an integer >= 1, got {n_states!r}")
+        check_int(n_states, "n_states", 1)
         if covariance not in COVARIANCES:
             raise InvalidChoiceError("covariance", covariance, COVARIANCES)
         for name, value, strict in (("reg_covar", reg_covar, True), ("tol", tol, False),
                                     ("pseudocount", pseudocount, True)):
-            ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-            if not ok or not np.isfinite(value) or value < 0 or (strict and value == 0):
-                raise DataError(f"{name}: expected a finite number {'>' if strict else '>='} 0, got {value!r}")
-        if isinstance(n_iter, bool) or not isinstance(n_iter, (int, np.integer)) or n_iter < 1:
-            raise DataError(f"n_iter: expected an integer >= 1, got {n_iter!r}")
+            check_float(value, name, 0.0, low_open=strict)
+        check_int(n_iter, "n_iter", 1)
         check_random_state(random_state)
         self.n_states = int(n_states)
         self.covariance = covariance
@@ -301,8 +298,7 @@ class GaussianHMM:
         """
         self._fitted()
         check_random_state(random_state)
-        if isinstance(max_len, bool) or not isinstance(max_len, (int, np.integer)) or max_len < 1:
-            raise DataError(f"max_len: expected an integer >= 1, got {max_len!r}")
+        check_int(max_len, "max_len", 1)
         rng = np.random.default_rng(random_state)
         N = self.n_states
         path = [int(rng.choice(N, p=self.startprob_))]
