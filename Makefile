@@ -6,7 +6,7 @@ EXTRAS_RUN  := sim,study
 EXTRAS_TEST := sim,speech,web,study,ros,test
 export MUJOCO_GL ?= egl
 
-.PHONY: run test apt bench venv clean
+.PHONY: run test lint apt bench venv clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -24,7 +24,15 @@ run: venv apt
 
 test: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST)]"
+	$(BIN)/ruff check src tests benchmarks examples docs
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
+
+# What `make test` checks before the tests: ruff on everything, mypy on the core (pyproject.toml).
+lint: venv
+	$(BIN)/python -m pip install -q ruff mypy
+	$(BIN)/ruff check src tests benchmarks examples docs
+	$(BIN)/mypy
 
 bench: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST),bench]"
