@@ -30,7 +30,7 @@ test: venv apt
 
 # What `make test` checks before the tests: ruff on everything, mypy on the core (pyproject.toml).
 lint: venv
-	$(BIN)/python -m pip install -q ruff mypy
+	$(BIN)/python -m pip install -q ruff==0.17.7 mypy==2.4.1
 	$(BIN)/ruff check src tests benchmarks examples docs
 	$(BIN)/mypy
 
