@@ -24,15 +24,14 @@ run: venv apt
 
 test: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST)]"
-	$(BIN)/ruff check src tests benchmarks examples docs
-	$(BIN)/mypy
+	$(LINT)
 	$(BIN)/python -m pytest -q
 
 # What `make test` checks before the tests: ruff on everything, mypy on the core (pyproject.toml).
+LINT = $(BIN)/ruff check src tests benchmarks examples docs && $(BIN)/mypy
 lint: venv
 	$(BIN)/python -m pip install -q ruff==0.17.7 mypy==2.4.1
-	$(BIN)/ruff check src tests benchmarks examples docs
-	$(BIN)/mypy
+	$(LINT)
 
 bench: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST),bench]"
