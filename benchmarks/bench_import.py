@@ -38,7 +38,7 @@ from keylfd.ros.importer import ImportOptions, import_bags  # noqa: E402
 def recording(n_keyframes: int, rate: float, spacing: float = 1.0, seed: int = 0) -> Recording:
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
-    from keylfd.teach.frontend import Frontend
+    from keylfd.teach.frontends.terminal import Frontend
 
     world = World(make_scene("close_box", 1, seed=seed), seed=seed)
     captures = []

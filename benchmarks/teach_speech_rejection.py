@@ -1,4 +1,4 @@
-"""Calibrate the speech recogniser's garbage weight (keylfd.teach.speech.GARBAGE_WEIGHT); run by hand.
+"""Calibrate the speech recogniser's garbage weight (keylfd.teach.speech.recognizer.GARBAGE_WEIGHT); run by hand.
 
 Synthesises the 11 commands and 24 non-command sentences with espeak-ng in the
 calibration voices (other voices and sentences than tests/test_teach_speech.py),
@@ -11,7 +11,7 @@ of commands exact.
     .venv/bin/python benchmarks/teach_speech_rejection.py --weights 1e-30 --short-weights 1,1e-15,1e-18,1e-22
 
 ``--short-weights`` varies the prior weight of the two-word commands
-(``keylfd.teach.speech.SHORT_COMMAND_WEIGHT``) at each garbage weight; the kept one
+(``keylfd.teach.speech.recognizer.SHORT_COMMAND_WEIGHT``) at each garbage weight; the kept one
 is the smallest (most rejecting) with >= 95 % of commands exact.
 """
 
@@ -25,7 +25,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from keylfd.teach.phrases import TABLE1
-from keylfd.teach.speech import Recognizer
+from keylfd.teach.speech.recognizer import Recognizer
 
 VOICES = ("en-us+m1", "en-us+f2", "en-gb-scotland", "en-029", "en-us-nyc+m5")
 SPEEDS = (140, 160)

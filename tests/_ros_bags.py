@@ -245,7 +245,8 @@ NEAR = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])  # where `keylfd
 @functools.cache
 def live_session() -> tuple[Recording, Any, Path]:
     """Run SCRIPT live on the simulator (once per test process): the recording, the DemoSet, the store."""
-    from keylfd.teach.frontend import ACTIONS, Frontend, SimulatedWorld
+    from keylfd.teach.frontends.simulation import SimulatedWorld
+    from keylfd.teach.frontends.terminal import ACTIONS, Frontend
     from keylfd.teach.session import Session
     from keylfd.teach.store import Store
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from keylfd.errors import FormatError
-from keylfd.teach.audio import read_wav
+from keylfd.teach.speech.audio import read_wav
 
 
 def _pcm(path, n=1600):

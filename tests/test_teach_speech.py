@@ -1,7 +1,7 @@
 """Speech commands: recognition of the 11 phrases and rejection of other speech, on espeak-ng audio.
 
 The voices and sentences here differ from those the rejection weight was calibrated on
-(see keylfd.teach.speech and benchmarks/teach_speech_rejection.py).
+(see keylfd.teach.speech.recognizer and benchmarks/teach_speech_rejection.py).
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ if not (shutil.which("espeak-ng") and shutil.which("sox")):
 
 from keylfd.cli import main  # noqa: E402
 from keylfd.errors import FormatError  # noqa: E402
-from keylfd.teach.audio import read_wav  # noqa: E402
+from keylfd.teach.speech.audio import read_wav  # noqa: E402
 from keylfd.teach.phrases import TABLE1  # noqa: E402
-from keylfd.teach.speech import Recognizer, grammar  # noqa: E402
+from keylfd.teach.speech.recognizer import Recognizer, grammar  # noqa: E402
 
 VOICES = ("en-us", "en+m3", "en+f3", "en-gb")
 SPEEDS = (130, 170)

@@ -45,9 +45,9 @@ def browser():
 
 def _press(page, app, phrase: str, expect: str):
     """Click a command button in the page; wait until the session answers with ``expect`` in its message."""
-    before = app.last_feedback
+    before = app.teaching.last_feedback
     page.get_by_role("button", name=phrase, exact=True).click(timeout=60_000)
-    fb = wait(lambda: app.last_feedback if app.last_feedback is not before else None, f"feedback to {phrase!r}")
+    fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None, f"feedback to {phrase!r}")
     assert fb.ok and expect in fb.message, fb
     return fb
 
@@ -105,7 +105,7 @@ def _guide(page, app, target_xyz) -> np.ndarray:
 @pytest.mark.timeout(240)
 def test_teaching_in_the_browser(browser, tmp_path):
     from keylfd.teach.store import Store
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     db = tmp_path / "sessions.sqlite"
     learner = lambda demos: SimpleNamespace(action_model=SimpleNamespace(means_=np.concatenate(demos.action_sequences())))  # noqa: E731
@@ -137,11 +137,11 @@ def test_teaching_in_the_browser(browser, tmp_path):
 
         # Typed commands; learning and trying with stand-ins (real learning needs more demonstrations).
         _typed_box(page).fill("Learn")
-        before = app.last_feedback
+        before = app.teaching.last_feedback
         page.get_by_role("button", name="send", exact=True).click()
-        fb = wait(lambda: app.last_feedback if app.last_feedback is not before else None, "feedback to 'learn'")
+        fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None, "feedback to 'learn'")
         assert fb.ok and "learned close_box from 1" in fb.message
-        assert len(app.learned_frames) == 3
+        assert len(app.teaching.learned_frames) == 3
         _press(page, app, "try it", "success (test trier, 3 states)")
         page.get_by_text("Last try: tried close_box: success").wait_for(timeout=30_000)
 
@@ -204,7 +204,7 @@ def test_remote_address_needs_the_flag_and_the_token(browser, tmp_path):
     from websockets.sync.client import connect
 
     import viser
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with pytest.raises(CommandError, match="--allow-remote"):
         WebTeacher(tmp_path / "a.sqlite", skills=["touch"], host="127.0.0.2", port=0)
@@ -238,7 +238,7 @@ def test_remote_address_needs_the_flag_and_the_token(browser, tmp_path):
 @pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng is needed to synthesise the spoken command")
 def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
     pytest.importorskip("pocketsphinx", reason="speech recognition needs the 'speech' extra")
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     wavs = {}
     for key, text in (("release", "release your arm"), ("other", "the weather is nice today")):
@@ -252,7 +252,7 @@ def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
         page.get_by_text("other.wav: no command recognised").wait_for(timeout=60_000)
         assert app.session.state.value == "not started"
         upload.set_input_files(str(wavs["release"]))
-        fb = wait(lambda: app.last_feedback, "the spoken command's feedback")
+        fb = wait(lambda: app.teaching.last_feedback, "the spoken command's feedback")
         # Heard and handed to the session, which refuses it before the experiment has begun.
         assert fb.command == "release your arm" and not fb.ok and "not begun" in fb.message
         page.get_by_text("cannot 'release your arm' now").wait_for(timeout=30_000)
@@ -261,7 +261,7 @@ def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
 
 @pytest.mark.timeout(180)
 def test_buttons_follow_the_state_and_enter_sends_the_typed_command(browser, tmp_path):
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "e.sqlite", skills=["touch"], port=0) as app:
         page = browser.new_page(**PAGE)
@@ -276,7 +276,7 @@ def test_buttons_follow_the_state_and_enter_sends_the_typed_command(browser, tmp
         box.click()
         box.press_sequentially("let's begin the experiment", delay=10)
         box.press("Enter")
-        fb = wait(lambda: app.last_feedback, "the typed command to be carried out")
+        fb = wait(lambda: app.teaching.last_feedback, "the typed command to be carried out")
         assert fb.ok and fb.command == "let's begin the experiment"
         wait(lambda: box.input_value() == "", "the box to be emptied")
         wait(lambda: button("let's begin the experiment").is_disabled(), "'let's begin' to be disabled once done")

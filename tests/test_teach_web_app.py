@@ -20,26 +20,26 @@ from _teach_web_helpers import box, ee, lid, wait  # noqa: E402
 
 from keylfd import poses  # noqa: E402
 from keylfd.errors import CommandError, InvalidChoiceError  # noqa: E402
-from keylfd.teach.web_gate import check_host  # noqa: E402
-from keylfd.teach.web_scene import SceneMirror, geom_mesh, learned_state_frames  # noqa: E402
+from keylfd.teach.web.gate import check_host  # noqa: E402
+from keylfd.teach.web.mirror import SceneMirror, geom_mesh, learned_state_frames  # noqa: E402
 
 G = mujoco.mjtGeom
 
 
-@pytest.mark.parametrize("gtype, size, half_extent", [
-    (G.mjGEOM_BOX, [0.1, 0.2, 0.3], [0.1, 0.2, 0.3]),
-    (G.mjGEOM_SPHERE, [0.05, 0, 0], [0.05, 0.05, 0.05]),
-    (G.mjGEOM_ELLIPSOID, [0.05, 0.1, 0.2], [0.05, 0.1, 0.2]),
+@pytest.mark.parametrize("kind, size, half_extent", [
+    ("box", [0.1, 0.2, 0.3], [0.1, 0.2, 0.3]),
+    ("sphere", [0.05, 0, 0], [0.05, 0.05, 0.05]),
+    ("ellipsoid", [0.05, 0.1, 0.2], [0.05, 0.1, 0.2]),
     # MuJoCo: capsule size = (radius, half length of the cylinder part); cylinder = (radius, half height).
-    (G.mjGEOM_CAPSULE, [0.05, 0.1, 0], [0.05, 0.05, 0.15]),
-    (G.mjGEOM_CYLINDER, [0.05, 0.1, 0], [0.05, 0.05, 0.1]),
+    ("capsule", [0.05, 0.1, 0], [0.05, 0.05, 0.15]),
+    ("cylinder", [0.05, 0.1, 0], [0.05, 0.05, 0.1]),
 ])
-def test_geom_meshes_have_mujoco_extents(gtype, size, half_extent):
-    mesh = geom_mesh(gtype, np.array(size, dtype=float))
+def test_geom_meshes_have_mujoco_extents(kind, size, half_extent):
+    mesh = geom_mesh(kind, np.array(size, dtype=float))
     lo, hi = mesh.bounds
     np.testing.assert_allclose(hi, half_extent, atol=2e-3)
     np.testing.assert_allclose(lo, -np.array(half_extent), atol=2e-3)
-    assert geom_mesh(G.mjGEOM_PLANE, np.ones(3)) is None
+    assert geom_mesh("plane", np.ones(3)) is None
 
 
 def test_hosts_other_than_localhost_need_the_flag_and_get_a_token():
@@ -103,19 +103,25 @@ def test_mirror_sends_only_moved_bodies_at_their_physics_pose():
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
 
+    from keylfd.teach.frontends.simulation import body_poses, scene_geometry, scene_key
+
     world = World(make_scene("close_box", 1, seed=0), seed=0, camera=False)
     scene = _RecordingScene()
     mirror = SceneMirror(scene)
-    mirror.build(world.model, world.data)
+    mirror.build(scene_geometry(world), *body_poses(world))
     m = world.model
     assert mirror.n_geoms_ == int(np.sum(m.geom_type != G.mjGEOM_PLANE))  # every solid geom is drawn
+
+    def update():
+        return mirror.update(scene_key(world), *body_poses(world), lambda: scene_geometry(world))
+
     world.advance(1.0)
-    mirror.update(world.model, world.data)  # the lid and box settle a little
+    update()  # the lid and box settle a little
     scene.sent.clear()
-    assert mirror.update(world.model, world.data) == 0
+    assert update() == 0
     world.set_compliant(True)
     world.guide(world.ee_pose() + np.array([0.05, 0.0, -0.05, 0, 0, 0, 0]))
-    n = mirror.update(world.model, world.data)
+    n = update()
     hand = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand")
     assert n >= 1 and f"/sim/b{hand}" in scene.sent
     assert "/sim/b0" not in scene.sent and f"/sim/b{m.body('table').id}" not in scene.sent
@@ -124,7 +130,7 @@ def test_mirror_sends_only_moved_bodies_at_their_physics_pose():
 
 @pytest.mark.timeout(120)
 def test_hand_gizmo_guides_the_arm_only_when_released(tmp_path):
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "g.sqlite", skills=["close_box"], port=0) as app:
         home = ee(app)
@@ -179,7 +185,7 @@ def test_command_line_serves_until_interrupted(tmp_path):
 
 @pytest.mark.timeout(120)
 def test_object_controls_follow_the_physics(tmp_path):
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "o.sqlite", skills=["close_box"], port=0) as app:
         (hinge, slider, _scale), = app.panel._sliders
@@ -204,7 +210,7 @@ def test_object_controls_follow_the_physics(tmp_path):
 
 @pytest.mark.timeout(120)
 def test_a_new_skill_brings_its_scene(tmp_path):
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "n.sqlite", skills=["touch", "close_box"], port=0) as app:
         first = app.world
@@ -221,7 +227,7 @@ def test_a_new_skill_brings_its_scene(tmp_path):
 
 @pytest.mark.timeout(120)
 def test_try_it_options_and_the_reset_between_tries(tmp_path):
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "t.sqlite", skills=["close_box"], port=0) as app:
         assert app.session.tries == 3 and app.session.early_stop
@@ -237,13 +243,13 @@ def test_try_it_options_and_the_reset_between_tries(tmp_path):
         app.set_joint("box_hinge", np.radians(40), hold=True)
         # Between tries the scene goes back to its start (lid, arm) and the hand stays as the teacher left it.
         assert app._in_session_thread(app._retry_reset) == "scene reset"
-        assert lid(app) == pytest.approx(start_lid, abs=1.0) and "box_hinge" not in app.held
+        assert lid(app) == pytest.approx(start_lid, abs=1.0) and "box_hinge" not in app.scene.held
         np.testing.assert_allclose(ee(app)[:3], start_ee[:3], atol=2e-3)
         assert app.world.hand_opening() < app.world.arm.hand_open
 
 
 def test_labels_at_one_spot_are_merged_not_drawn_over_each_other():
-    from keylfd.teach.web_scene import merged_labels
+    from keylfd.teach.web.mirror import merged_labels
 
     spots = merged_labels([("1 start here", [0.5, 0.0, 0.2]), ("2 go here", [0.6, 0.0, 0.2]),
                            ("3 close your hand", [0.6, 0.004, 0.2]), ("4 end here", [0.5, 0.0, 0.2])])
@@ -256,7 +262,7 @@ def test_labels_at_one_spot_are_merged_not_drawn_over_each_other():
 def test_a_wildcard_address_prints_addresses_one_can_open(wildcard):
     import socket
 
-    from keylfd.teach.web_serve import page_urls
+    from keylfd.teach.web.serve import page_urls
 
     urls = page_urls(wildcard, 8123, "tok-12345678")
     assert urls[0] == f"http://{socket.gethostname()}:8123/?token=tok-12345678"
@@ -271,7 +277,7 @@ def test_viser_loopback_port_is_closed_without_the_gate_and_not_printed(tmp_path
     from websockets.sync.client import connect
 
     import viser
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "r.sqlite", skills=["touch"], host="127.0.0.2", port=0, allow_remote=True,
                     token="let-me-in") as app:
@@ -292,7 +298,7 @@ def test_viser_loopback_port_is_closed_without_the_gate_and_not_printed(tmp_path
 
 @pytest.mark.timeout(120)
 def test_command_buttons_are_enabled_only_when_valid(tmp_path):
-    from keylfd.teach.web import WebTeacher
+    from keylfd.teach.web.app import WebTeacher
 
     def enabled(app):
         with app.lock:

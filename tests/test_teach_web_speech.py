@@ -8,7 +8,7 @@ import types
 import numpy as np
 import pytest
 
-from keylfd.teach import web_speech
+from keylfd.teach.web import speech as web_speech
 
 
 def _spoken(tmp_path, text):
@@ -17,7 +17,7 @@ def _spoken(tmp_path, text):
     raw, wav = tmp_path / "raw.wav", tmp_path / "cmd.wav"
     subprocess.run(["espeak-ng", "-v", "en-us", "-s", "150", "-w", str(raw), text], check=True)
     subprocess.run(["sox", str(raw), "-r", "16000", "-c", "1", "-b", "16", str(wav)], check=True)
-    from keylfd.teach.audio import read_wav
+    from keylfd.teach.speech.audio import read_wav
 
     return read_wav(wav)
 

@@ -9,8 +9,6 @@ import os
 import sys
 from typing import Any
 
-import numpy as np
-
 from keylfd.errors import FormatError
 from keylfd.ranges import int_arg, seed_arg
 from keylfd.teach.names import MAX_NAME_LENGTH, check_name, printable
@@ -59,8 +57,8 @@ def _sessions_export(args: argparse.Namespace) -> int:
 
 
 def _recognize(args: argparse.Namespace) -> int:
-    from keylfd.teach.audio import read_wav
-    from keylfd.teach.speech import Recognizer
+    from keylfd.teach.speech.audio import read_wav
+    from keylfd.teach.speech.recognizer import Recognizer
 
     audio = [(path, read_wav(path)) for path in args.wav]  # every file is checked before decoding starts
     recognizer = Recognizer()
@@ -81,22 +79,21 @@ def _recognize(args: argparse.Namespace) -> int:
 def _teach(args: argparse.Namespace) -> int:
     check_name(args.teacher, "--teacher")  # before anything is opened or written
     if args.web:
-        from keylfd.teach.web import serve
+        from keylfd.teach.web.command import serve
 
         args.skills = [args.skill]
         return serve(args)
-    from keylfd.sim import layout
-    from keylfd.teach.frontend import Frontend, SimulatedWorld
-    from keylfd.teach.session import Session
+    from keylfd.teach.frontends.simulation import TABLE_SPOT, SimulatedWorld
+    from keylfd.teach.frontends.terminal import Frontend
+    from keylfd.teach.session import Session, seeded_learner
     from keylfd.teach.store import Store
-    from keylfd.teach.voice import Speaker
+    from keylfd.teach.speech.voice import Speaker
 
     script = None if args.script is None else _read_script(args.script)
     sim = SimulatedWorld(args.skill, seed=args.seed, pose=args.pose)
     store = Store(args.db)
-    near = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])
-    session = Session(sim, sim, store, teacher=args.teacher, skills=(args.skill,), near=near,
-                      learner=lambda demos: _learn(demos, args.seed),
+    session = Session(sim, sim, store, teacher=args.teacher, skills=(args.skill,), near=TABLE_SPOT.copy(),
+                      learner=seeded_learner(args.seed),
                       speaker=Speaker(enabled=args.speak), tries=args.tries, early_stop=args.early_stop,
                       reset_scene=sim.reset_for_retry, random_state=args.seed)
     frontend = Frontend(session, sim)
@@ -105,7 +102,7 @@ def _teach(args: argparse.Namespace) -> int:
         if script is not None:
             problem = frontend.run_script(script)
         elif args.listen:
-            from keylfd.teach.speech import Recognizer
+            from keylfd.teach.speech.recognizer import Recognizer
 
             frontend.listen(Recognizer())
         else:
@@ -132,12 +129,6 @@ def _read_script(path: str) -> list[str]:
         line = data.count(b"\n", 0, err.start) + 1
         raise FormatError(f"{path}: not UTF-8 text: byte 0x{data[err.start]:02x} at byte offset {err.start} "
                           f"(line {line}); save the script as UTF-8") from None
-
-
-def _learn(demos: Any, seed: int) -> Any:
-    from keylfd.skill import Skill
-
-    return Skill.learn(demos, random_state=seed)
 
 
 def register(subparsers: Any) -> None:
@@ -167,7 +158,7 @@ def register(subparsers: Any) -> None:
                    help="let 'try it' run every trajectory to its end instead of stopping it once the goal "
                         "model's running score falls below its progress threshold")
     t.add_argument("--web", action="store_true", help="serve the teaching UI in a browser instead (viser)")
-    from keylfd.teach import web
+    from keylfd.teach.web import command as web
 
     web.add_arguments(t)
     t.set_defaults(func=_teach)

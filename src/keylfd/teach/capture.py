@@ -17,6 +17,7 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.errors import DataError
+from keylfd.robot import Camera, Robot
 from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW
 from keylfd.perception.sequence import relative_features
 
@@ -79,7 +80,7 @@ def object_segment(cloud: Any, box_pose: np.ndarray, box_size: np.ndarray,
     return xyz[inside].astype(np.float32), rgb[inside].astype(np.uint8)
 
 
-def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: str,
+def capture_keyframe(robot: Robot, camera: Camera, perceive: Perceive, *, command: str,
                      kinesthetic: bool, object_pose: np.ndarray | None,
                      near: np.ndarray | None = None, now: float | None = None) -> CapturedKeyframe:
     """Capture a keyframe now.

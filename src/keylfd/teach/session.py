@@ -37,13 +37,25 @@ from typing import Any
 import numpy as np
 
 from keylfd.errors import CommandError, InvalidChoiceError, KeylfdError
+from keylfd.robot import Camera, Robot
 from keylfd.teach.capture import CapturedKeyframe, Perceive, capture_keyframe
 from keylfd.teach.names import check_name
 from keylfd.teach.phrases import Command, normalize, parse_command, suggest
 from keylfd.teach.states import TRANSITIONS, Mode, State, valid_commands, why_invalid
-from keylfd.teach.voice import Speaker
+from keylfd.teach.speech.voice import Speaker
 
 log = logging.getLogger(__name__)
+
+
+def seeded_learner(seed: int | None) -> Callable[[Any], Any]:
+    """The ``learner`` of a front end's Session: ``demos -> Skill.learn(demos, random_state=seed)``."""
+
+    def learn(demos: Any) -> Any:
+        from keylfd.skill import Skill  # the learner, imported when first used
+
+        return Skill.learn(demos, random_state=seed)
+
+    return learn
 
 
 @dataclass(frozen=True)
@@ -76,11 +88,11 @@ class Session:
 
     Parameters
     ----------
-    robot
-        A ``keylfd.robot.Robot``: ``set_compliant``, ``ee_pose``, ``close_hand``, ``open_hand``
+    robot : keylfd.robot.Robot
+        ``set_compliant``, ``ee_pose``, ``close_hand``, ``open_hand``
         (and ``follow`` for trying a skill).
-    camera
-        A ``keylfd.robot.Camera``: ``capture() -> Capture`` (with a ``cloud``).
+    camera : keylfd.robot.Camera
+        ``capture() -> Capture`` (with a ``cloud``).
     store : keylfd.teach.store.Store
         Where demonstrations and the event log go.
     teacher : str
@@ -121,7 +133,7 @@ class Session:
     (the message is spoken as well).
     """
 
-    def __init__(self, robot: Any, camera: Any, store: Any, *, teacher: str = "teacher",
+    def __init__(self, robot: Robot, camera: Camera, store: Any, *, teacher: str = "teacher",
                  skills: tuple[str, ...] | list[str] = ("close_box",), perceive: Perceive | None = None,
                  learner: Callable[[Any], Any] | None = None,
                  trier: Callable[..., str] | None = None, speaker: Speaker | None = None,

@@ -37,7 +37,7 @@ from keylfd.errors import DataError, KeylfdError, ObjectNotFound
 from keylfd.monitor import EarlyMonitor, ProgressThreshold
 from keylfd.perception.features import FEATURE_NAMES
 from keylfd.perception.sequence import relative_features
-from keylfd.robot import STOP
+from keylfd.robot import STOP, Camera, Robot
 from keylfd.skill import Skill
 
 #: Names of the plan kinds in messages.
@@ -143,7 +143,7 @@ class TryOutcome:
         return text + (f" [{self.note}]" if self.note else "")
 
 
-def _perceive_object(perceive: Any, camera: Any, near: np.ndarray | None) -> np.ndarray:
+def _perceive_object(perceive: Any, camera: Camera, near: np.ndarray | None) -> np.ndarray:
     return poses.check_pose(perceive(camera.capture().cloud, near=near).box_pose, "perceived object pose")
 
 
@@ -163,10 +163,11 @@ def _plans(skill: Any, start: np.ndarray, tries: int, random_state: Any, v_avg: 
             continue  # already tried as the planner's path from the arm's nearest prior state
         made += 1
         # The planner's path over every prior state (not only the arm's nearest): a next-best plan here.
-        yield ("next_best" if p.kind == "most_likely" else p.kind), lambda obj, kf=p.keyframes: action.trajectory_through(kf, obj, v_avg=v_avg, dt=dt)
+        kind = "next_best" if p.kind == "most_likely" else p.kind
+        yield kind, lambda obj, kf=p.keyframes: action.trajectory_through(kf, obj, v_avg=v_avg, dt=dt)
 
 
-def _execute(skill: Any, robot: Any, camera: Any, perceive: Any, kind: str, trajectory: Any,
+def _execute(skill: Any, robot: Robot, camera: Camera, perceive: Any, kind: str, trajectory: Any,
              object_pose: np.ndarray, progress: ProgressThreshold | None) -> TrialResult:
     """One execution, watched by an EarlyMonitor when ``progress`` is given."""
     early = None if progress is None else EarlyMonitor(skill.goal_model, progress, threshold=skill.goal_threshold)
@@ -254,7 +255,7 @@ def learn_progress(demoset: Any, skill: Any) -> tuple[ProgressThreshold | None, 
     return progress, f"early stop on (thresholds from held-out scores of {len(goals)} goal demonstrations)"
 
 
-def return_to_start(robot: Any, start_pose: np.ndarray) -> str:
+def return_to_start(robot: Robot, start_pose: np.ndarray) -> str:
     """The default reset between tries: the held arm moves back to ``start_pose`` (shape (7,), robot frame)."""
     robot.set_compliant(False)
     report = robot.move_to(start_pose)
@@ -263,7 +264,7 @@ def return_to_start(robot: Any, start_pose: np.ndarray) -> str:
     return "the arm returned to its start pose"
 
 
-def try_skill(skill: Any, robot: Any, camera: Any, perceive: Any, *, near: np.ndarray | None = None,
+def try_skill(skill: Any, robot: Robot, camera: Camera, perceive: Any, *, near: np.ndarray | None = None,
               v_avg: float = 0.1, dt: float = 0.01, tries: int = 1, progress: ProgressThreshold | None = None,
               early_stop_note: str = "", reset: Callable[[], str | None] | None = None,
               on_try: Callable[[int, TrialResult, bool], None] | None = None,

@@ -1,9 +1,12 @@
-"""``keylfd teach --web`` / ``python -m keylfd.teach.web``: serve the teaching UI (see :mod:`keylfd.teach.web_app`).
+"""``keylfd teach --web`` / ``python -m keylfd.teach.web``: the web UI's options and serving it until Ctrl-C.
+
+The app itself is :class:`keylfd.teach.web.app.WebTeacher`; this module imports it only when serving,
+so that the options are importable without the 'web' and 'sim' extras.
 
 By default the UI is served on 127.0.0.1 only.  ``--host ADDR`` with any other
 address is refused unless ``--allow-remote`` is given too; the page and its
 websocket are then protected by a token (``--token``, or a random one), which
-the printed URL carries as ``?token=...`` (see :mod:`keylfd.teach.web_gate`).
+the printed URL carries as ``?token=...`` (see :mod:`keylfd.teach.web.gate`).
 """
 
 from __future__ import annotations
@@ -17,19 +20,9 @@ import time
 from typing import Any
 
 from keylfd.errors import CommandError, KeylfdError
+from keylfd.teach.web.serve import DEFAULT_PORT
 
-__all__ = ["DEFAULT_PORT", "WebTeacher", "add_arguments", "main", "serve"]
-
-DEFAULT_PORT = 8080
-
-
-def __getattr__(name: str) -> Any:
-    # The app needs the 'web' and 'sim' extras; the options and ``serve`` are importable without them.
-    if name == "WebTeacher":
-        from keylfd.teach.web_app import WebTeacher
-
-        return WebTeacher
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__all__ = ["add_arguments", "main", "serve"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,17 +48,18 @@ def serve(args: argparse.Namespace) -> int:
         import viser  # noqa: F401
     except ImportError:
         raise CommandError("the web teaching UI needs the 'web' extra (pip install 'keylfd[web]')") from None
-    from keylfd.teach.web_app import WebTeacher
+    from keylfd.teach.session import seeded_learner
+    from keylfd.teach.web.app import WebTeacher
 
     skills = getattr(args, "skills", None) or ["close_box"]
     if isinstance(skills, str):
         skills = [s for s in skills.replace(",", " ").split() if s]
     seed = int(getattr(args, "seed", None) or 0)
-    options: dict[str, Any] = {"learner": lambda demos: _learn(demos, seed), "random_state": seed,
+    options: dict[str, Any] = {"learner": seeded_learner(seed), "random_state": seed,
                                "tries": int(getattr(args, "tries", 3)),
                                "early_stop": bool(getattr(args, "early_stop", True))}
     if getattr(args, "speak", False):
-        from keylfd.teach.voice import Speaker
+        from keylfd.teach.speech.voice import Speaker
 
         options["speaker"] = Speaker(enabled=True)
     app = WebTeacher(args.db, teacher=getattr(args, "teacher", None) or "teacher", skills=skills,
@@ -98,12 +92,6 @@ def serve(args: argparse.Namespace) -> int:
         finally:
             faulthandler.cancel_dump_traceback_later()
     return 0
-
-
-def _learn(demos: Any, seed: int) -> Any:
-    from keylfd.skill import Skill
-
-    return Skill.learn(demos, random_state=seed)
 
 
 def main(argv: list[str] | None = None) -> int:

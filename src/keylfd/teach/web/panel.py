@@ -1,4 +1,8 @@
-"""The teaching page's controls (viser GUI) and gizmos, for :class:`keylfd.teach.web_app.WebTeacher`.
+"""The teaching page's controls (viser GUI) and gizmos, for :class:`keylfd.teach.web.app.WebTeacher`.
+
+The panel reads the session through ``app.teaching`` (:class:`~keylfd.teach.web.teaching.Teaching`)
+and the simulation only through ``app.scene`` (:class:`~keylfd.teach.web.scene.LiveScene`); every
+action goes through the app's methods (and its lock).
 
 Panel, top to bottom: the state, the skill, the next demonstration's mode, the
 arm (released / held) and the valid commands; the last feedback; a button per
@@ -7,12 +11,12 @@ session accepts that command; with how many tries and whether to stop early),
 and a text box for typed commands (Enter sends); the hand target (numeric twin of the hand gizmo); the object
 controls for goal-only demonstrations; the scene (object pose, reset, point
 cloud); the keyframes so far; the learned action states and the last verdict.
-Spoken commands come as uploaded WAV files (:mod:`keylfd.teach.web_speech`).
+Spoken commands come as uploaded WAV files (:mod:`keylfd.teach.web.speech`).
 
 Gizmo orientation inputs are Euler angles in degrees, extrinsic x-y-z
 (``Rotation.from_euler("xyz", ..., degrees=True)``), of the end-effector or
 object frame in the robot frame.  Push-to-talk records from the microphone of
-the machine running keylfd, where it has one (see :mod:`keylfd.teach.web_speech`).
+the machine running keylfd, where it has one (see :mod:`keylfd.teach.web.speech`).
 """
 
 from __future__ import annotations
@@ -24,13 +28,12 @@ from scipy.spatial.transform import Rotation
 
 from keylfd import poses
 from keylfd.errors import InvalidChoiceError, KeylfdError
-from keylfd.teach import web_objects as objects
 from keylfd.teach.phrases import Command
 from keylfd.teach.session import Mode
-from keylfd.teach.web_speech import TALK_SECONDS, microphone_available
+from keylfd.teach.web.speech import TALK_SECONDS, microphone_available
 
 if TYPE_CHECKING:
-    from keylfd.teach.web_app import WebTeacher
+    from keylfd.teach.frontends.simulation import FreeBody
 
 KEYFRAME_COLOUR = (230, 120, 20)
 STATE_COLOUR = (40, 170, 90)
@@ -51,9 +54,12 @@ def _moved(a: np.ndarray, b: np.ndarray | None, eps: float = 1e-4) -> bool:
 
 
 class TeachingPanel:
-    """Builds and refreshes the page's controls; every callback goes through the app (and its lock)."""
+    """Builds and refreshes the page's controls; every callback goes through the app (and its lock).
 
-    def __init__(self, app: WebTeacher):
+    ``app`` is the :class:`~keylfd.teach.web.app.WebTeacher` (not imported here: the app imports this module).
+    """
+
+    def __init__(self, app: Any):
         self.app = app
         gui, scene = app.server.gui, app.server.scene
         self.status = gui.add_markdown("")
@@ -80,7 +86,7 @@ class TeachingPanel:
             if microphone_available():
                 gui.add_button(f"push to talk ({TALK_SECONDS:g} s, robot's microphone)").on_click(
                     lambda _e: self._safe(self.app.talk))
-        ee = app.world.ee_pose()
+        ee = app.scene.ee_pose()
         with gui.add_folder("Hand (guide the released arm)"):
             self.hand_xyz = gui.add_vector3("hand target (m)", tuple(round(float(v), 4) for v in ee[:3]), step=0.001)
             self.hand_rot = gui.add_vector3("hand rotation (deg)", _euler(ee[3:]), step=0.1)
@@ -96,7 +102,7 @@ class TeachingPanel:
         self._object_sent: np.ndarray | None = None
         self._object_widgets: list[Any] = []
         with gui.add_folder("Scene"):
-            self.pose_choice = gui.add_dropdown("object pose", ("1", "2", "3"), initial_value=str(app.pose))
+            self.pose_choice = gui.add_dropdown("object pose", ("1", "2", "3"), initial_value=str(app.scene.pose))
             gui.add_button("reset scene").on_click(lambda _e: self._safe(self._reset))
             gui.add_button("show point cloud").on_click(lambda _e: self._safe(self._cloud))
             gui.add_button("hide point cloud").on_click(lambda _e: self.app.mirror.clear("cloud"))
@@ -161,8 +167,7 @@ class TeachingPanel:
             w.remove()
         self._object_widgets, self._sliders = [], []
         app, gui = self.app, self.app.server.gui
-        bodies = objects.free_bodies(app.world.model)
-        hinges = objects.scene_hinges(app.world.model, app.world.arm.hand_body)
+        bodies, hinges = app.scene.free_bodies(), app.scene.hinges()
         with self.objects_folder:
             if not bodies and not hinges:
                 self._object_widgets.append(gui.add_markdown("Nothing in this scene can be moved by hand."))
@@ -181,7 +186,7 @@ class TeachingPanel:
                 self._object_widgets += [self.object_choice, self.object_xyz, self.object_rot, move]
             for h in hinges:
                 scale = 180.0 / np.pi if h.angular else 1.0
-                value = float(np.clip(app.world.data.qpos[h.qpos], h.low, h.high)) * scale
+                value = app.scene.hinge_value(h) * scale
                 s = gui.add_slider(f"{h.name} ({'deg' if h.angular else 'm'})", h.low * scale, h.high * scale,
                                    1.0 if h.angular else 0.001, round(value, 3))
                 # Only the teacher's moves: the refresh thread's own assignments call back too (client None).
@@ -193,15 +198,15 @@ class TeachingPanel:
         self.object_gizmo.visible = bool(bodies)
         self._select_object()
 
-    def _selected(self) -> objects.FreeBody | None:
+    def _selected(self) -> FreeBody | None:
         if self.object_choice is None:
             return None
-        return {b.name: b for b in objects.free_bodies(self.app.world.model)}.get(self.object_choice.value)
+        return {b.name: b for b in self.app.scene.free_bodies()}.get(self.object_choice.value)
 
     def _select_object(self) -> None:
         body = self._selected()
         if body is not None:
-            self._show_object_pose(objects.body_pose(self.app.world.data, body), force=True)
+            self._show_object_pose(self.app.scene.body_pose(body), force=True)
 
     def _show_object_pose(self, pose: np.ndarray, force: bool = False) -> None:
         if force or _moved(pose, self._object_sent, 5e-4):
@@ -229,33 +234,30 @@ class TeachingPanel:
     # -- refreshing ------------------------------------------------------------------------------
     def follow_world(self) -> None:
         """Gizmos follow what they control when the teacher is not moving it."""
-        w = self.app.world
-        if not w.controller.compliant and not self._dragging_hand:
-            ee = w.ee_pose()
+        scene = self.app.scene
+        if not scene.compliant and not self._dragging_hand:
+            ee = scene.ee_pose()
             if _moved(ee, self._hand_sent, 5e-4):
                 self.hand_gizmo.position, self.hand_gizmo.wxyz = ee[:3], ee[3:]
                 self.hand_xyz.value = tuple(round(float(v), 4) for v in ee[:3])
                 self.hand_rot.value = _euler(ee[3:])
                 self._hand_sent = ee
         body = self._selected()
-        if body is not None and not self._dragging_object and body.name not in self.app.held:
-            self._show_object_pose(objects.body_pose(w.data, body))
+        if body is not None and not self._dragging_object and body.name not in scene.held:
+            self._show_object_pose(scene.body_pose(body))
         for hinge, slider, scale in self._sliders:
-            value = float(np.clip(w.data.qpos[hinge.qpos], hinge.low, hinge.high)) * scale
-            if hinge.name not in self.app.held and abs(value - slider.value) > 0.5 * (1.0 if hinge.angular else 1e-3):
+            value = scene.hinge_value(hinge) * scale
+            step = 1.0 if hinge.angular else 1e-3
+            if hinge.name not in scene.held and abs(value - slider.value) > 0.5 * step:
                 slider.value = round(value, 0 if hinge.angular else 3)
 
     def current_keyframes(self) -> list[tuple[str, np.ndarray]]:
         """(label, robot-frame pose) of the keyframes of the demonstration in progress, else of the last one."""
-        kfs = self.app.session.keyframes
-        if not kfs:
-            return list(self.app.last_keyframes)
-        return [(f"{i + 1} {k.command}", k.ee_pose if k.ee_pose is not None else k.box_pose)
-                for i, k in enumerate(kfs)]
+        return self.app.teaching.shown_keyframes()
 
     def refresh(self) -> None:
-        app, s = self.app, self.app.session
-        arm = "released" if app.world.controller.compliant else "held"
+        app, s, teaching = self.app, self.app.session, self.app.teaching
+        arm = "released" if app.scene.compliant else "held"
         mode = "goal-only" if s.mode is Mode.GOAL_ONLY else "kinesthetic"
         phrases = s.valid_phrases()
         valid = ", ".join(f"`{p}`" for p in phrases)
@@ -263,9 +265,9 @@ class TeachingPanel:
             button.disabled = phrase not in phrases
         self.status.content = (f"**State:** {s.state.value} · **skill:** {s.skill or '(none yet)'} · "
                                f"**next demonstration:** {mode} · **arm:** {arm} · "
-                               f"**demonstrations saved:** {app.n_saved}"
+                               f"**demonstrations saved:** {teaching.n_saved}"
                                f"\n\n**Valid commands:** {valid}")
-        fb = app.last_feedback
+        fb = teaching.last_feedback
         lines = [] if fb is None else [f"{'✔' if fb.ok else '✘'} {fb.message}"]
         if app.notice:
             lines.append(f"*{app.notice}*")
@@ -278,10 +280,11 @@ class TeachingPanel:
             self.keyframes.content = f"**{title}:**\n\n" + ("\n".join(f"- {lab}" for lab in
                                                                     labels) or "none yet")
             self._shown_keyframes = labels
-        if id(app.learned_frames) != self._shown_learned:
-            app.mirror.show_frames("learned", app.learned_frames, STATE_COLOUR, axes_length=0.04)
-            self._shown_learned = id(app.learned_frames)
-        learned = (f"**Learned action states:** {len(app.learned_frames)} (green frames)"
-                   if app.learned_frames else "**Learned action states:** not learned yet")
-        verdict = f"\n\n**Last try:** {app.last_verdict}" if app.last_verdict else ""
+        frames = teaching.learned_frames
+        if id(frames) != self._shown_learned:
+            app.mirror.show_frames("learned", frames, STATE_COLOUR, axes_length=0.04)
+            self._shown_learned = id(frames)
+        learned = (f"**Learned action states:** {len(frames)} (green frames)"
+                   if frames else "**Learned action states:** not learned yet")
+        verdict = f"\n\n**Last try:** {teaching.last_verdict}" if teaching.last_verdict else ""
         self.learned.content = learned + verdict

@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from keylfd.errors import FormatError
-from keylfd.teach.audio import SAMPLE_RATE, read_wav
+from keylfd.teach.speech.audio import SAMPLE_RATE, read_wav
 from keylfd.teach.phrases import TABLE1, Command, normalize
 
 #: The CMU phone set of the en-us acoustic model (the garbage loop's alternatives).

@@ -32,7 +32,7 @@ import math
 import shlex
 import sys
 from collections.abc import Iterable
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
@@ -41,6 +41,9 @@ from keylfd.errors import CommandError, DataError, KeylfdError
 from keylfd.teach.names import printable
 from keylfd.teach.phrases import Command, normalize, parse_command, suggest
 from keylfd.teach.session import Feedback, Session, State
+
+if TYPE_CHECKING:
+    from keylfd.teach.frontends.simulation import SimulatedWorld
 
 ACTIONS = ("move", "lid", "reset", "wait", "help", "quit")
 #: A ``move`` fails when the end effector ends farther than this from the pose asked for.  Guided moves
@@ -57,55 +60,6 @@ HELP = """Say (type) the commands of the paper's Table 1:
 keylfd's additions: learn | try it (up to --tries plans, resetting the scene after a failure;
   early stop unless --no-early-stop)
 Simulator actions: move X Y Z QW QX QY QZ (object frame) | lid DEG | reset [POSE] | wait SECONDS | help | quit"""
-
-
-def reset_world_for_retry(world: Any) -> str:
-    """Reset a ``keylfd.sim.world.World`` to its episode's start, keeping the hand as the teacher left it."""
-    closed = world.hand_opening() < world.arm.hand_open  # both fingers together open less than one open finger
-    world.reset()
-    world.advance(0.3)  # the objects come to rest before the next look
-    if closed:
-        world.close_hand()
-    return "scene reset"
-
-
-class SimulatedWorld:
-    """The simulator a front end teaches on; ``world`` is replaced by ``reset`` (a new object pose).
-
-    Parameters
-    ----------
-    skill : str
-        Scene name ("touch", "close_box", "pour").
-    seed : int
-        World and scene seed.
-    pose : int
-        Object pose 1..3.
-    """
-
-    def __init__(self, skill: str, seed: int = 0, pose: int = 1):
-        from keylfd.sim.scenes import make_scene
-        from keylfd.sim.world import World
-
-        self._make_scene, self._world_cls = make_scene, World
-        self.skill, self.seed, self.pose = skill, seed, pose
-        self.world = World(make_scene(skill, pose, seed), seed)
-
-    def reset(self, pose: int | None = None) -> None:
-        pose = self.pose if pose is None else pose
-        if pose != self.pose:
-            self.world.close()
-            self.world = self._world_cls(self._make_scene(self.skill, pose, self.seed), self.seed)
-            self.pose = pose
-        else:
-            self.world.reset(self.seed)
-
-    def reset_for_retry(self) -> str:
-        """Put the scene back as the teacher would before "try it" retries (hand kept open or closed)."""
-        return reset_world_for_retry(self.world)
-
-    def __getattr__(self, name: str) -> Any:
-        # Robot and Camera methods go to the current World.
-        return getattr(self.__dict__["world"], name)
 
 
 class Frontend:
@@ -191,7 +145,9 @@ class Frontend:
         if word == "lid":
             if len(values) != 1:
                 raise DataError("lid: expected one angle in degrees")
-            return self._set_lid(world, values[0])
+            from keylfd.teach.frontends.simulation import set_lid  # the simulator: only when a lid turns
+
+            return set_lid(world, values[0])
         if word == "reset":
             if self.session.state.value == "demonstrating":
                 raise CommandError("reset: a demonstration is in progress (say end here first)")
@@ -226,20 +182,6 @@ class Frontend:
         raise CommandError(f"move: the arm stopped {1000 * dp:.0f} mm and {math.degrees(da):.0f} deg from the pose "
                            f"(tolerance {1000 * MOVE_TOLERANCE_M:.0f} mm, {MOVE_TOLERANCE_DEG:.0f} deg: out of "
                            f"reach or blocked); {where}")
-
-    @staticmethod
-    def _set_lid(world: Any, angle_deg: float) -> str:
-        import mujoco
-
-        if world.scene.name != "close_box":
-            raise CommandError(f"lid: the {world.scene.name} scene has no lid")
-        if not -5.0 <= angle_deg <= 120.0:
-            raise DataError(f"lid: angle {angle_deg:g} deg outside -5..120")
-        joint = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_JOINT, "box_hinge")
-        world.data.qpos[world.model.jnt_qposadr[joint]] = math.radians(angle_deg)
-        world.data.qvel[world.model.jnt_dofadr[joint]] = 0.0
-        mujoco.mj_forward(world.model, world.data)
-        return f"lid turned to {angle_deg:g} deg"
 
     def run_script(self, lines: Iterable[str]) -> str | None:
         """Run the lines until ``quit`` or their end; :meth:`script_problem` at the end."""

@@ -17,14 +17,17 @@ is the same scalar-first quaternion convention as keylfd's poses.
 from __future__ import annotations
 
 import threading
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
-import mujoco
 import numpy as np
 import trimesh
 
 from keylfd import poses
 from keylfd.errors import KeylfdError
+
+if TYPE_CHECKING:
+    from keylfd.teach.frontends.simulation import SceneGeometry
 
 #: A body is re-sent when it moved more than this (metres) or turned more than ANGLE_EPS (radians).
 POSITION_EPS = 2e-4
@@ -33,45 +36,34 @@ ANGLE_EPS = 2e-3
 MAX_CLOUD_POINTS = 80_000
 
 
-def geom_mesh(geom_type: int, size: np.ndarray, model: mujoco.MjModel | None = None,
-              mesh_id: int = -1) -> trimesh.Trimesh | None:
-    """A triangle mesh of one MuJoCo geom in the geom's own frame; None for planes and unknown types.
+def geom_mesh(kind: str, size: np.ndarray, vertices: np.ndarray | None = None,
+              faces: np.ndarray | None = None) -> trimesh.Trimesh | None:
+    """A triangle mesh of one geom in the geom's own frame; None for planes and unknown kinds.
 
     Parameters
     ----------
-    geom_type : int
-        ``mujoco.mjtGeom`` value.
+    kind : str
+        :attr:`keylfd.teach.frontends.simulation.GeomShape.kind`.
     size : array, shape (3,)
-        ``model.geom_size`` row (MuJoCo's half sizes / radii).
-    model, mesh_id
-        For ``mjGEOM_MESH``: the model and ``model.geom_dataid`` of the geom.
+        MuJoCo's half sizes / radii.
+    vertices, faces : arrays, shapes (V, 3), (F, 3), optional
+        The triangles of a "mesh".
     """
-    g = mujoco.mjtGeom
-    t = int(geom_type)
-    if t == g.mjGEOM_BOX:
+    if kind == "box":
         return trimesh.creation.box(extents=2 * np.asarray(size[:3], dtype=float))
-    if t == g.mjGEOM_SPHERE:
+    if kind == "sphere":
         return trimesh.creation.icosphere(subdivisions=2, radius=float(size[0]))
-    if t == g.mjGEOM_ELLIPSOID:
+    if kind == "ellipsoid":
         m = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         m.vertices = m.vertices * np.asarray(size[:3], dtype=float)
         return m
-    if t == g.mjGEOM_CAPSULE:
+    if kind == "capsule":
         return trimesh.creation.capsule(height=2 * float(size[1]), radius=float(size[0]), count=[16, 16])
-    if t == g.mjGEOM_CYLINDER:
+    if kind == "cylinder":
         return trimesh.creation.cylinder(radius=float(size[0]), height=2 * float(size[1]), sections=24)
-    if t == g.mjGEOM_MESH and model is not None and mesh_id >= 0:
-        v0, nv = model.mesh_vertadr[mesh_id], model.mesh_vertnum[mesh_id]
-        f0, nf = model.mesh_faceadr[mesh_id], model.mesh_facenum[mesh_id]
-        return trimesh.Trimesh(model.mesh_vert[v0 : v0 + nv].copy(), model.mesh_face[f0 : f0 + nf].copy(),
-                               process=False)
+    if kind == "mesh" and vertices is not None and faces is not None:
+        return trimesh.Trimesh(vertices, faces, process=False)
     return None
-
-
-def geom_rgba(model: mujoco.MjModel, geom: int) -> np.ndarray:
-    """Colour of a geom, shape (4,) in 0..1: its material's if it has one (as MuJoCo renders it)."""
-    mat = int(model.geom_matid[geom])
-    return np.asarray(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom], dtype=float)
 
 
 def _angle(q1: np.ndarray, q2: np.ndarray) -> float:
@@ -134,7 +126,7 @@ class SceneMirror:
     def __init__(self, scene: Any, root: str = "/sim"):
         self.scene = scene
         self.root = root
-        self._model_id: int | None = None
+        self._key: int | None = None
         self._bodies: dict[int, Any] = {}
         self._sent: dict[int, np.ndarray] = {}
         self._moving: np.ndarray = np.zeros(0, dtype=int)
@@ -144,58 +136,58 @@ class SceneMirror:
         self._lock = threading.RLock()
 
     # -- the physical scene -----------------------------------------------------------
-    def build(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        """(Re)create all nodes for ``model``; call again after the World was rebuilt."""
-        with self._lock:
-            self._build(model, data)
+    def build(self, geometry: SceneGeometry, positions: np.ndarray, quats: np.ndarray) -> None:
+        """(Re)create all nodes for ``geometry`` with bodies at ``positions`` (B, 3), ``quats`` (B, 4).
 
-    def _build(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        Call again after the World was rebuilt.
+        """
+        with self._lock:
+            self._build(geometry, positions, quats)
+
+    def _build(self, geometry: SceneGeometry, positions: np.ndarray, quats: np.ndarray) -> None:
         for handle in self._bodies.values():
             handle.remove()
         self._bodies, self._sent = {}, {}
         self.n_geoms_ = 0
-        for b in range(model.nbody):
+        for b in range(geometry.n_bodies):
             self._bodies[b] = self.scene.add_frame(f"{self.root}/b{b}", show_axes=False,
-                                                   position=data.xpos[b].copy(), wxyz=data.xquat[b].copy())
-            self._sent[b] = np.concatenate([data.xpos[b], data.xquat[b]])
-        for gid in range(model.ngeom):
-            rgba = geom_rgba(model, gid)
-            if rgba[3] <= 0.0:
+                                                   position=positions[b].copy(), wxyz=quats[b].copy())
+            self._sent[b] = np.concatenate([positions[b], quats[b]])
+        for g in geometry.geoms:
+            name = f"{self.root}/b{g.body}/g{g.geom}"
+            if g.kind == "plane":
+                self.scene.add_grid(name, width=3.0, height=3.0, cell_size=0.1, section_size=0.5,
+                                    position=(0.5, 0.0, float(g.pos[2])))
                 continue
-            body = int(model.geom_bodyid[gid])
-            if int(model.geom_type[gid]) == mujoco.mjtGeom.mjGEOM_PLANE:
-                z = float(data.geom_xpos[gid][2])
-                self.scene.add_grid(f"{self.root}/b{body}/g{gid}", width=3.0, height=3.0, cell_size=0.1,
-                                    section_size=0.5, position=(0.5, 0.0, z - float(data.xpos[body][2])))
-                continue
-            mesh = geom_mesh(int(model.geom_type[gid]), model.geom_size[gid], model, int(model.geom_dataid[gid]))
+            mesh = geom_mesh(g.kind, g.size, g.vertices, g.faces)
             if mesh is None:
                 continue
             self.scene.add_mesh_simple(
-                f"{self.root}/b{body}/g{gid}", np.asarray(mesh.vertices, dtype=np.float32),
-                np.asarray(mesh.faces, dtype=np.uint32), color=tuple(int(255 * c) for c in rgba[:3]),
-                opacity=None if rgba[3] >= 1.0 else float(rgba[3]), position=model.geom_pos[gid].copy(),
-                wxyz=model.geom_quat[gid].copy(), flat_shading=False)
+                name, np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32),
+                color=tuple(int(255 * c) for c in g.rgba[:3]), opacity=None if g.rgba[3] >= 1.0 else float(g.rgba[3]),
+                position=g.pos.copy(), wxyz=g.quat.copy(), flat_shading=False)
             self.n_geoms_ += 1
         # Bodies welded to the world (the table, a static bowl) never move; skip them when updating.
-        self._moving = np.array([b for b in range(1, model.nbody) if int(model.body_weldid[b]) != 0], dtype=int)
-        self._model_id = id(model)
+        self._moving = geometry.moving
+        self._key = geometry.key
 
-    def update(self, model: mujoco.MjModel, data: mujoco.MjData) -> int:
-        """Send the poses of the bodies that moved since the last update; returns how many were sent.
+    def update(self, key: int, positions: np.ndarray, quats: np.ndarray,
+               geometry: Callable[[], SceneGeometry]) -> int:
+        """Send the poses, ``positions`` (B, 3) and ``quats`` (B, 4), of the bodies that moved since the
+        last update; returns how many were sent.
 
-        Rebuilds the nodes first when ``model`` is not the model last built.
+        Rebuilds the nodes first (from ``geometry()``) when ``key`` is not the scene last built.
         """
         with self._lock:
-            return self._update(model, data)
+            if self._key != key:
+                self._build(geometry(), positions, quats)
+                return len(self._bodies)
+            return self._update(positions, quats)
 
-    def _update(self, model: mujoco.MjModel, data: mujoco.MjData) -> int:
-        if self._model_id != id(model):
-            self._build(model, data)
-            return len(self._bodies)
+    def _update(self, positions: np.ndarray, quats: np.ndarray) -> int:
         n = 0
         for b in self._moving:
-            pos, quat = data.xpos[b], data.xquat[b]
+            pos, quat = positions[b], quats[b]
             last = self._sent[b]
             if np.linalg.norm(pos - last[:3]) < POSITION_EPS and _angle(quat, last[3:]) < ANGLE_EPS:
                 continue

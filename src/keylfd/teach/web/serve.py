@@ -1,7 +1,7 @@
 """Serving the teaching page: the viser server, the token gate in front of it, and the URLs to print.
 
 On 127.0.0.1 viser serves the page itself.  On any other address viser
-listens on a loopback port of its own behind the :class:`~keylfd.teach.web_gate.TokenGate`;
+listens on a loopback port of its own behind the :class:`~keylfd.teach.web.gate.TokenGate`;
 that loopback port answers only requests carrying a per-run secret header that
 only the gate sends (:data:`GATE_HEADER`), so another account on the same
 machine cannot walk around the token through it.  viser 1.1.1 has no hook for
@@ -25,6 +25,9 @@ from typing import Any
 
 #: The header the gate sends to viser's loopback port with the per-run secret.
 GATE_HEADER = "X-Keylfd-Gate"
+
+#: The port the UI is served on unless ``--port`` says otherwise.
+DEFAULT_PORT = 8080
 
 
 @contextlib.contextmanager
@@ -65,7 +68,7 @@ def open_server(host: str, port: int, token: str | None) -> tuple[Any, Any, int]
     """
     import viser
 
-    from keylfd.teach.web_gate import TokenGate
+    from keylfd.teach.web.gate import TokenGate
 
     secret = None if token is None else secrets.token_urlsafe(24)
     with _viser_behind_gate(secret):

@@ -16,7 +16,7 @@ import tempfile
 import numpy as np
 
 from keylfd.errors import FormatError
-from keylfd.teach.audio import SAMPLE_RATE, read_wav
+from keylfd.teach.speech.audio import SAMPLE_RATE, read_wav
 
 #: Seconds one push-to-talk press records.
 TALK_SECONDS = 3.0
@@ -67,7 +67,7 @@ class UploadedSpeech:
         return self._decode(np.asarray(audio).reshape(-1))
 
     def _decode(self, samples: np.ndarray) -> str | None:
-        from keylfd.teach.speech import Recognizer
+        from keylfd.teach.speech.recognizer import Recognizer
 
         if self._recognizer is None:
             self._recognizer = Recognizer()

@@ -18,7 +18,7 @@ address and forwards to it:
 Tokens are compared with :func:`hmac.compare_digest`.  The gate runs on the
 ``websockets`` library that viser itself is built on (a dependency of viser),
 in a daemon thread with its own event loop.  The gate sends ``upstream_headers``
-with every request it forwards: :mod:`keylfd.teach.web_serve` gives it a
+with every request it forwards: :mod:`keylfd.teach.web.serve` gives it a
 per-run secret that viser's loopback port requires, so other accounts on the
 same host cannot reach the page around the token either.
 """
