@@ -1,4 +1,5 @@
-"""Calibrate the speech recogniser's garbage weight (keylfd.teach.speech.recognizer.GARBAGE_WEIGHT); run by hand.
+"""Calibrate the speech recogniser's garbage weight (keylfd.teach.speech.recognizer.GARBAGE_WEIGHT);
+run by hand.
 
 Synthesises the 11 commands and 24 non-command sentences with espeak-ng in the
 calibration voices (other voices and sentences than tests/test_teach_speech.py),

@@ -67,7 +67,8 @@ class FakeWorld:
 
     def follow(self, trajectory, on_keyframe=None, execute_unreachable=False):
         self.followed.append(trajectory)
-        obs = tuple(on_keyframe(k, self) for k in range(len(trajectory.keyframe_index))) if on_keyframe else ()
+        n = len(trajectory.keyframe_index)
+        obs = tuple(on_keyframe(k, self) for k in range(n)) if on_keyframe else ()
         return type("Report", (), {"observations": obs, "executed": True, "reachable": True})()
 
     # Camera
@@ -78,7 +79,8 @@ class FakeWorld:
                                      indexing="ij"), axis=-1).reshape(-1, 3)
         box = box_points(self.box)
         xyz = np.concatenate([table, box])
-        rgb = np.concatenate([np.full((len(table), 3), 90), np.tile([200, 30, 30], (len(box), 1))]).astype(np.uint8)
+        rgb = np.concatenate([np.full((len(table), 3), 90),
+                              np.tile([200, 30, 30], (len(box), 1))]).astype(np.uint8)
         return FakeCapture(PointCloud(xyz[None], rgb[None]))
 
     # Perception
@@ -87,5 +89,6 @@ class FakeWorld:
             raise ObjectNotFound("no object of attention in the cloud (fake)")
         pts = cloud.points()
         feats = np.concatenate([pts.mean(axis=0), [len(pts)], self.box, np.zeros(32)])
-        return type("Percept", (), {"features": feats, "box_pose": self.box.copy(), "box_size": BOX_SIZE.copy(),
-                                    "n_points": len(pts), "visible_fraction": 1.0})()
+        return type("Percept", (),
+                    {"features": feats, "box_pose": self.box.copy(), "box_size": BOX_SIZE.copy(),
+                     "n_points": len(pts), "visible_fraction": 1.0})()

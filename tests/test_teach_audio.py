@@ -34,7 +34,8 @@ def _float_wav(path):
     (lambda p: p.write_bytes(b"fLaC" + bytes(200)), "a FLAC file"),
     (lambda p: p.write_bytes(bytes(4) + b"ftypM4A " + bytes(200)), "an MP4/M4A file"),
     (_float_wav, "a WAV file of unknown format: 3 (compressed or floating-point samples, not PCM)"),
-    (lambda p: p.write_bytes(bytes(range(200, 256))), "unknown binary data starting with c8 c9 ca cb cc cd ce cf"),
+    (lambda p: p.write_bytes(bytes(range(200, 256))),
+     "unknown binary data starting with c8 c9 ca cb cc cd ce cf"),
 ])
 def test_a_file_that_is_no_pcm_wav_says_what_it_is(tmp_path, make, what):
     path = tmp_path / "speech.wav"
@@ -42,7 +43,8 @@ def test_a_file_that_is_no_pcm_wav_says_what_it_is(tmp_path, make, what):
     with pytest.raises(FormatError) as err:
         read_wav(path)
     message = str(err.value)
-    assert message.startswith(f"{path}: not a PCM WAV file: {what}; expected a RIFF/WAVE file of 8/16/24/32-bit PCM")
+    assert message.startswith(f"{path}: not a PCM WAV file: {what}; "
+                              "expected a RIFF/WAVE file of 8/16/24/32-bit PCM")
     assert "()" not in message and "\n" not in message
 
 

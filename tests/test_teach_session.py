@@ -90,7 +90,8 @@ def test_every_command_in_every_state(state, text):
     assert s.state.value == NEXT.get((state, text), state)
     assert norm(fb.valid_commands) == norm(VALID[fb.state])
     if state == "demonstrating" and text in (GO, CLOSE, OPEN):
-        assert len(s.keyframes) == n_kf + 1 and s.keyframes[-1].command == normalize(text).replace("lets", "let's")
+        assert len(s.keyframes) == n_kf + 1
+        assert s.keyframes[-1].command == normalize(text).replace("lets", "let's")
     elif state == "demonstrating" and text == END:
         assert s.keyframes == [] and store.count_demos("ann", "touch") == 1
         assert store.list_demos()[0]["n_keyframes"] == n_kf + 1
@@ -206,7 +207,8 @@ def test_learn_and_try_use_only_this_skills_complete_demos():
     def trier(skill, robot, camera, perceive, near=None, **options):
         tried.append(skill)
         # The learner gave no keylfd Skill: no progress thresholds, early stop off, the default 3 tries.
-        assert options["tries"] == 3 and options["progress"] is None and "early stop off" in options["early_stop_note"]
+        assert options["tries"] == 3 and options["progress"] is None
+        assert "early stop off" in options["early_stop_note"]
         return "success"
 
     _, store, s = make(skills=("touch", "pour"), learner=learner, trier=trier)

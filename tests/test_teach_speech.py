@@ -29,8 +29,9 @@ from keylfd.teach.speech.recognizer import Recognizer, grammar  # noqa: E402
 VOICES = ("en-us", "en+m3", "en+f3", "en-gb")
 SPEEDS = (130, 170)
 NON_COMMANDS = (
-    "go to the store", "hold the door", "start the car", "let's eat", "what time is it", "I like green apples",
-    "the weather is nice today", "can you hear me", "turn on the lights", "please sit down", "open the window",
+    "go to the store", "hold the door", "start the car", "let's eat", "what time is it",
+    "I like green apples", "the weather is nice today", "can you hear me", "turn on the lights",
+    "please sit down", "open the window",
     "my hand hurts", "where is the kitchen", "we need more coffee", "the meeting starts at noon",
     "call me tomorrow", "this is a test", "do you want to dance", "the cat is sleeping", "read me a story",
     "let's go home", "release the hounds", "here we go again", "I will be back soon",
@@ -88,12 +89,15 @@ def test_commands_recognised_and_other_speech_rejected(corpus, recognizer):
     rtf = sum(r.decode_time for _, _, r in results) / sum(r.duration for _, _, r in results)
     print(f"\n{len(commands)} commands: {exact:.1%} exact; {len(others)} other sentences: {rejected:.1%} "
           f"rejected; decoding {rtf:.3f} x real time")
-    print("missed commands:", [(t, r.hypothesis) for t, r in commands if r.command is None or r.command.phrase != t])
-    assert exact >= 0.95, [(t, r.hypothesis) for t, r in commands if r.command is None or r.command.phrase != t]
+    print("missed commands:",
+          [(t, r.hypothesis) for t, r in commands if r.command is None or r.command.phrase != t])
+    assert exact >= 0.95, [(t, r.hypothesis) for t, r in commands
+                           if r.command is None or r.command.phrase != t]
     assert rejected >= 0.80, [(t, r.hypothesis) for t, r in others if r.command is not None]
     # "start over" must not move a demonstration on (start / go / end here) in any voice.
+    start_over = [r for t, r in others if t == "start over"]
     assert all(r.command is None or r.command.phrase not in ("start here", "go here", "end here")
-               for t, r in others if t == "start over"), [r.hypothesis for t, r in others if t == "start over"]
+               for r in start_over), [r.hypothesis for r in start_over]
     # Never a wrong command for a command: a miss is a rejection, not a substitution.
     assert sum(r.command is not None and r.command.phrase != t for t, r in commands) <= 1
 

@@ -72,7 +72,8 @@ def test_round_trip_through_file_and_export(tmp_path, capsys):
         ("ann", "close_box", "kinesthetic", 4, True), ("ann", "close_box", "goal_only", 3, True),
         ("ann", "close_box", "kinesthetic", 2, True)]
     out = tmp_path / "demos.npz"
-    assert main(["sessions", "export", str(db), "--teacher", "ann", "--skill", "close_box", "-o", str(out)]) == 0
+    assert main(["sessions", "export", str(db), "--teacher", "ann", "--skill", "close_box", "-o",
+                 str(out)]) == 0
     loaded = DemoSet.load(out)
     assert len(loaded) == 3
     for a, b in zip(loaded, demos):
@@ -269,13 +270,15 @@ def test_absorb_copies_sessions_in_one_transaction(tmp_path, monkeypatch):
 
 
 def test_outcome_and_reason_are_stored_and_old_stores_still_load(tmp_path):
-    """A store written before the outcome / reason columns opens, reads None, and takes them on when written."""
+    """A store written before the outcome / reason columns opens, reads None, and takes them on when
+    written."""
     world = FakeWorld()
     path = tmp_path / "s.sqlite"
     with Store(path) as store:
         teach(store, world, plan=(("kin", 2), ("kin", 2)))
     db = sqlite3.connect(path)  # make it an old store: the demonstrations table without the two columns
-    db.executescript("ALTER TABLE demonstrations DROP COLUMN outcome; ALTER TABLE demonstrations DROP COLUMN reason;")
+    db.executescript("ALTER TABLE demonstrations DROP COLUMN outcome; "
+                     "ALTER TABLE demonstrations DROP COLUMN reason;")
     db.close()
     with Store(path, recover=False) as store:
         first, second = store.list_demos()

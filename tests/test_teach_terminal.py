@@ -39,7 +39,8 @@ def check_store(db: Path, teacher: str) -> None:
     with Store(db, recover=False) as store:
         demos = store.list_demos()
         assert [(d["teacher"], d["skill"], d["kind"], d["n_keyframes"], d["status"]) for d in demos] == [
-            (teacher, "close_box", "kinesthetic", 6, "complete"), (teacher, "close_box", "kinesthetic", 6, "complete"),
+            (teacher, "close_box", "kinesthetic", 6, "complete"),
+            (teacher, "close_box", "kinesthetic", 6, "complete"),
             (teacher, "close_box", "goal_only", 4, "complete")]
         ds = store.to_demoset(teacher=teacher, skill="close_box")
         raw = store.keyframe_data(demos[0]["id"])
@@ -53,7 +54,8 @@ def check_store(db: Path, teacher: str) -> None:
     # The raw object points of every keyframe are kept (perception's segment of the box).
     assert all(len(k["object_xyz"]) > 500 and k["object_rgb"].shape == k["object_xyz"].shape for k in raw)
     # The box pose at the first keyframe is the object frame: the recorded robot-frame ee pose maps onto it.
-    np.testing.assert_allclose(poses.robot_to_object(ds[0].object_pose, raw[1]["ee_pose"]), ds[0].actions()[1],
+    np.testing.assert_allclose(poses.robot_to_object(ds[0].object_pose, raw[1]["ee_pose"]),
+                               ds[0].actions()[1],
                                atol=1e-9)
 
 
@@ -103,7 +105,8 @@ def test_scripted_session_and_its_mistakes(tmp_path, capsys, monkeypatch):
     captured = capsys.readouterr()
     out = captured.out
     assert out.count("✘ not done:") == len(mistakes) + 1  # + the reset during a demonstration
-    assert captured.err.count("\n") == 1 and f"{len(mistakes) + 1} lines not carried out: 1 (start here)" in captured.err
+    assert captured.err.count("\n") == 1
+    assert f"{len(mistakes) + 1} lines not carried out: 1 (start here)" in captured.err
     assert "move: expected X Y Z QW QX QY QZ" in out and "lid: angle 200" in out
     assert "reset: a demonstration is in progress" in out
     assert "'dance' is not a command" in out
@@ -143,7 +146,8 @@ def test_a_move_that_misses_its_pose_fails_and_marks_no_keyframe(tmp_path, capsy
     assert 7900 < int(misses[0].split("stopped ")[1].split(" mm")[0]) < 8000
     assert out.count("marks no keyframe: the last move missed its pose") == 2
     assert "ok: demonstration saved with 3 keyframes" in out
-    assert err.count("\n") == 1 and "4 lines not carried out: 5 (move 5 5 5 1 0 0 0), 6 (start here), 9 (" in err
+    assert err.count("\n") == 1
+    assert "4 lines not carried out: 5 (move 5 5 5 1 0 0 0), 6 (start here), 9 (" in err
     with Store(db, recover=False) as store:
         (demo,) = store.to_demoset()
     # The keyframes are where the successful moves put the arm (the failed ones left no trace).
@@ -153,7 +157,8 @@ def test_a_move_that_misses_its_pose_fails_and_marks_no_keyframe(tmp_path, capsy
 
 def test_a_script_ending_in_a_demonstration_exits_1_and_says_why(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
-    status, out, err, db = teach_script(tmp_path, BEGUN + [MOVE.format(-0.28, 0.375), "start here", "go here"],
+    status, out, err, db = teach_script(tmp_path,
+                                        BEGUN + [MOVE.format(-0.28, 0.375), "start here", "go here"],
                                         capsys=capsys)
     assert status == 1 and "✘" not in out
     assert err.strip().endswith("the demonstration started at line 6 was not ended (say 'end here'); it is "
@@ -174,7 +179,8 @@ def test_learn_with_one_kinesthetic_demonstration_fails_the_script(tmp_path, cap
 
 def test_refusals_are_printed_once_with_a_suggestion(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
-    status, out, err, _ = teach_script(tmp_path, ["let's begin the experiment", "start her", "end here", "mvoe 1"],
+    status, out, err, _ = teach_script(tmp_path,
+                                       ["let's begin the experiment", "start her", "end here", "mvoe 1"],
                                        capsys=capsys)
     assert status == 1
     assert "✘ not done: 'start her' is not a command; did you mean 'start here'?" in out

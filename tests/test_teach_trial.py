@@ -182,7 +182,8 @@ def test_good_observations_raise_no_alarm(learned):
     skill, progress = learned
     world = ScriptedWorld(lambda i, k: good(k))
     result = try_skill(skill, world, world, world.perceive, progress=progress, tries=3)
-    assert result.success and len(result.tries) == 1 and world.passed == [len(world.followed[0].keyframe_index)]
+    assert result.success and len(result.tries) == 1
+    assert world.passed == [len(world.followed[0].keyframe_index)]
     assert world.moves == []  # nothing to reset
 
 
@@ -258,7 +259,8 @@ def test_session_try_it_gives_feedback_on_each_try(learned):
     seen_demos = []
     session = Session(world, world, store, skills=("close_box",), perceive=world.perceive,
                       learner=lambda demos: skill, tries=3,
-                      progress_learner=lambda demos, s: seen_demos.append(len(demos)) or (progress, "early stop on"))
+                      progress_learner=lambda demos, s: (seen_demos.append(len(demos))
+                                                         or (progress, "early stop on")))
     told: list[str] = []
     session.notify = told.append
     for cmd in ("let's begin the experiment", "let's learn a new skill", "start here", "end here"):
@@ -290,7 +292,8 @@ def test_session_without_enough_goal_demonstrations_has_no_early_stop(learned):
     fb = session.handle("learn")
     assert "early stop off: it needs at least 3 goal demonstrations, have 1" in fb.message
     fb = session.handle("try it")
-    assert fb.ok and world.passed == [len(t.keyframe_index) for t in world.followed] and len(world.passed) == 2
+    assert fb.ok and len(world.passed) == 2
+    assert world.passed == [len(t.keyframe_index) for t in world.followed]
     assert "early stop off" in fb.message
 
 
@@ -332,7 +335,8 @@ def test_early_stop_turned_on_later_uses_the_demonstrations_the_skill_was_learne
     fitted = []
     session = Session(world, world, Store(":memory:"), skills=("close_box",), perceive=world.perceive,
                       learner=lambda demos: skill, tries=1, early_stop=False,
-                      progress_learner=lambda demos, s: fitted.append(len(demos)) or (progress, "early stop on"))
+                      progress_learner=lambda demos, s: (fitted.append(len(demos))
+                                                         or (progress, "early stop on")))
     for cmd in ("let's begin the experiment", "let's learn a new skill", "start here", "end here", "learn",
                 "start here", "end here"):
         assert session.handle(cmd).ok

@@ -1,4 +1,5 @@
-"""The web teaching UI in headless Chromium: a teaching session, the token gate, spoken commands (keylfd.teach.web*)."""
+"""The web teaching UI in headless Chromium: a teaching session, the token gate, spoken commands
+(keylfd.teach.web*)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ from keylfd.errors import CommandError  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--no-first-run"]
 GIZMO_SCALE = 0.15  # the hand gizmo's size in web_gui
 #: Software WebGL renders every frame on the CPU: a small page at half resolution keeps the tests quick.
 PAGE = {"viewport": {"width": 960, "height": 720}, "device_scale_factor": 0.5}
@@ -33,7 +35,8 @@ PAGE = {"viewport": {"width": 960, "height": 720}, "device_scale_factor": 0.5}
 # -- the page in headless Chromium -----------------------------------------------------------------
 @pytest.fixture(scope="module")
 def browser():
-    sync_api = pytest.importorskip("playwright.sync_api", reason="the browser tests need the playwright package")
+    sync_api = pytest.importorskip("playwright.sync_api",
+                                   reason="the browser tests need the playwright package")
     if not os.path.exists(CHROMIUM):
         pytest.skip(reason=f"the browser tests need Chromium at {CHROMIUM}")
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -47,7 +50,8 @@ def _press(page, app, phrase: str, expect: str):
     """Click a command button in the page; wait until the session answers with ``expect`` in its message."""
     before = app.teaching.last_feedback
     page.get_by_role("button", name=phrase, exact=True).click(timeout=60_000)
-    fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None, f"feedback to {phrase!r}")
+    fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None,
+              f"feedback to {phrase!r}")
     assert fb.ok and expect in fb.message, fb
     return fb
 
@@ -108,8 +112,12 @@ def test_teaching_in_the_browser(browser, tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
     db = tmp_path / "sessions.sqlite"
-    learner = lambda demos: SimpleNamespace(action_model=SimpleNamespace(means_=np.concatenate(demos.action_sequences())))  # noqa: E731
-    trier = lambda skill, robot, camera, perceive, **kw: f"success (test trier, {len(skill.action_model.means_)} states)"  # noqa: E731
+    def learner(demos):
+        return SimpleNamespace(action_model=SimpleNamespace(means_=np.concatenate(demos.action_sequences())))
+
+    def trier(skill, robot, camera, perceive, **kw):
+        return f"success (test trier, {len(skill.action_model.means_)} states)"
+
     with WebTeacher(db, skills=["close_box"], port=0, seed=0,
                     session_options={"learner": learner, "trier": trier}) as app:
         assert app.url.startswith("http://127.0.0.1:")
@@ -139,13 +147,15 @@ def test_teaching_in_the_browser(browser, tmp_path):
         _typed_box(page).fill("Learn")
         before = app.teaching.last_feedback
         page.get_by_role("button", name="send", exact=True).click()
-        fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None, "feedback to 'learn'")
+        fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None,
+                  "feedback to 'learn'")
         assert fb.ok and "learned close_box from 1" in fb.message
         assert len(app.teaching.learned_frames) == 3
         _press(page, app, "try it", "success (test trier, 3 states)")
         page.get_by_text("Last try: tried close_box: success").wait_for(timeout=30_000)
 
-        # Goal-only demonstration: the arm is held out of the way, the teacher moves the box and closes its lid.
+        # Goal-only demonstration: the arm is held out of the way, the teacher moves the box and closes its
+        # lid.
         _guide(page, app, ee0[:3])
         _press(page, app, "hold your arm", "held")
         held_at = ee(app)
@@ -235,7 +245,8 @@ def test_remote_address_needs_the_flag_and_the_token(browser, tmp_path):
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng is needed to synthesise the spoken command")
+@pytest.mark.skipif(shutil.which("espeak-ng") is None,
+                    reason="espeak-ng is needed to synthesise the spoken command")
 def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
     pytest.importorskip("pocketsphinx", reason="speech recognition needs the 'speech' extra")
     from keylfd.teach.web.app import WebTeacher
@@ -279,6 +290,7 @@ def test_buttons_follow_the_state_and_enter_sends_the_typed_command(browser, tmp
         fb = wait(lambda: app.teaching.last_feedback, "the typed command to be carried out")
         assert fb.ok and fb.command == "let's begin the experiment"
         wait(lambda: box.input_value() == "", "the box to be emptied")
-        wait(lambda: button("let's begin the experiment").is_disabled(), "'let's begin' to be disabled once done")
+        wait(lambda: button("let's begin the experiment").is_disabled(),
+             "'let's begin' to be disabled once done")
         assert button("let's learn a new skill").is_enabled() and button("start here").is_disabled()
         page.close()

@@ -57,11 +57,13 @@ def test_hosts_other_than_localhost_need_the_flag_and_get_a_token():
 
 def test_learned_states_are_shown_in_the_robot_frame():
     rng = np.random.default_rng(3)
-    means = np.concatenate([rng.normal(size=(4, 3)) * 0.1, Rotation.random(4, random_state=1).as_quat(scalar_first=True)],
+    means = np.concatenate([rng.normal(size=(4, 3)) * 0.1,
+                            Rotation.random(4, random_state=1).as_quat(scalar_first=True)],
                            axis=1)
     raw = means.copy()
     raw[:, 3:] *= np.array([[1.7], [-0.6], [1.0], [2.5]])  # HMM means: unnormalised, either sign
-    obj = np.concatenate([[0.5, -0.1, 0.05], Rotation.from_euler("z", 40, degrees=True).as_quat(scalar_first=True)])
+    obj = np.concatenate([[0.5, -0.1, 0.05],
+                          Rotation.from_euler("z", 40, degrees=True).as_quat(scalar_first=True)])
     frames = learned_state_frames(SimpleNamespace(action_model=SimpleNamespace(means_=raw)), obj)
     for (_label, pose), mean in zip(frames, means):
         np.testing.assert_allclose(poses.matrix_from_pose(pose),
@@ -145,7 +147,8 @@ def test_hand_gizmo_guides_the_arm_only_when_released(tmp_path):
         drag_to(target)
         assert "release your arm" in app.notice
         # The held arm stays; the refresh thread puts the gizmo back on the hand.
-        wait(lambda: np.allclose(app.panel.hand_gizmo.position, home[:3], atol=1e-3), "the gizmo to snap back")
+        wait(lambda: np.allclose(app.panel.hand_gizmo.position, home[:3], atol=1e-3),
+             "the gizmo to snap back")
         assert np.linalg.norm(ee(app)[:3] - home[:3]) < 2e-3
         assert app.command("release your arm").ok
         drag_to(target)
@@ -163,7 +166,8 @@ def test_command_line_serves_until_interrupted(tmp_path):
 
     cmd = [sys.executable, "-m", "keylfd.teach.web", str(tmp_path / "c.sqlite"), "--skills", "touch"]
     env = {**os.environ, "MUJOCO_GL": "egl"}
-    refused = subprocess.run(cmd + ["--host", "127.0.0.2"], capture_output=True, text=True, timeout=60, env=env)
+    refused = subprocess.run(cmd + ["--host", "127.0.0.2"], capture_output=True, text=True, timeout=60,
+                             env=env)
     assert refused.returncode == 2 and "--allow-remote" in refused.stderr
     proc = subprocess.Popen(cmd + ["--port", "0"], stdout=subprocess.PIPE, text=True, env=env)
     try:
@@ -199,11 +203,13 @@ def test_object_controls_follow_the_physics(tmp_path):
         lifted = start + np.array([0, 0, 0.10, 0, 0, 0, 0])
         app.move_object("box", lifted, hold=True)
         time.sleep(3 * 1.0 / app.rate_hz + 0.5)
-        # (box() reads between refresh ticks: inside one, the box falls for a control tick before it is put back)
+        # (box() reads between refresh ticks: inside one, the box falls for a control tick before it is put
+        # back)
         np.testing.assert_allclose(box(app)[:3], lifted[:3], atol=1e-6)
         app.release_objects()
         wait(lambda: box(app)[2] < start[2] + 0.01, "the released box to fall", 30)
-        np.testing.assert_allclose(app.panel.object_xyz.value[:2], start[:2], atol=0.02)  # the inputs follow it
+        # The inputs follow it.
+        np.testing.assert_allclose(app.panel.object_xyz.value[:2], start[:2], atol=0.02)
         with pytest.raises(InvalidChoiceError, match="object"):
             app.move_object("no such object", start)
 
@@ -266,8 +272,8 @@ def test_a_wildcard_address_prints_addresses_one_can_open(wildcard):
 
     urls = page_urls(wildcard, 8123, "tok-12345678")
     assert urls[0] == f"http://{socket.gethostname()}:8123/?token=tok-12345678"
-    assert all("0.0.0.0" not in u and "[::]" not in u and "127." not in u and u.endswith(":8123/?token=tok-12345678")
-               for u in urls)
+    assert all("0.0.0.0" not in u and "[::]" not in u and "127." not in u for u in urls)
+    assert all(u.endswith(":8123/?token=tok-12345678") for u in urls)
     assert page_urls("10.1.2.3", 80, None) == ["http://10.1.2.3:80/"]
 
 

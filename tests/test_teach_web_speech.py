@@ -44,7 +44,8 @@ def _fake_sounddevice(samples, has_input=True):
 def test_microphone_detection(monkeypatch):
     monkeypatch.setitem(sys.modules, "sounddevice", _fake_sounddevice(np.zeros(10, np.int16), has_input=True))
     assert web_speech.microphone_available()
-    monkeypatch.setitem(sys.modules, "sounddevice", _fake_sounddevice(np.zeros(10, np.int16), has_input=False))
+    monkeypatch.setitem(sys.modules, "sounddevice",
+                        _fake_sounddevice(np.zeros(10, np.int16), has_input=False))
     assert not web_speech.microphone_available()
 
 

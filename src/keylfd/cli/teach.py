@@ -46,7 +46,8 @@ def _sessions_export(args: argparse.Namespace) -> int:
         from keylfd.ros.exporter import export_bag
 
         with _open_existing(args.db) as store:
-            r = export_bag(store, args.output, teacher=args.teacher, skill=args.skill, base_frame=args.base_frame)
+            r = export_bag(store, args.output, teacher=args.teacher, skill=args.skill,
+                           base_frame=args.base_frame)
         print(f"wrote {r.n_demos} demonstrations ({r.n_keyframes} keyframes) to the ROS 2 bag {r.path}")
         return 0
     with _open_existing(args.db) as store:
@@ -135,8 +136,9 @@ def register(subparsers: Any) -> None:
     """Add ``teach`` (with ``teach recognize``), ``sessions list`` and ``sessions export``."""
     t = subparsers.add_parser(
         "teach", help="teach a skill on the simulator by typed commands; recognise spoken commands",
-        description="A teaching session on the simulator: type the paper's Table 1 phrases (with completion), "
-                    "keylfd's 'learn' and 'try it', and simulator actions (move / lid / reset / wait); "
+        description="A teaching session on the simulator: type the paper's Table 1 phrases "
+                    "(with completion), keylfd's 'learn' and 'try it', and simulator actions "
+                    "(move / lid / reset / wait); "
                     "'help' lists them.  --script runs the same lines from a file.")
     t.add_argument("--skill", default="close_box", choices=("touch", "close_box", "pour"),
                    help="the skill (scene) to teach")
@@ -146,14 +148,16 @@ def register(subparsers: Any) -> None:
     t.add_argument("--seed", type=seed_arg, default=0, help="simulator and learning seed, 0..2**32-1")
     t.add_argument("--pose", type=int, default=1, choices=(1, 2, 3), help="initial object pose")
     t.add_argument("--script", default=None, metavar="FILE",
-                   help="run the lines of FILE (UTF-8) instead of a terminal; exit status 1 when a line was not "
-                        "carried out or a demonstration is left open at the end (2 for a bad file or option)")
+                   help="run the lines of FILE (UTF-8) instead of a terminal; exit status 1 when a line "
+                        "was not carried out or a demonstration is left open at the end (2 for a bad "
+                        "file or option)")
     t.add_argument("--no-speak", dest="speak", action="store_false",
                    help="do not speak feedback (it is spoken with espeak-ng when installed)")
     t.add_argument("--listen", action="store_true",
                    help="take the commands from the microphone (speech extra) instead of typed lines")
     t.add_argument("--tries", type=int_arg(1, 100), default=3, metavar="K",
-                   help="'try it' tries at most K (1..100) plans, resetting the scene after each failure (default 3)")
+                   help="'try it' tries at most K (1..100) plans, resetting the scene after each "
+                        "failure (default 3)")
     t.add_argument("--no-early-stop", dest="early_stop", action="store_false",
                    help="let 'try it' run every trajectory to its end instead of stopping it once the goal "
                         "model's running score falls below its progress threshold")
@@ -163,8 +167,10 @@ def register(subparsers: Any) -> None:
     web.add_arguments(t)
     t.set_defaults(func=_teach)
     tsub = t.add_subparsers(dest="teach_command", metavar="ACTION")
-    rec = tsub.add_parser("recognize", help="recognise the spoken command in WAV files (or reject the speech)")
-    rec.add_argument("wav", nargs="+", metavar="WAV", help="WAV file(s); 16 kHz mono 16-bit, others converted")
+    rec = tsub.add_parser("recognize",
+                          help="recognise the spoken command in WAV files (or reject the speech)")
+    rec.add_argument("wav", nargs="+", metavar="WAV",
+                     help="WAV file(s); 16 kHz mono 16-bit, others converted")
     rec.add_argument("--json", action="store_true", help="one JSON object per file: file, command, score")
     rec.set_defaults(func=_recognize)
 
@@ -181,6 +187,8 @@ def register(subparsers: Any) -> None:
     ex.add_argument("-o", "--output", required=True, metavar="DEMOS",
                     help="output file (DemoSet.save format) or, with --format bag, the bag directory")
     ex.add_argument("--format", choices=("npz", "bag"), default="npz",
-                    help="npz: a DemoSet file; bag: a ROS 2 mcap bag directory (extra 'ros', see keylfd.ros.exporter)")
-    ex.add_argument("--base-frame", default="base_link", help="with --format bag: the frame_id of the messages")
+                    help="npz: a DemoSet file; bag: a ROS 2 mcap bag directory (extra 'ros', "
+                         "see keylfd.ros.exporter)")
+    ex.add_argument("--base-frame", default="base_link",
+                    help="with --format bag: the frame_id of the messages")
     ex.set_defaults(func=_sessions_export)

@@ -117,7 +117,8 @@ def capture_keyframe(robot: Robot, camera: Camera, perceive: Perceive, *, comman
     percept = perceive(cloud, near=hint)
     goal = np.asarray(percept.features, dtype=np.float64)
     if goal.ndim != 1 or not np.isfinite(goal).all():
-        raise DataError(f"goal keyframe at {command!r}: perception gave a non-finite or non-vector feature array {goal.shape}")
+        raise DataError(f"goal keyframe at {command!r}: perception gave a non-finite or non-vector "
+                        f"feature array {goal.shape}")
     box_pose = poses.check_pose(percept.box_pose, f"box pose at {command!r}")
     box_size = np.asarray(percept.box_size, dtype=np.float64)
     ref = box_pose if object_pose is None else object_pose

@@ -58,5 +58,6 @@ def check_name(value: object, what: str) -> str:
     for i, ch in enumerate(value):
         if _is_control(ch):
             raise DataError(f"{what}: '{printable(value)}' has a control character "
-                            f"({printable(ch)}) at position {i + 1}; use letters, digits, spaces or punctuation")
+                            f"({printable(ch)}) at position {i + 1}; use letters, digits, spaces "
+                            "or punctuation")
     return value

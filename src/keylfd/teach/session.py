@@ -215,7 +215,8 @@ class Session:
         """
         before = self.state
         if before is not State.DEMONSTRATING:
-            return self._reply(False, f"cannot abandon: no demonstration is in progress ({reason})", None, before)
+            return self._reply(False, f"cannot abandon: no demonstration is in progress ({reason})", None,
+                               before)
         if self.demo_id is not None:
             self.store.abandon_demo(self.demo_id, reason)
         self.demo_id, self.keyframes = None, []

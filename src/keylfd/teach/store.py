@@ -21,15 +21,8 @@ the raw object points and colours) is stored per keyframe as one
 ``np.savez_compressed`` BLOB and read back with ``allow_pickle=False``.
 The schema version is ``PRAGMA user_version``; another version is a FormatError.
 
-Outcomes and reasons
---------------------
-Two nullable columns of ``demonstrations`` were added within schema version 1:
-``outcome`` (JSON: what happened physically, e.g. a simulated study's
-``{"success": ..., "quantities": {...}}``, written after the demonstration by
-whoever knows it) and ``reason`` (why a demonstration was abandoned or
-retracted).  A store written before them opens as it always did; writing
-an outcome or a reason adds the columns first (``ALTER TABLE ... ADD COLUMN``),
-and reading reports None while they are missing.
+The columns ``outcome`` and ``reason`` of ``demonstrations`` came later within version 1: see
+:mod:`keylfd.teach.store_schema`.
 """
 
 from __future__ import annotations
@@ -48,7 +41,8 @@ import numpy as np
 
 from keylfd.errors import DataError, FormatError, KeylfdError
 from keylfd.teach.capture import CapturedKeyframe
-from keylfd.teach.store_schema import ARRAYS, SCHEMA, SCHEMA_VERSION, TABLES, pack_keyframe, unpack_keyframe
+from keylfd.teach.store_schema import SCHEMA, SCHEMA_VERSION, TABLES, pack_keyframe, unpack_keyframe
+
 
 def _reads(method):
     """A reading method whose damaged-file failures (SQLite errors, malformed rows) become one FormatError."""
@@ -120,7 +114,8 @@ class Store:
                 self._create()
         elif version != SCHEMA_VERSION:
             self.db.close()
-            raise FormatError(f"{self.path}: session store schema version {version}, expected {SCHEMA_VERSION}")
+            raise FormatError(f"{self.path}: session store schema version {version}, "
+                              f"expected {SCHEMA_VERSION}")
         if recover:
             self.recover()
 
@@ -192,8 +187,8 @@ class Store:
     def log_event(self, session_id: int, state_from: str, state_to: str, command: str | None,
                   ok: bool, message: str) -> None:
         with self._transaction():
-            self.db.execute("INSERT INTO events (session_id, time, state_from, state_to, command, ok, message) "
-                            "VALUES (?, ?, ?, ?, ?, ?, ?)",
+            self.db.execute("INSERT INTO events (session_id, time, state_from, state_to, command, ok, "
+                            "message) VALUES (?, ?, ?, ?, ?, ?, ?)",
                             (session_id, time.time(), state_from, state_to, command, int(ok), message))
 
     def start_demo(self, session_id: int, teacher: str, skill: str, kind: str) -> int:
@@ -217,8 +212,9 @@ class Store:
             self.db.executemany(
                 "INSERT INTO keyframes (demo_id, idx, command, time, data) VALUES (?, ?, ?, ?, ?)",
                 [(demo_id, i, kf.command, kf.time, pack_keyframe(kf)) for i, kf in enumerate(keyframes)])
-            self.db.execute("UPDATE demonstrations SET status = 'complete', n_keyframes = ?, object_pose = ?, "
-                            "ended = ? WHERE id = ?", (len(keyframes), pose, time.time(), demo_id))
+            self.db.execute("UPDATE demonstrations SET status = 'complete', n_keyframes = ?, "
+                            "object_pose = ?, ended = ? WHERE id = ?",
+                            (len(keyframes), pose, time.time(), demo_id))
 
     def abandon_demo(self, demo_id: int, reason: str | None = None) -> None:
         with self._transaction():
@@ -283,12 +279,13 @@ class Store:
                         "SELECT time, state_from, state_to, command, ok, message FROM events "
                         "WHERE session_id = ? ORDER BY id", (sid,))])
                 for did, teacher, skill, *rest in src.execute(
-                        "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.object_pose, d.started, "
-                        "d.ended FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id JOIN skills k "
-                        "ON d.skill_id = k.id WHERE d.session_id = ? ORDER BY d.id", (sid,)).fetchall():
+                        "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.object_pose, "
+                        "d.started, d.ended FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id "
+                        "JOIN skills k ON d.skill_id = k.id WHERE d.session_id = ? ORDER BY d.id",
+                        (sid,)).fetchall():
                     new_did = int(self.db.execute(
-                        "INSERT INTO demonstrations (session_id, teacher_id, skill_id, kind, status, n_keyframes, "
-                        "object_pose, started, ended) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        "INSERT INTO demonstrations (session_id, teacher_id, skill_id, kind, status, "
+                        "n_keyframes, object_pose, started, ended) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                         (new_sid, self._id("teachers", teacher), self._id("skills", skill), *rest)).lastrowid)
                     self.db.executemany(
                         "INSERT INTO keyframes (demo_id, idx, command, time, data) VALUES (?, ?, ?, ?, ?)",
@@ -299,7 +296,8 @@ class Store:
         return ids
 
     def recover(self) -> int:
-        """Mark pending demonstrations of teaching processes that no longer run abandoned; returns how many."""
+        """Mark pending demonstrations of teaching processes that no longer run abandoned; returns how
+        many."""
         rows = self.db.execute("SELECT d.id, s.pid, s.host FROM demonstrations d JOIN sessions s "
                                "ON d.session_id = s.id WHERE d.status = 'pending'").fetchall()
         gone = [r[0] for r in rows if _process_gone(r[1], r[2])]
@@ -316,8 +314,8 @@ class Store:
         extra = "".join(f", d.{c}" if c in have else ", NULL" for c in ("outcome", "reason"))
         rows = self.db.execute(
             "SELECT d.id, t.name, k.name, d.kind, d.status, d.n_keyframes, d.started, d.ended" + extra +
-            " FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id JOIN skills k ON d.skill_id = k.id "
-            "ORDER BY d.id").fetchall()
+            " FROM demonstrations d JOIN teachers t ON d.teacher_id = t.id"
+            " JOIN skills k ON d.skill_id = k.id ORDER BY d.id").fetchall()
         return [{"id": r[0], "teacher": r[1], "skill": r[2], "kind": r[3], "status": r[4],
                  "complete": r[4] == "complete", "n_keyframes": r[5], "started": r[6], "ended": r[7],
                  "outcome": self._outcome(r[0], r[8]), "reason": r[9]}
@@ -329,7 +327,8 @@ class Store:
         try:
             return dict(json.loads(text))
         except (ValueError, TypeError) as err:
-            raise FormatError(f"{self.path}: demonstration {demo_id}: outcome is not a JSON object ({err})") from None
+            raise FormatError(f"{self.path}: demonstration {demo_id}: outcome is not a JSON object "
+                              f"({err})") from None
 
     def count_demos(self, teacher: str | None = None, skill: str | None = None) -> int:
         return sum(1 for d in self.list_demos() if d["complete"] and teacher in (None, d["teacher"])
@@ -338,15 +337,17 @@ class Store:
     @_reads
     def keyframe_data(self, demo_id: int) -> list[dict[str, Any]]:
         """Raw data of a demonstration's keyframes: per keyframe ``command``, ``time`` and the arrays."""
-        rows = self.db.execute("SELECT idx, command, time, data FROM keyframes WHERE demo_id = ? ORDER BY idx",
-                               (demo_id,)).fetchall()
-        return [{"command": c, "time": t, **unpack_keyframe(b, f"{self.path}: demonstration {demo_id} keyframe {i}")}
+        rows = self.db.execute("SELECT idx, command, time, data FROM keyframes WHERE demo_id = ? "
+                               "ORDER BY idx", (demo_id,)).fetchall()
+        return [{"command": c, "time": t,
+                 **unpack_keyframe(b, f"{self.path}: demonstration {demo_id} keyframe {i}")}
                 for i, c, t, b in rows]
 
     @_reads
     def events(self, session_id: int | None = None) -> list[dict[str, Any]]:
         q = "SELECT session_id, time, state_from, state_to, command, ok, message FROM events"
-        rows = self.db.execute(q + (" WHERE session_id = ?" if session_id is not None else "") + " ORDER BY id",
+        where = " WHERE session_id = ?" if session_id is not None else ""
+        rows = self.db.execute(q + where + " ORDER BY id",
                                (() if session_id is None else (session_id,))).fetchall()
         keys = ("session_id", "time", "state_from", "state_to", "command", "ok", "message")
         return [dict(zip(keys, r)) for r in rows]
@@ -363,7 +364,8 @@ class Store:
         for d in self.list_demos():
             if not d["complete"] or teacher not in (None, d["teacher"]) or skill not in (None, d["skill"]):
                 continue
-            pose = self.db.execute("SELECT object_pose FROM demonstrations WHERE id = ?", (d["id"],)).fetchone()[0]
+            pose = self.db.execute("SELECT object_pose FROM demonstrations WHERE id = ?",
+                                   (d["id"],)).fetchone()[0]
             kfs, data = [], self.keyframe_data(d["id"])
             for i, k in enumerate(data):
                 action = k.get("action") if d["kind"] == "kinesthetic" else None
@@ -375,7 +377,8 @@ class Store:
                                        meta={"store_id": d["id"], "commands": [k["command"] for k in data],
                                              "outcome": d["outcome"]}))
         if not demos:
-            raise DataError(f"{self.path}: no complete demonstration for teacher={teacher!r}, skill={skill!r}")
+            raise DataError(f"{self.path}: no complete demonstration for teacher={teacher!r}, "
+                            f"skill={skill!r}")
         return DemoSet(demos)
 
 

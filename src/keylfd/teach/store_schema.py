@@ -3,6 +3,16 @@
 Keyframe data (goal vector, action pose, end-effector and box pose, box size, the raw
 object points and colours) is one ``np.savez_compressed`` BLOB per keyframe, read back
 with ``allow_pickle=False``.  See :mod:`keylfd.teach.store` for durability and versions.
+
+Outcomes and reasons
+--------------------
+Two nullable columns of ``demonstrations`` were added within schema version 1:
+``outcome`` (JSON: what happened physically, e.g. a simulated study's
+``{"success": ..., "quantities": {...}}``, written after the demonstration by
+whoever knows it) and ``reason`` (why a demonstration was abandoned or
+retracted).  A store written before them opens as it always did; writing
+an outcome or a reason adds the columns first (``ALTER TABLE ... ADD COLUMN``),
+and reading reports None while they are missing.
 """
 
 from __future__ import annotations
@@ -36,7 +46,8 @@ CREATE TABLE keyframes (
     command TEXT NOT NULL, time REAL NOT NULL, data BLOB NOT NULL, PRIMARY KEY (demo_id, idx));
 CREATE TABLE events (
     id INTEGER PRIMARY KEY, session_id INTEGER NOT NULL REFERENCES sessions(id), time REAL NOT NULL,
-    state_from TEXT NOT NULL, state_to TEXT NOT NULL, command TEXT, ok INTEGER NOT NULL, message TEXT NOT NULL);
+    state_from TEXT NOT NULL, state_to TEXT NOT NULL, command TEXT, ok INTEGER NOT NULL,
+    message TEXT NOT NULL);
 CREATE INDEX demonstrations_by_teacher_skill ON demonstrations (teacher_id, skill_id, status);
 """
 

@@ -138,7 +138,8 @@ class TryOutcome:
                 counts = [f"{k} {what}" for k, what in ((verdicts.count(False), "failed"),
                                                         (verdicts.count(None), "without a verdict")) if k]
                 head = f"no success in {n} of at most {self.max_tries} tries ({', '.join(counts)})"
-            each = "; ".join(f"try {i + 1} ({PLAN_NAMES.get(t.kind, t.kind)}): {t}" for i, t in enumerate(self.tries))
+            each = "; ".join(f"try {i + 1} ({PLAN_NAMES.get(t.kind, t.kind)}): {t}"
+                             for i, t in enumerate(self.tries))
             text = f"{head} — {each}"
         return text + (f" [{self.note}]" if self.note else "")
 
@@ -170,7 +171,8 @@ def _plans(skill: Any, start: np.ndarray, tries: int, random_state: Any, v_avg: 
 def _execute(skill: Any, robot: Robot, camera: Camera, perceive: Any, kind: str, trajectory: Any,
              object_pose: np.ndarray, progress: ProgressThreshold | None) -> TrialResult:
     """One execution, watched by an EarlyMonitor when ``progress`` is given."""
-    early = None if progress is None else EarlyMonitor(skill.goal_model, progress, threshold=skill.goal_threshold)
+    early = None if progress is None else EarlyMonitor(skill.goal_model, progress,
+                                                       threshold=skill.goal_threshold)
     seen: list[tuple[np.ndarray, np.ndarray]] = []
     state: dict[str, Any] = {"passed": 0, "alarm": None, "stop_at": None, "error": None}
 
@@ -256,7 +258,8 @@ def learn_progress(demoset: Any, skill: Any) -> tuple[ProgressThreshold | None, 
 
 
 def return_to_start(robot: Robot, start_pose: np.ndarray) -> str:
-    """The default reset between tries: the held arm moves back to ``start_pose`` (shape (7,), robot frame)."""
+    """The default reset between tries: the held arm moves back to ``start_pose`` (shape (7,), robot
+    frame)."""
     robot.set_compliant(False)
     report = robot.move_to(start_pose)
     if not getattr(report, "executed", True):

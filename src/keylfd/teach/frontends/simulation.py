@@ -79,7 +79,8 @@ def set_lid(world: World, angle_deg: float) -> str:
 
 
 class SimulatedWorld:
-    """The simulator the terminal front end teaches on; ``world`` is replaced by ``reset`` (a new object pose).
+    """The simulator the terminal front end teaches on; ``world`` is replaced by ``reset`` (a new object
+    pose).
 
     Parameters
     ----------
@@ -200,7 +201,8 @@ def set_hinge(world: World, hinge: Hinge, value: float) -> None:
 
 
 class Held:
-    """What the teacher holds by hand: name -> (FreeBody, pose (7,)) or (Hinge, value), re-applied every tick."""
+    """What the teacher holds by hand: name -> (FreeBody, pose (7,)) or (Hinge, value), re-applied every
+    tick."""
 
     def __init__(self) -> None:
         self.things: dict[str, tuple[Any, Any]] = {}
@@ -317,7 +319,8 @@ def scene_geometry(world: World) -> SceneGeometry:
             v0, nv = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
             f0, nf = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
             vertices, faces = model.mesh_vert[v0 : v0 + nv].copy(), model.mesh_face[f0 : f0 + nf].copy()
-        shapes.append(GeomShape(gid, body, kind, model.geom_size[gid].copy(), rgba, pos, quat, vertices, faces))
+        shapes.append(GeomShape(gid, body, kind, model.geom_size[gid].copy(), rgba, pos, quat, vertices,
+                                faces))
     # Bodies welded to the world (the table, a static bowl) never move.
     moving = np.array([b for b in range(1, model.nbody) if int(model.body_weldid[b]) != 0], dtype=int)
     return SceneGeometry(scene_key(world), int(model.nbody), moving, tuple(shapes))

@@ -59,7 +59,8 @@ HELP = """Say (type) the commands of the paper's Table 1:
   watch me do it | I will guide you | start here | go here | end here | close your hand | open your hand
 keylfd's additions: learn | try it (up to --tries plans, resetting the scene after a failure;
   early stop unless --no-early-stop)
-Simulator actions: move X Y Z QW QX QY QZ (object frame) | lid DEG | reset [POSE] | wait SECONDS | help | quit"""
+Simulator actions: move X Y Z QW QX QY QZ (object frame) | lid DEG | reset [POSE] | wait SECONDS | \
+help | quit"""
 
 
 class Frontend:
@@ -139,7 +140,8 @@ class Frontend:
         world = self.sim.world
         if word == "move":
             if len(values) != 7:
-                raise DataError(f"move: expected X Y Z QW QX QY QZ (7 numbers, object frame), got {len(values)}")
+                raise DataError("move: expected X Y Z QW QX QY QZ (7 numbers, object frame), "
+                                f"got {len(values)}")
             return self._move(world, poses.object_to_robot(world.object_pose(),
                                                            poses.check_pose(np.array(values), "move pose")))
         if word == "lid":
@@ -179,9 +181,9 @@ class Frontend:
         where = "it is back where it was" if back <= MOVE_TOLERANCE_M else \
             f"it could not be brought back (it is {1000 * back:.0f} mm from where it was)"
         self.missed = f"the last move missed its pose by {1000 * dp:.0f} mm, {math.degrees(da):.0f} deg"
-        raise CommandError(f"move: the arm stopped {1000 * dp:.0f} mm and {math.degrees(da):.0f} deg from the pose "
-                           f"(tolerance {1000 * MOVE_TOLERANCE_M:.0f} mm, {MOVE_TOLERANCE_DEG:.0f} deg: out of "
-                           f"reach or blocked); {where}")
+        raise CommandError(f"move: the arm stopped {1000 * dp:.0f} mm and {math.degrees(da):.0f} deg "
+                           f"from the pose (tolerance {1000 * MOVE_TOLERANCE_M:.0f} mm, "
+                           f"{MOVE_TOLERANCE_DEG:.0f} deg: out of reach or blocked); {where}")
 
     def run_script(self, lines: Iterable[str]) -> str | None:
         """Run the lines until ``quit`` or their end; :meth:`script_problem` at the end."""

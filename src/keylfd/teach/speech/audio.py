@@ -37,7 +37,8 @@ def _to_float(frames: bytes, width: int, path: str) -> np.ndarray:
 
 #: Leading bytes of formats people record speech in, and their names.
 _MAGIC = ((b"ID3", "an MP3 file"), (b"\xff\xfb", "an MP3 file"), (b"\xff\xf3", "an MP3 file"),
-          (b"OggS", "an Ogg (Vorbis/Opus) file"), (b"fLaC", "a FLAC file"), (b"\x1aE\xdf\xa3", "a WebM/Matroska file"),
+          (b"OggS", "an Ogg (Vorbis/Opus) file"), (b"fLaC", "a FLAC file"),
+          (b"\x1aE\xdf\xa3", "a WebM/Matroska file"),
           (b"FORM", "an AIFF file"), (b"#!AMR", "an AMR file"))
 
 

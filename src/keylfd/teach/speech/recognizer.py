@@ -85,8 +85,8 @@ def grammar(garbage_weight: float = GARBAGE_WEIGHT, short_weight: float = SHORT_
     The commands of :data:`SHORT_COMMANDS` have the prior weight ``short_weight`` within the
     command branch, the others 1.
     """
-    commands = " | ".join(f"/{short_weight if c in SHORT_COMMANDS else 1:g}/ ( {' '.join(c.phrase.lower().split())} )"
-                          for c in TABLE1)
+    commands = " | ".join(f"/{short_weight if c in SHORT_COMMANDS else 1:g}/ "
+                          f"( {' '.join(c.phrase.lower().split())} )" for c in TABLE1)
     phones = " | ".join(_GARBAGE_PREFIX + p.lower() for p in PHONES)
     return ("#JSGF V1.0;\ngrammar keylfd;\n"
             f"public <utterance> = /1/ <command> | /{garbage_weight:g}/ <garbage>;\n"
@@ -114,7 +114,8 @@ def _dictionary(cmudict: str) -> str:
     missing = words - set(prons)
     if missing:
         raise FormatError(f"{cmudict}: no pronunciation for {', '.join(sorted(missing))}")
-    lines = [f"{w}{'' if i == 0 else f'({i + 1})'} {p}" for w, ps in sorted(prons.items()) for i, p in enumerate(ps)]
+    lines = [f"{w}{'' if i == 0 else f'({i + 1})'} {p}"
+             for w, ps in sorted(prons.items()) for i, p in enumerate(ps)]
     lines += [f"{_GARBAGE_PREFIX}{p.lower()} {p}" for p in PHONES]
     return "\n".join(lines) + "\n"
 
@@ -165,7 +166,8 @@ class Recognizer:
         try:
             import pocketsphinx
         except ImportError as err:  # pragma: no cover - the speech extra is missing
-            raise FormatError("speech recognition needs the 'speech' extra (pip install keylfd[speech])") from err
+            raise FormatError("speech recognition needs the 'speech' extra "
+                              "(pip install keylfd[speech])") from err
         self.garbage_weight, self.short_weight = garbage_weight, short_weight
         model = _model_dir()
         self._tmp = tempfile.TemporaryDirectory(prefix="keylfd-speech-")
@@ -180,9 +182,10 @@ class Recognizer:
         # pocketsphinx's FSG search sometimes ends without reaching the grammar's final state
         # ("Final result does not match the grammar") when it inserts silence / filler words
         # inside a phrase; such an utterance is decoded again without filler insertion.
-        self._fallback = pocketsphinx.Decoder(hmm=os.path.join(model, "en-us"), dict=dict_path, bestpath=False,
-                                              wip=WORD_PENALTY, silprob=SILENCE_PROB, loglevel="FATAL",
-                                              fsgusefiller=False, **{**BEAMS, **decoder_options})
+        self._fallback = pocketsphinx.Decoder(hmm=os.path.join(model, "en-us"), dict=dict_path,
+                                              bestpath=False, wip=WORD_PENALTY, silprob=SILENCE_PROB,
+                                              loglevel="FATAL", fsgusefiller=False,
+                                              **{**BEAMS, **decoder_options})
         self._fallback.add_jsgf_string("commands", grammar(garbage_weight, short_weight))
         self._fallback.activate_search("commands")
 

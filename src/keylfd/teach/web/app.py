@@ -92,7 +92,8 @@ class WebTeacher:
     def __init__(self, db: str | os.PathLike, *, teacher: str = "teacher",
                  skills: tuple[str, ...] | list[str] = ("close_box",), pose: int = 1, seed: int = 0,
                  host: str = "127.0.0.1", port: int = DEFAULT_PORT, allow_remote: bool = False,
-                 token: str | None = None, rate_hz: float = 15.0, session_options: dict[str, Any] | None = None):
+                 token: str | None = None, rate_hz: float = 15.0,
+                 session_options: dict[str, Any] | None = None):
         sim.check_skills(skills)
         token = check_host(host, allow_remote, token)
         options = {"near": sim.TABLE_SPOT.copy(), "reset_scene": self._retry_reset, **(session_options or {})}
@@ -174,7 +175,8 @@ class WebTeacher:
             self._worker.shutdown(wait=True)
 
     def _in_session_thread(self, fn: Any, *args: Any) -> Any:
-        """Run ``fn(*args)`` on the session thread (the only one that touches the store) and return its result."""
+        """Run ``fn(*args)`` on the session thread (the only one that touches the store) and return its
+        result."""
         return self._worker.submit(fn, *args).result()
 
     def _close(self) -> None:
@@ -243,7 +245,8 @@ class WebTeacher:
             self._busy.clear()
 
     def spoken(self, content: bytes, name: str) -> Feedback | None:
-        """Carry out the command spoken in an uploaded WAV file; None (and a notice) when none is recognised."""
+        """Carry out the command spoken in an uploaded WAV file; None (and a notice) when none is
+        recognised."""
         return self._heard(self._in_session_thread(self.speech.recognize, content, name), name)
 
     def talk(self) -> Feedback | None:
@@ -258,14 +261,16 @@ class WebTeacher:
         return None
 
     def set_hand_target(self, pose: np.ndarray) -> None:
-        """Where the teacher's hand moves the released arm's end effector (7,); applied by the refresh thread."""
+        """Where the teacher's hand moves the released arm's end effector (7,); applied by the refresh
+        thread."""
         with self.lock:
             if not self.scene.set_hand_target(pose):
                 self.notice = "the arm is held: say \"release your arm\" to guide it"
                 self.refresh_panel()
 
     def move_object(self, name: str, pose: np.ndarray, hold: bool = True) -> None:
-        """Put the free body ``name`` at ``pose`` (7,); while ``hold`` it stays there, else it falls freely."""
+        """Put the free body ``name`` at ``pose`` (7,); while ``hold`` it stays there, else it falls
+        freely."""
         with self.lock:
             self.scene.move_object(name, pose, hold)
 

@@ -29,7 +29,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The web UI's own options (``--host``, ``--port``, ``--allow-remote``, ``--token``)."""
     parser.add_argument("--host", default="127.0.0.1",
                         help="address of the web UI (default 127.0.0.1; another needs --allow-remote)")
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"web UI port (default {DEFAULT_PORT})")
+    parser.add_argument("--port", type=int, default=DEFAULT_PORT,
+                        help=f"web UI port (default {DEFAULT_PORT})")
     parser.add_argument("--allow-remote", action="store_true",
                         help="allow serving on an address other than 127.0.0.1, protected by a token")
     parser.add_argument("--token", default=None,
@@ -65,7 +66,8 @@ def serve(args: argparse.Namespace) -> int:
     app = WebTeacher(args.db, teacher=getattr(args, "teacher", None) or "teacher", skills=skills,
                      pose=getattr(args, "pose", None) or 1, seed=seed,
                      host=getattr(args, "host", "127.0.0.1"), port=getattr(args, "port", DEFAULT_PORT),
-                     allow_remote=bool(getattr(args, "allow_remote", False)), token=getattr(args, "token", None),
+                     allow_remote=bool(getattr(args, "allow_remote", False)),
+                     token=getattr(args, "token", None),
                      session_options=options)
     # Ctrl-C stops the server even when it was started as a background job, which a
     # non-interactive shell starts with SIGINT ignored (Python then raises no KeyboardInterrupt).

@@ -66,12 +66,14 @@ def check_host(host: str, allow_remote: bool, token: str | None) -> str | None:
     except ValueError:
         raise CommandError(f"--host must be an IP address, got {host!r}") from None
     if token is not None and not _TOKEN.fullmatch(token):
-        raise CommandError("--token: use 8 or more letters, digits, '-' or '_' (it goes into URLs and a cookie)")
+        raise CommandError("--token: use 8 or more letters, digits, '-' or '_' "
+                           "(it goes into URLs and a cookie)")
     return token or secrets.token_urlsafe(18)
 
 
 def request_token(request: Request) -> tuple[str | None, bool]:
-    """The token a request presents and whether it came in the URL (else the cookie); (None, False) if none."""
+    """The token a request presents and whether it came in the URL (else the cookie); (None, False) if
+    none."""
     query = urllib.parse.parse_qs(urllib.parse.urlsplit(request.path).query)
     if query.get("token"):
         return query["token"][0], True
@@ -118,7 +120,8 @@ class TokenGate:
         conn = http.client.HTTPConnection("127.0.0.1", self.target_port, timeout=30)
         try:
             enc = headers.get("Accept-Encoding")
-            conn.request("GET", path, headers={**({"Accept-Encoding": enc} if enc else {}), **self.upstream_headers})
+            conn.request("GET", path,
+                         headers={**({"Accept-Encoding": enc} if enc else {}), **self.upstream_headers})
             resp = conn.getresponse()
             return resp.status, resp.reason, resp.getheaders(), resp.read()
         finally:
@@ -128,12 +131,14 @@ class TokenGate:
         token, in_url = request_token(request)
         if not self._valid(token):
             self.refused_ += 1
-            return connection.respond(403, "Forbidden: this keylfd teaching UI needs its token (?token=...)\n")
+            return connection.respond(403,
+                                      "Forbidden: this keylfd teaching UI needs its token (?token=...)\n")
         if request.headers.get("Upgrade", "").lower() == "websocket":
             return None
         # Pass the path on without the token, so it never reaches viser or its logs.
         parts = urllib.parse.urlsplit(request.path)
-        query = urllib.parse.urlencode([(k, v) for k, v in urllib.parse.parse_qsl(parts.query) if k != "token"])
+        query = urllib.parse.urlencode([(k, v) for k, v in urllib.parse.parse_qsl(parts.query)
+                                        if k != "token"])
         path = parts.path + (f"?{query}" if query else "")
         status, reason, upstream, body = await asyncio.to_thread(self._fetch, path, request.headers)
         headers = Headers()

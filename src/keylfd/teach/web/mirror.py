@@ -71,7 +71,8 @@ def _angle(q1: np.ndarray, q2: np.ndarray) -> float:
 
 
 def learned_state_frames(skill: Any, object_pose: np.ndarray) -> list[tuple[str, np.ndarray]]:
-    """Labelled robot-frame poses, shape (7,) each, of a Skill's action-model state means at ``object_pose`` (7,)."""
+    """Labelled robot-frame poses, shape (7,) each, of a Skill's action-model state means at ``object_pose``
+    (7,)."""
     means = poses.project_to_se3(np.asarray(skill.action_model.means_, dtype=float), "action model means")
     return [(f"s{i}", p) for i, p in enumerate(poses.object_to_robot(poses.check_pose(object_pose), means))]
 
@@ -80,7 +81,8 @@ def learned_state_frames(skill: Any, object_pose: np.ndarray) -> list[tuple[str,
 LABEL_MERGE_M = 0.01
 
 
-def merged_labels(points: list[tuple[str, np.ndarray]], within: float = LABEL_MERGE_M) -> list[tuple[str, np.ndarray]]:
+def merged_labels(points: list[tuple[str, np.ndarray]],
+                  within: float = LABEL_MERGE_M) -> list[tuple[str, np.ndarray]]:
     """(text, position (3,)) of one label per spot: labels whose positions lie within ``within`` of a
     spot's first are joined with " · " and shown at that first position (greedy, in order)."""
     spots: list[tuple[list[str], np.ndarray]] = []
@@ -164,7 +166,8 @@ class SceneMirror:
                 continue
             self.scene.add_mesh_simple(
                 name, np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces, dtype=np.uint32),
-                color=tuple(int(255 * c) for c in g.rgba[:3]), opacity=None if g.rgba[3] >= 1.0 else float(g.rgba[3]),
+                color=tuple(int(255 * c) for c in g.rgba[:3]),
+                opacity=None if g.rgba[3] >= 1.0 else float(g.rgba[3]),
                 position=g.pos.copy(), wxyz=g.quat.copy(), flat_shading=False)
             self.n_geoms_ += 1
         # Bodies welded to the world (the table, a static bowl) never move; skip them when updating.
@@ -224,7 +227,8 @@ class SceneMirror:
         """
         self.clear(group)
         handles = []
-        checked = [(label, poses.check_pose(pose, f"{group} frame {i}")) for i, (label, pose) in enumerate(frames)]
+        checked = [(label, poses.check_pose(pose, f"{group} frame {i}"))
+                   for i, (label, pose) in enumerate(frames)]
         for i, (_, p) in enumerate(checked):
             handles.append(self.scene.add_frame(f"/overlay/{group}/f{i}", axes_length=axes_length,
                                                 axes_radius=axes_length / 12, origin_radius=axes_length / 6,

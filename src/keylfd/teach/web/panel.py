@@ -82,16 +82,19 @@ class TeachingPanel:
             gui.add_button("send").on_click(lambda _e: self._send())
             upload = gui.add_upload_button("spoken command (WAV file)", mime_type="audio/*",
                                            hint="a recorded utterance of one of the 11 commands")
-            upload.on_upload(lambda e: self._safe(self.app.spoken, e.target.value.content, e.target.value.name))
+            upload.on_upload(lambda e: self._safe(self.app.spoken, e.target.value.content,
+                                                  e.target.value.name))
             if microphone_available():
                 gui.add_button(f"push to talk ({TALK_SECONDS:g} s, robot's microphone)").on_click(
                     lambda _e: self._safe(self.app.talk))
         ee = app.scene.ee_pose()
         with gui.add_folder("Hand (guide the released arm)"):
-            self.hand_xyz = gui.add_vector3("hand target (m)", tuple(round(float(v), 4) for v in ee[:3]), step=0.001)
+            self.hand_xyz = gui.add_vector3("hand target (m)", tuple(round(float(v), 4) for v in ee[:3]),
+                                            step=0.001)
             self.hand_rot = gui.add_vector3("hand rotation (deg)", _euler(ee[3:]), step=0.1)
             gui.add_button("guide hand to target").on_click(lambda _e: self._safe(self._guide_from_inputs))
-        self.hand_gizmo = scene.add_transform_controls("/gizmo/hand", scale=0.15, position=ee[:3], wxyz=ee[3:])
+        self.hand_gizmo = scene.add_transform_controls("/gizmo/hand", scale=0.15, position=ee[:3],
+                                                       wxyz=ee[3:])
         self.hand_gizmo.on_update(self._on_hand_gizmo)
         self._dragging_hand = False
         self._hand_sent: np.ndarray | None = ee
@@ -102,7 +105,8 @@ class TeachingPanel:
         self._object_sent: np.ndarray | None = None
         self._object_widgets: list[Any] = []
         with gui.add_folder("Scene"):
-            self.pose_choice = gui.add_dropdown("object pose", ("1", "2", "3"), initial_value=str(app.scene.pose))
+            self.pose_choice = gui.add_dropdown("object pose", ("1", "2", "3"),
+                                                initial_value=str(app.scene.pose))
             gui.add_button("reset scene").on_click(lambda _e: self._safe(self._reset))
             gui.add_button("show point cloud").on_click(lambda _e: self._safe(self._cloud))
             gui.add_button("hide point cloud").on_click(lambda _e: self.app.mirror.clear("cloud"))
@@ -137,7 +141,8 @@ class TeachingPanel:
 
     def _on_hand_gizmo(self, event: Any) -> None:
         self._dragging_hand = event.phase != "end"
-        target = np.concatenate([np.asarray(event.target.position, float), np.asarray(event.target.wxyz, float)])
+        target = np.concatenate([np.asarray(event.target.position, float),
+                                 np.asarray(event.target.wxyz, float)])
         self._hand_sent = target
         self.hand_xyz.value = tuple(round(float(v), 4) for v in target[:3])
         self.hand_rot.value = _euler(target[3:])
@@ -172,8 +177,10 @@ class TeachingPanel:
             if not bodies and not hinges:
                 self._object_widgets.append(gui.add_markdown("Nothing in this scene can be moved by hand."))
             self.hold = gui.add_checkbox("hold what I move", True,
-                                         hint="held things stay where you put them; unticked they fall freely")
-            self.hold.on_update(lambda e: None if self.hold.value or e.client is None else self.app.release_objects())
+                                         hint="held things stay where you put them; "
+                                              "unticked they fall freely")
+            self.hold.on_update(lambda e: None if self.hold.value or e.client is None
+                                else self.app.release_objects())
             self._object_widgets.append(self.hold)
             self.object_choice = None
             if bodies:
@@ -227,7 +234,8 @@ class TeachingPanel:
         body = self._selected()
         if body is None:
             return
-        pose = np.concatenate([np.asarray(event.target.position, float), np.asarray(event.target.wxyz, float)])
+        pose = np.concatenate([np.asarray(event.target.position, float),
+                               np.asarray(event.target.wxyz, float)])
         self._object_sent = pose
         self._safe(self.app.move_object, body.name, pose, self.hold.value)
 
@@ -252,7 +260,8 @@ class TeachingPanel:
                 slider.value = round(value, 0 if hinge.angular else 3)
 
     def current_keyframes(self) -> list[tuple[str, np.ndarray]]:
-        """(label, robot-frame pose) of the keyframes of the demonstration in progress, else of the last one."""
+        """(label, robot-frame pose) of the keyframes of the demonstration in progress, else of the last
+        one."""
         return self.app.teaching.shown_keyframes()
 
     def refresh(self) -> None:
@@ -276,7 +285,7 @@ class TeachingPanel:
         labels = [f"{lab} {np.round(p[:3], 3).tolist()}" for lab, p in kfs]
         if labels != self._shown_keyframes:
             app.mirror.show_frames("keyframes", kfs, KEYFRAME_COLOUR)
-            title = "Keyframes of this demonstration" if s.keyframes else "Keyframes of the last demonstration"
+            title = f"Keyframes of {'this' if s.keyframes else 'the last'} demonstration"
             self.keyframes.content = f"**{title}:**\n\n" + ("\n".join(f"- {lab}" for lab in
                                                                     labels) or "none yet")
             self._shown_keyframes = labels

@@ -166,7 +166,8 @@ class LiveScene:
         return self.world.object_pose()
 
     def outcome(self) -> Any:
-        """The simulator's ground truth (``Outcome``: ``success``, ``reason``), which the goal model estimates."""
+        """The simulator's ground truth (``Outcome``: ``success``, ``reason``), which the goal model
+        estimates."""
         return self.world.outcome()
 
     def close(self) -> None:

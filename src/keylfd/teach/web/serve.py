@@ -41,7 +41,8 @@ def _viser_behind_gate(secret: str | None) -> Iterator[None]:
         def check(connection: Any, request: Any) -> Any:
             given = request.headers.get(GATE_HEADER, "")
             if not hmac.compare_digest(given.encode(), secret.encode()):
-                return connection.respond(403, "Forbidden: open the keylfd teaching UI through its token gate\n")
+                return connection.respond(403,
+                                          "Forbidden: open the keylfd teaching UI through its token gate\n")
             return None if process_request is None else process_request(connection, request)
 
         return original(handler, *args, process_request=check, **kwargs)

@@ -1,4 +1,5 @@
-"""Spoken commands in the web UI: a WAV file uploaded from the page, or push-to-talk on the server's microphone.
+"""Spoken commands in the web UI: a WAV file uploaded from the page, or push-to-talk on the server's
+microphone.
 
 viser's page cannot record the browser's microphone, so the page offers an
 upload button for a recorded utterance and, where the machine running keylfd

@@ -73,7 +73,8 @@ class Teaching:
         page ("" if none)."""
         session, note = self.session, ""
         if fb.ok and fb.command == Command.END.phrase and demo_id is not None:
-            self.last_keyframes = [(f"{i + 1} {k['command']}", k["ee_pose"] if "ee_pose" in k else k["box_pose"])
+            self.last_keyframes = [(f"{i + 1} {k['command']}",
+                                    k["ee_pose"] if "ee_pose" in k else k["box_pose"])
                                    for i, k in enumerate(self.store.keyframe_data(demo_id))]
         if fb.ok and fb.command == Command.LEARN.phrase:
             self.learned_frames, note = self._learned_frames(scene)
@@ -94,7 +95,8 @@ class Teaching:
         return learned_frames_seen(skill, scene, self.options.get("perceive"), self.session.near)
 
     def shown_keyframes(self) -> list[tuple[str, np.ndarray]]:
-        """(label, robot-frame pose) of the keyframes of the demonstration in progress, else of the last one."""
+        """(label, robot-frame pose) of the keyframes of the demonstration in progress, else of the last
+        one."""
         kfs = self.session.keyframes
         if not kfs:
             return list(self.last_keyframes)
