@@ -41,8 +41,8 @@ from keylfd.robot import Camera, Robot
 from keylfd.teach.capture import CapturedKeyframe, Perceive, capture_keyframe
 from keylfd.teach.names import check_name
 from keylfd.teach.phrases import Command, normalize, parse_command, suggest
-from keylfd.teach.states import TRANSITIONS, Mode, State, valid_commands, why_invalid
 from keylfd.teach.speech.voice import Speaker
+from keylfd.teach.states import TRANSITIONS, Mode, State, valid_commands, why_invalid
 
 log = logging.getLogger(__name__)
 

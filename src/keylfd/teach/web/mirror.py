@@ -1,9 +1,11 @@
 """The simulated world mirrored in a viser scene: MuJoCo geoms as meshes, keyframe and state frames.
 
-Every MuJoCo body becomes a viser frame node ``/sim/b<id>`` whose pose follows
-``data.xpos`` / ``data.xquat``; every visible geom becomes a mesh child of its
-body's node at its fixed body-frame offset (``model.geom_pos`` /
-``model.geom_quat``), so one update per *moving* body moves all its geoms.
+What is drawn comes from :func:`keylfd.teach.frontends.simulation.scene_geometry` and
+:func:`~keylfd.teach.frontends.simulation.body_poses` (this module imports no simulator).
+Every body becomes a viser frame node ``/sim/b<id>`` whose pose follows its
+position and quaternion; every visible geom becomes a mesh child of its
+body's node at its fixed body-frame offset (:class:`~keylfd.teach.frontends.simulation.GeomShape`),
+so one update per *moving* body moves all its geoms.
 Bodies welded to the world are placed once.  The meshes come from
 ``trimesh.creation`` (a hard dependency of viser): boxes, icospheres (spheres,
 scaled for ellipsoids), capsules and cylinders with MuJoCo's size conventions
@@ -115,7 +117,7 @@ def learned_frames_seen(skill: Any, world: Any, perceive: Any, near: np.ndarray 
 
 
 class SceneMirror:
-    """MuJoCo model + data shown in a viser scene.
+    """A simulated scene (its SceneGeometry and body poses) shown in a viser scene.
 
     Parameters
     ----------

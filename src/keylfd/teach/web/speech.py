@@ -5,7 +5,7 @@ viser's page cannot record the browser's microphone, so the page offers an
 upload button for a recorded utterance and, where the machine running keylfd
 (the robot's) has a microphone, a push-to-talk button that records a few
 seconds from it with sounddevice.  Both are decoded by
-:class:`keylfd.teach.speech.Recognizer` (the 11 commands of Table 1 with
+:class:`keylfd.teach.speech.recognizer.Recognizer` (the 11 commands of Table 1 with
 garbage-loop rejection), loaded on first use.
 """
 
