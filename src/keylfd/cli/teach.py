@@ -9,8 +9,6 @@ import os
 import sys
 from typing import Any
 
-import numpy as np
-
 from keylfd.errors import FormatError
 from keylfd.ranges import int_arg, seed_arg
 from keylfd.teach.names import MAX_NAME_LENGTH, check_name, printable
@@ -48,7 +46,8 @@ def _sessions_export(args: argparse.Namespace) -> int:
         from keylfd.ros.exporter import export_bag
 
         with _open_existing(args.db) as store:
-            r = export_bag(store, args.output, teacher=args.teacher, skill=args.skill, base_frame=args.base_frame)
+            r = export_bag(store, args.output, teacher=args.teacher, skill=args.skill,
+                           base_frame=args.base_frame)
         print(f"wrote {r.n_demos} demonstrations ({r.n_keyframes} keyframes) to the ROS 2 bag {r.path}")
         return 0
     with _open_existing(args.db) as store:
@@ -59,8 +58,8 @@ def _sessions_export(args: argparse.Namespace) -> int:
 
 
 def _recognize(args: argparse.Namespace) -> int:
-    from keylfd.teach.audio import read_wav
-    from keylfd.teach.speech import Recognizer
+    from keylfd.teach.speech.audio import read_wav
+    from keylfd.teach.speech.recognizer import Recognizer
 
     audio = [(path, read_wav(path)) for path in args.wav]  # every file is checked before decoding starts
     recognizer = Recognizer()
@@ -81,22 +80,21 @@ def _recognize(args: argparse.Namespace) -> int:
 def _teach(args: argparse.Namespace) -> int:
     check_name(args.teacher, "--teacher")  # before anything is opened or written
     if args.web:
-        from keylfd.teach.web import serve
+        from keylfd.teach.web.command import serve
 
         args.skills = [args.skill]
         return serve(args)
-    from keylfd.sim import layout
-    from keylfd.teach.frontend import Frontend, SimulatedWorld
-    from keylfd.teach.session import Session
+    from keylfd.teach.frontends.simulation import TABLE_SPOT, SimulatedWorld
+    from keylfd.teach.frontends.terminal import Frontend
+    from keylfd.teach.session import Session, seeded_learner
     from keylfd.teach.store import Store
-    from keylfd.teach.voice import Speaker
+    from keylfd.teach.speech.voice import Speaker
 
     script = None if args.script is None else _read_script(args.script)
     sim = SimulatedWorld(args.skill, seed=args.seed, pose=args.pose)
     store = Store(args.db)
-    near = np.array([*layout.OBJECT_CENTRE_XY, layout.TABLE_TOP_Z])
-    session = Session(sim, sim, store, teacher=args.teacher, skills=(args.skill,), near=near,
-                      learner=lambda demos: _learn(demos, args.seed),
+    session = Session(sim, sim, store, teacher=args.teacher, skills=(args.skill,), near=TABLE_SPOT.copy(),
+                      learner=seeded_learner(args.seed),
                       speaker=Speaker(enabled=args.speak), tries=args.tries, early_stop=args.early_stop,
                       reset_scene=sim.reset_for_retry, random_state=args.seed)
     frontend = Frontend(session, sim)
@@ -105,7 +103,7 @@ def _teach(args: argparse.Namespace) -> int:
         if script is not None:
             problem = frontend.run_script(script)
         elif args.listen:
-            from keylfd.teach.speech import Recognizer
+            from keylfd.teach.speech.recognizer import Recognizer
 
             frontend.listen(Recognizer())
         else:
@@ -134,18 +132,13 @@ def _read_script(path: str) -> list[str]:
                           f"(line {line}); save the script as UTF-8") from None
 
 
-def _learn(demos: Any, seed: int) -> Any:
-    from keylfd.skill import Skill
-
-    return Skill.learn(demos, random_state=seed)
-
-
 def register(subparsers: Any) -> None:
     """Add ``teach`` (with ``teach recognize``), ``sessions list`` and ``sessions export``."""
     t = subparsers.add_parser(
         "teach", help="teach a skill on the simulator by typed commands; recognise spoken commands",
-        description="A teaching session on the simulator: type the paper's Table 1 phrases (with completion), "
-                    "keylfd's 'learn' and 'try it', and simulator actions (move / lid / reset / wait); "
+        description="A teaching session on the simulator: type the paper's Table 1 phrases "
+                    "(with completion), keylfd's 'learn' and 'try it', and simulator actions "
+                    "(move / lid / reset / wait); "
                     "'help' lists them.  --script runs the same lines from a file.")
     t.add_argument("--skill", default="close_box", choices=("touch", "close_box", "pour"),
                    help="the skill (scene) to teach")
@@ -155,25 +148,29 @@ def register(subparsers: Any) -> None:
     t.add_argument("--seed", type=seed_arg, default=0, help="simulator and learning seed, 0..2**32-1")
     t.add_argument("--pose", type=int, default=1, choices=(1, 2, 3), help="initial object pose")
     t.add_argument("--script", default=None, metavar="FILE",
-                   help="run the lines of FILE (UTF-8) instead of a terminal; exit status 1 when a line was not "
-                        "carried out or a demonstration is left open at the end (2 for a bad file or option)")
+                   help="run the lines of FILE (UTF-8) instead of a terminal; exit status 1 when a line "
+                        "was not carried out or a demonstration is left open at the end (2 for a bad "
+                        "file or option)")
     t.add_argument("--no-speak", dest="speak", action="store_false",
                    help="do not speak feedback (it is spoken with espeak-ng when installed)")
     t.add_argument("--listen", action="store_true",
                    help="take the commands from the microphone (speech extra) instead of typed lines")
     t.add_argument("--tries", type=int_arg(1, 100), default=3, metavar="K",
-                   help="'try it' tries at most K (1..100) plans, resetting the scene after each failure (default 3)")
+                   help="'try it' tries at most K (1..100) plans, resetting the scene after each "
+                        "failure (default 3)")
     t.add_argument("--no-early-stop", dest="early_stop", action="store_false",
                    help="let 'try it' run every trajectory to its end instead of stopping it once the goal "
                         "model's running score falls below its progress threshold")
     t.add_argument("--web", action="store_true", help="serve the teaching UI in a browser instead (viser)")
-    from keylfd.teach import web
+    from keylfd.teach.web import command as web
 
     web.add_arguments(t)
     t.set_defaults(func=_teach)
     tsub = t.add_subparsers(dest="teach_command", metavar="ACTION")
-    rec = tsub.add_parser("recognize", help="recognise the spoken command in WAV files (or reject the speech)")
-    rec.add_argument("wav", nargs="+", metavar="WAV", help="WAV file(s); 16 kHz mono 16-bit, others converted")
+    rec = tsub.add_parser("recognize",
+                          help="recognise the spoken command in WAV files (or reject the speech)")
+    rec.add_argument("wav", nargs="+", metavar="WAV",
+                     help="WAV file(s); 16 kHz mono 16-bit, others converted")
     rec.add_argument("--json", action="store_true", help="one JSON object per file: file, command, score")
     rec.set_defaults(func=_recognize)
 
@@ -190,6 +187,8 @@ def register(subparsers: Any) -> None:
     ex.add_argument("-o", "--output", required=True, metavar="DEMOS",
                     help="output file (DemoSet.save format) or, with --format bag, the bag directory")
     ex.add_argument("--format", choices=("npz", "bag"), default="npz",
-                    help="npz: a DemoSet file; bag: a ROS 2 mcap bag directory (extra 'ros', see keylfd.ros.exporter)")
-    ex.add_argument("--base-frame", default="base_link", help="with --format bag: the frame_id of the messages")
+                    help="npz: a DemoSet file; bag: a ROS 2 mcap bag directory (extra 'ros', "
+                         "see keylfd.ros.exporter)")
+    ex.add_argument("--base-frame", default="base_link",
+                    help="with --format bag: the frame_id of the messages")
     ex.set_defaults(func=_sessions_export)

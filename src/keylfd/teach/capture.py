@@ -17,6 +17,7 @@ import numpy as np
 
 from keylfd import poses
 from keylfd.errors import DataError
+from keylfd.robot import Camera, Robot
 from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW
 from keylfd.perception.sequence import relative_features
 
@@ -79,7 +80,7 @@ def object_segment(cloud: Any, box_pose: np.ndarray, box_size: np.ndarray,
     return xyz[inside].astype(np.float32), rgb[inside].astype(np.uint8)
 
 
-def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: str,
+def capture_keyframe(robot: Robot, camera: Camera, perceive: Perceive, *, command: str,
                      kinesthetic: bool, object_pose: np.ndarray | None,
                      near: np.ndarray | None = None, now: float | None = None) -> CapturedKeyframe:
     """Capture a keyframe now.
@@ -116,7 +117,8 @@ def capture_keyframe(robot: Any, camera: Any, perceive: Perceive, *, command: st
     percept = perceive(cloud, near=hint)
     goal = np.asarray(percept.features, dtype=np.float64)
     if goal.ndim != 1 or not np.isfinite(goal).all():
-        raise DataError(f"goal keyframe at {command!r}: perception gave a non-finite or non-vector feature array {goal.shape}")
+        raise DataError(f"goal keyframe at {command!r}: perception gave a non-finite or non-vector "
+                        f"feature array {goal.shape}")
     box_pose = poses.check_pose(percept.box_pose, f"box pose at {command!r}")
     box_size = np.asarray(percept.box_size, dtype=np.float64)
     ref = box_pose if object_pose is None else object_pose

@@ -1,10 +1,11 @@
-"""Spoken commands in the web UI: a WAV file uploaded from the page, or push-to-talk on the server's microphone.
+"""Spoken commands in the web UI: a WAV file uploaded from the page, or push-to-talk on the server's
+microphone.
 
 viser's page cannot record the browser's microphone, so the page offers an
 upload button for a recorded utterance and, where the machine running keylfd
 (the robot's) has a microphone, a push-to-talk button that records a few
 seconds from it with sounddevice.  Both are decoded by
-:class:`keylfd.teach.speech.Recognizer` (the 11 commands of Table 1 with
+:class:`keylfd.teach.speech.recognizer.Recognizer` (the 11 commands of Table 1 with
 garbage-loop rejection), loaded on first use.
 """
 
@@ -16,7 +17,7 @@ import tempfile
 import numpy as np
 
 from keylfd.errors import FormatError
-from keylfd.teach.audio import SAMPLE_RATE, read_wav
+from keylfd.teach.speech.audio import SAMPLE_RATE, read_wav
 
 #: Seconds one push-to-talk press records.
 TALK_SECONDS = 3.0
@@ -67,7 +68,7 @@ class UploadedSpeech:
         return self._decode(np.asarray(audio).reshape(-1))
 
     def _decode(self, samples: np.ndarray) -> str | None:
-        from keylfd.teach.speech import Recognizer
+        from keylfd.teach.speech.recognizer import Recognizer
 
         if self._recognizer is None:
             self._recognizer = Recognizer()
