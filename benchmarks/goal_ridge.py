@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from keylfd.demo import DemoSet
+from keylfd.data.demonstration import DemoSet
 from keylfd.errors import KeylfdError
 from keylfd.hmm import select_bic
-from keylfd.monitor import GOAL_THRESHOLD
+from keylfd.monitoring.monitor import GOAL_THRESHOLD
 from keylfd.study.analysis import cross_validate, teacher_calibrations
 from keylfd.study.benchmark import BenchmarkRun, score_benchmark
 from keylfd.cli.study import goal_ridge_arg

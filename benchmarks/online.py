@@ -25,8 +25,8 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from keylfd.monitor import GOAL_THRESHOLD, ProgressThreshold
-from keylfd.early import heldout_running
+from keylfd.monitoring.monitor import GOAL_THRESHOLD, ProgressThreshold
+from keylfd.monitoring.progress import heldout_running
 from keylfd.study.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,
                                  executions_from_results, retry_batch, retry_stats)
 from keylfd.study.trials import SKILL_CODES, derived_seed

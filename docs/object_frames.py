@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 #: Points of interest per scene, in the object frame (metres), from the scene modules.

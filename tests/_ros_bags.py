@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 from PIL import Image
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.sim import layout
 
 START_NS = 1_765_000_000 * 1_000_000_000  # an ordinary Unix time, so header stamps are non-zero

@@ -16,7 +16,7 @@ from keylfd.robot import STOP, Camera, Capture, Robot, StopExecution, TrackingRe
 def test_robot_module_imports_no_simulator():
     code = (
         "import sys, keylfd.robot\n"
-        "bad = [m for m in ('mujoco', 'mink', 'keylfd.sim', 'keylfd.action') if m in sys.modules]\n"
+        "bad = [m for m in ('mujoco', 'mink', 'keylfd.sim', 'keylfd.execution.action') if m in sys.modules]\n"
         "print(','.join(bad))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

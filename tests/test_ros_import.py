@@ -145,7 +145,7 @@ def test_an_execution_bag_without_commands_is_monitored(live, tmp_path, capsys):
     from _ros_bags import Msgs, messages
     from rosbags.typesys import Stores, get_typestore
 
-    from keylfd import poses
+    from keylfd.execution import poses
     from keylfd.cli import main
     from keylfd.cli.core import load_observations
 

@@ -13,7 +13,7 @@ pytest.importorskip("mujoco", reason="the sim extra (mujoco, mink) is not instal
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from keylfd.errors import SimulationError  # noqa: E402
-from keylfd.poses import pose_error  # noqa: E402
+from keylfd.execution.poses import pose_error  # noqa: E402
 from keylfd.sim.arm import PANDA_READY, ArmSpec, default_arm_xml  # noqa: E402
 from keylfd.sim.ik import Kinematics  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402

@@ -16,7 +16,7 @@ import pytest
 from keylfd.errors import FormatError
 from keylfd.sim import expert
 from keylfd.cli import sim as commands
-from keylfd.trajectory import Trajectory, spline
+from keylfd.execution.trajectory import Trajectory, spline
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -103,7 +103,7 @@ def test_replay_of_an_expert_trajectory(tmp_path, capsys, frame):
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
 
-    from keylfd import poses as P
+    from keylfd.execution import poses as P
 
     world = World(make_scene("touch", 2), seed=3, camera=False)  # the scene the command will build
     kf = expert.facing("touch", expert.touch_keyframes(), world.object_pose(), world.ee_pose())
@@ -164,7 +164,7 @@ def test_replay_refuses_a_spike_or_step_naming_the_file_row(tmp_path, capsys, fa
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
 
-    from keylfd import poses as P
+    from keylfd.execution import poses as P
 
     world = World(make_scene("close_box", 1), seed=0, camera=False)
     traj = expert.expert_trajectory("close_box", world.object_pose(), world.ee_pose())

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from keylfd import poses as P
+from keylfd.execution import poses as P
 from keylfd.sim import expert
 from keylfd.sim.scenes import close_box, make_scene
 from keylfd.sim.world import World
-from keylfd.trajectory import spline
+from keylfd.execution.trajectory import spline
 
 
 def _world(name: str, pose: int, seed: int = 0, **options) -> World:

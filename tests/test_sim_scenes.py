@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from keylfd import poses as P
+from keylfd.execution import poses as P
 from keylfd.errors import InvalidChoiceError
 from keylfd.sim.scene import CONTACT_LOOSE, EmptyScene, Outcome, Scene, tilt_deg
 from keylfd.sim.scenes import SCENES, close_box, make_scene, pour

@@ -15,8 +15,8 @@ pytest.importorskip("mujoco", reason="the sim extra (mujoco, mink) is not instal
 import mujoco  # noqa: E402
 
 from keylfd.errors import CommandError, DataError, SimulationError  # noqa: E402
-from keylfd.limits import ARM_LIMITS, MotionLimitError, MotionLimits  # noqa: E402
-from keylfd.poses import pose_error  # noqa: E402
+from keylfd.execution.limits import ARM_LIMITS, MotionLimitError, MotionLimits  # noqa: E402
+from keylfd.execution.poses import pose_error  # noqa: E402
 from keylfd.robot import STOP, Camera, Robot, StopExecution  # noqa: E402
 from keylfd.sim import layout  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
@@ -286,7 +286,7 @@ def test_follow_approaches_a_distant_turned_first_pose_on_one_ik_branch(world):
     # configuration the trajectory continues from and tracks it without a jump.
     from scipy.spatial.transform import Rotation
 
-    from keylfd.trajectory import spline
+    from keylfd.execution.trajectory import spline
 
     home = world.ee_pose()
     turn = Rotation.from_euler("z", 150, degrees=True) * Rotation.from_quat(home[3:], scalar_first=True)

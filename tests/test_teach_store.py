@@ -16,7 +16,7 @@ import pytest
 from _teach_fakes import FakeWorld, box_pose
 
 from keylfd.cli import main
-from keylfd.demo import DemoSet
+from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError, FormatError
 from keylfd.perception.features import CENTROID, YAW
 from keylfd.perception.sequence import relative_features

@@ -12,7 +12,7 @@ import pytest
 pytest.importorskip("mujoco", reason="the simulator (sim extra) is needed")
 pexpect = pytest.importorskip("pexpect", reason="pexpect (test extra) drives the terminal")
 
-from keylfd import poses  # noqa: E402
+from keylfd.execution import poses  # noqa: E402
 from keylfd.cli import main  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 

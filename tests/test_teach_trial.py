@@ -7,11 +7,11 @@ import pytest
 from _teach_fakes import FakeWorld
 from scipy.spatial.transform import Rotation
 
-from keylfd import poses
-from keylfd.demo import Demonstration, DemoSet
-from keylfd.early import fit_progress_threshold
+from keylfd.execution import poses
+from keylfd.data.demonstration import Demonstration, DemoSet
+from keylfd.monitoring.progress import fit_progress_threshold
 from keylfd.errors import DataError
-from keylfd.monitor import Verdict
+from keylfd.monitoring.monitor import Verdict
 from keylfd.perception.features import CENTROID, YAW
 from keylfd.robot import STOP
 from keylfd.skill import Skill

@@ -20,7 +20,7 @@ pytest.importorskip("mujoco", reason="the web UI shows the MuJoCo simulation (th
 
 from _teach_web_helpers import box, ee, lid, wait  # noqa: E402
 
-from keylfd import poses  # noqa: E402
+from keylfd.execution import poses  # noqa: E402
 from keylfd.errors import CommandError  # noqa: E402
 
 CHROMIUM = "/usr/bin/chromium"

@@ -18,7 +18,7 @@ pytest.importorskip("mujoco", reason="the web UI shows the MuJoCo simulation (th
 import mujoco  # noqa: E402
 from _teach_web_helpers import box, ee, lid, wait  # noqa: E402
 
-from keylfd import poses  # noqa: E402
+from keylfd.execution import poses  # noqa: E402
 from keylfd.errors import CommandError, InvalidChoiceError  # noqa: E402
 from keylfd.teach.web.gate import check_host  # noqa: E402
 from keylfd.teach.web.mirror import SceneMirror, geom_mesh, learned_state_frames  # noqa: E402

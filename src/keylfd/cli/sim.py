@@ -5,7 +5,7 @@
 ``keylfd sim expert --skill pour --pose 1 [--json]``
     Run the scripted expert (:mod:`keylfd.sim.expert`) and print the outcome.
 ``keylfd sim replay --skill close_box --pose 1 TRAJ.csv [--json]``
-    Execute a trajectory CSV (``keylfd.trajectory`` format) and print the
+    Execute a trajectory CSV (``keylfd.execution.trajectory`` format) and print the
     outcome and the tracking report.  An object-frame file is placed by the
     scene's **true** object pose by default (``--object-pose true``), or by the
     pose that :func:`keylfd.perception.perceive` measures in a camera capture
@@ -118,9 +118,9 @@ def cmd_expert(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from keylfd.sim.expert import prepare_hand, settle
-    from keylfd.trajectory import Trajectory
+    from keylfd.execution.trajectory import Trajectory
 
-    from keylfd.limits import check_motion
+    from keylfd.execution.limits import check_motion
 
     traj = Trajectory.read_csv(args.trajectory)
     if traj.frame == "robot":  # an object-frame file is checked once placed, below
@@ -153,8 +153,8 @@ def with_approach(traj, start: np.ndarray):
     The World checks a trajectory's reachability sample by sample from where the
     arm is; a dense approach segment is checked (and tracked) like the rest.
     """
-    from keylfd import poses
-    from keylfd.trajectory import Trajectory, spline
+    from keylfd.execution import poses
+    from keylfd.execution.trajectory import Trajectory, spline
 
     first = traj.poses()[0]
     dp, da = poses.pose_error(start, first)

@@ -26,7 +26,7 @@ from keylfd.errors import DataError, KeylfdError, ObjectNotFound
 from keylfd.perception.cloud import PointCloud
 from keylfd.perception.features import CENTROID, YAW
 from keylfd.perception.percept import Percept, PerceptionParams, perceive
-from keylfd.poses import robot_to_object, rotation
+from keylfd.execution.poses import robot_to_object, rotation
 
 logger = logging.getLogger(__name__)
 

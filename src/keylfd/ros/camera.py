@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.perception.cloud import PointCloud
 from keylfd.robot import Capture
 from keylfd.ros import BagError

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import InvalidChoiceError
 from keylfd.ros import BagError, messages as m
 from keylfd.ros.bag import Bag, Decode, Stream

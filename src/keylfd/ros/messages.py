@@ -44,7 +44,7 @@ class Framed:
 
 def _pose(position: Any, orientation: Any) -> np.ndarray:
     # Plain arithmetic: a recording holds thousands of poses and only a few are used; those are
-    # checked again (and normalised, see keylfd.poses.check_pose) where they are used.
+    # checked again (and normalised, see keylfd.execution.poses.check_pose) where they are used.
     v = (position.x, position.y, position.z, orientation.w, orientation.x, orientation.y, orientation.z)
     norm2 = v[3] * v[3] + v[4] * v[4] + v[5] * v[5] + v[6] * v[6]
     if not all(math.isfinite(c) for c in v) or not abs(norm2 - 1.0) < 0.02:

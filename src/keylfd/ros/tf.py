@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.ros import BagError
 from keylfd.ros.bag import Stream
 

@@ -2,7 +2,7 @@
 
 They prove the scenes solvable and serve the tests; the learner never sees them.
 Each expert is a short list of end-effector keyframes in the scene's object frame
-(see :mod:`keylfd.sim.scene`), splined by :func:`keylfd.trajectory.spline`,
+(see :mod:`keylfd.sim.scene`), splined by :func:`keylfd.execution.trajectory.spline`,
 placed by the scene's true object pose and tracked by the World's arm.
 
 Tool orientation: the fingers point down (tool z = -object z), pitched
@@ -27,12 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import InvalidChoiceError
 from keylfd.robot import TrackingReport
 from keylfd.sim.scene import Outcome
 from keylfd.sim.scenes import close_box, pour
-from keylfd.trajectory import Trajectory, spline
+from keylfd.execution.trajectory import Trajectory, spline
 
 #: Fingers down, closing along the object's y: tool axes x = -x_o, y = y_o, z = -z_o.
 DOWN = Rotation.from_matrix(np.diag([-1.0, 1.0, -1.0]))

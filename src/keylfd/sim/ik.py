@@ -21,7 +21,7 @@ import mink
 import mujoco
 import numpy as np
 
-from keylfd.poses import check_pose
+from keylfd.execution.poses import check_pose
 from keylfd.sim.arm import ArmBinding, ArmSpec
 
 #: A pose counts as reachable when IK gets within these distances of it.

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from keylfd.errors import DataError
-from keylfd.poses import check_pose
+from keylfd.execution.poses import check_pose
 from keylfd.robot import TrajectoryLike
 
 #: How ``follow`` brings the arm to a trajectory's first pose: peak speeds (m/s, rad/s), sample period (s).

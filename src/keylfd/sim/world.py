@@ -20,8 +20,8 @@ import mujoco
 import numpy as np
 
 from keylfd.errors import CommandError, DataError, SimulationError
-from keylfd.limits import ARM_LIMITS, check_motion
-from keylfd.poses import check_pose
+from keylfd.execution.limits import ARM_LIMITS, check_motion
+from keylfd.execution.poses import check_pose
 from keylfd.robot import Capture, KeyframeCallback, TrackingReport, TrajectoryLike
 from keylfd.sim import layout
 from keylfd.sim.arm import ArmBinding, ArmSpec
@@ -54,7 +54,7 @@ class World:
     :class:`~keylfd.sim.handle.Physics` (``model``, ``data``).
 
     ``follow`` refuses a trajectory beyond :attr:`motion_limits` (the arm's,
-    :data:`keylfd.limits.ARM_LIMITS`) before moving, as a real arm's driver does.
+    :data:`keylfd.execution.limits.ARM_LIMITS`) before moving, as a real arm's driver does.
 
     Parameters
     ----------
@@ -280,7 +280,7 @@ class World:
         ``on_keyframe(k, world)`` is called when the reference passes keyframe k
         (0-based index into ``trajectory.keyframe_index``).
 
-        Raises :class:`keylfd.limits.MotionLimitError` (naming the first offending sample) and
+        Raises :class:`keylfd.execution.limits.MotionLimitError` (naming the first offending sample) and
         does not move if the trajectory exceeds :attr:`motion_limits`.
         """
         if self.controller.compliant:

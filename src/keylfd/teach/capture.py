@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import DataError
 from keylfd.robot import Camera, Robot
 from keylfd.perception.features import CENTROID, FEATURE_NAMES, YAW

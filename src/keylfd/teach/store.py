@@ -354,11 +354,11 @@ class Store:
 
     @_reads
     def to_demoset(self, teacher: str | None = None, skill: str | None = None) -> Any:
-        """The complete demonstrations (optionally of one teacher / skill) as a ``keylfd.demo.DemoSet``.
+        """The complete demonstrations (optionally of one teacher / skill) as a ``keylfd.data.demonstration.DemoSet``.
 
         Raises DataError when there is none.
         """
-        from keylfd.demo import Demonstration, DemoSet, Keyframe
+        from keylfd.data.demonstration import Demonstration, DemoSet, Keyframe
 
         demos = []
         for d in self.list_demos():

@@ -1,16 +1,16 @@
 """Trying a learned skill: plan from the perceived object, execute, monitor; stop early and retry.
 
 The object pose comes from perceiving the scene now; the first plan is the
-default planner's state path (:mod:`keylfd.planners`) from the state nearest
+default planner's state path (:mod:`keylfd.execution.planning`) from the state nearest
 the arm's current pose (``Skill.plan``); at every keyframe of the executed trajectory
 the camera is read and perception's feature vector becomes one observation
 for the goal model.  A keyframe where perception finds no object (e.g. the
 arm occludes it) gives no observation and is counted as missing rather than
 stopping the arm.
 
-*Early stop* (with a :class:`keylfd.monitor.ProgressThreshold`, see
-:func:`keylfd.early.fit_progress_threshold`): after each observation an
-:class:`keylfd.monitor.EarlyMonitor` compares the running log-likelihood with
+*Early stop* (with a :class:`keylfd.monitoring.monitor.ProgressThreshold`, see
+:func:`keylfd.monitoring.progress.fit_progress_threshold`): after each observation an
+:class:`keylfd.monitoring.monitor.EarlyMonitor` compares the running log-likelihood with
 the threshold for that much progress; on an alarm the arm stops there
 (``keylfd.robot.STOP``).  Otherwise the goal model's verdict on all
 observations decides (``Skill.monitor``).
@@ -18,7 +18,7 @@ observations decides (``Skill.monitor``).
 *Retry*: after a monitored failure (an alarm, or a final verdict below the
 threshold) the scene is reset (``reset``: by default the arm returns to where
 it started) and the next plan is tried: the next plans of
-:func:`keylfd.early.retry_plans` that differ from those already tried, at
+:func:`keylfd.execution.planning.retry_plans` that differ from those already tried, at
 most ``tries`` in all.  A success, or a try that cannot be judged (refused
 trajectory, nothing observed), ends the trying.
 """
@@ -31,10 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import action, poses
-from keylfd.early import fit_progress_threshold, retry_plans
+from keylfd.execution import action
+from keylfd.execution import poses
+from keylfd.execution.planning import retry_plans
 from keylfd.errors import DataError, KeylfdError, ObjectNotFound
-from keylfd.monitor import EarlyMonitor, ProgressThreshold
+from keylfd.monitoring.monitor import EarlyMonitor, ProgressThreshold
 from keylfd.perception.features import FEATURE_NAMES
 from keylfd.perception.sequence import relative_features
 from keylfd.robot import STOP, Camera, Robot
@@ -60,7 +61,7 @@ class TrialResult:
     n_keyframes, n_missing : int
         Keyframes of the trajectory, and those passed without an observation.
     kind : str
-        The plan: "most_likely", "next_best" or "sampled" (see :func:`keylfd.early.retry_plans`).
+        The plan: "most_likely", "next_best" or "sampled" (see :func:`keylfd.execution.planning.retry_plans`).
     stopped_at : int or None
         0-based keyframe after which early stop halted the arm; None if it ran to the end.
     trajectory : object or None
@@ -234,24 +235,22 @@ MIN_EARLY_STOP_DEMOS = 3
 def learn_progress(demoset: Any, skill: Any) -> tuple[ProgressThreshold | None, str]:
     """Early stop's progress thresholds for ``skill`` learned from ``demoset``, or None and why not.
 
-    The goal sequences are those :meth:`keylfd.skill.Skill.learn` used (all demonstrations,
-    or the kinesthetic ones for ``goal_from="kinesthetic"``); the held-out fits use the
-    skill's own settings (restarts, covariance, seed).  Needs a ``keylfd.skill.Skill`` and
-    at least :data:`MIN_EARLY_STOP_DEMOS` goal demonstrations.
+    A skill that carries its thresholds (:meth:`keylfd.skill.Skill.fit_progress`, ``keylfd learn
+    --early-stop``) uses those.  Otherwise they are learned now by :meth:`~keylfd.skill.Skill.fit_progress`:
+    the goal sequences the skill learned from, held-out fits with the skill's own
+    :class:`~keylfd.config.LearnConfig`.  Needs a ``keylfd.skill.Skill`` and at least
+    :data:`MIN_EARLY_STOP_DEMOS` goal demonstrations.
     """
     if not isinstance(skill, Skill):
         return None, "early stop off: the learned skill has no goal model settings"
-    info = skill.info
-    goals = demoset.goal_sequences(include_goal_only=info.get("goal_from", "all") == "all")
+    if skill.progress is not None:
+        return skill.progress, "early stop on (the thresholds saved with the skill)"
+    goals = skill.goal_sequences(demoset)
     if len(goals) < MIN_EARLY_STOP_DEMOS:
         return None, (f"early stop off: it needs at least {MIN_EARLY_STOP_DEMOS} goal demonstrations, "
                       f"have {len(goals)}")
-    seed = info.get("random_state")
     try:
-        progress = fit_progress_threshold(goals, restarts=int(info.get("restarts", 10)),
-                                          random_state=0 if seed is None else int(seed),
-                                          covariance=str(info.get("covariance", "full")),
-                                          reg_covar=float(skill.goal_model.reg_covar))
+        progress = skill.fit_progress(demoset).progress
     except KeylfdError as err:
         return None, f"early stop off: no progress thresholds could be learned ({err})"
     return progress, f"early stop on (thresholds from held-out scores of {len(goals)} goal demonstrations)"

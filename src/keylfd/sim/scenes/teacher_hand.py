@@ -14,7 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.sim.handle import Physics
 from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE, Outcome
 from keylfd.sim.scenes import pour

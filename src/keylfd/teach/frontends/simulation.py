@@ -27,7 +27,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import CommandError, DataError, InvalidChoiceError
 from keylfd.sim import layout
 from keylfd.sim.scenes import SCENES, make_scene

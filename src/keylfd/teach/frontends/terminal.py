@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import CommandError, DataError, KeylfdError
 from keylfd.teach.names import printable
 from keylfd.teach.phrases import Command, normalize, parse_command, suggest

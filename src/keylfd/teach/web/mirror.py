@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import trimesh
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import KeylfdError
 
 if TYPE_CHECKING:

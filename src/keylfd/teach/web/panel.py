@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.errors import InvalidChoiceError, KeylfdError
 from keylfd.teach.phrases import Command
 from keylfd.teach.session import Mode

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from keylfd import poses
+from keylfd.execution import poses
 from keylfd.teach.frontends import simulation as sim
 
 #: Seconds of simulated time the world keeps being stepped after the last interaction.
