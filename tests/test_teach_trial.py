@@ -248,6 +248,10 @@ def test_progress_needs_three_goal_demonstrations_and_a_skill(learned):
     progress, _ = learn_progress(demos, skill)
     again = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=2, random_state=0)
     assert progress == again
+    # A skill that carries its thresholds uses them, whatever the demonstrations at hand.
+    saved = skill.fit_progress(demos)
+    progress, note = learn_progress(few, saved)
+    assert progress == saved.progress and "saved with the skill" in note
 
 
 def test_session_try_it_gives_feedback_on_each_try(learned):
