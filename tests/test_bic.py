@@ -18,7 +18,8 @@ def demos(rng, n_states, dim=7, n_seq=10, noise=0.05, min_len=None):
     seqs = []
     for k in range(n_seq):
         length = n_states + k % 3
-        states = np.sort(np.concatenate([np.arange(n_states), rng.integers(0, n_states, size=length - n_states)]))
+        extra = rng.integers(0, n_states, size=length - n_states)
+        states = np.sort(np.concatenate([np.arange(n_states), extra]))
         seqs.append(means[states] + noise * rng.normal(size=(length, dim)))
     if min_len is not None:  # drop keyframes so that N has to grow from below the truth
         seqs[0] = seqs[0][:min_len]

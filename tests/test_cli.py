@@ -93,7 +93,8 @@ def test_demo_command_runs_in_a_subprocess():
 
 
 def test_learn_from_a_session_store(tmp_path, capsys):
-    store_mod = pytest.importorskip("keylfd.teach.store", reason="the teaching package provides the session store")
+    store_mod = pytest.importorskip("keylfd.teach.store",
+                                    reason="the teaching package provides the session store")
     from keylfd.teach.capture import CapturedKeyframe
 
     demos = synthetic_demoset()
@@ -102,12 +103,14 @@ def test_learn_from_a_session_store(tmp_path, capsys):
         session = store.begin_session("t1")
         for d in demos:
             demo_id = store.start_demo(session, "t1", "close_box", d.kind)
-            kfs = [CapturedKeyframe("go here", kf.action, kf.action, kf.goal, np.array([0.5, 0, 0.07, 1, 0, 0, 0.0]),
+            kfs = [CapturedKeyframe("go here", kf.action, kf.action, kf.goal,
+                                    np.array([0.5, 0, 0.07, 1, 0, 0, 0.0]),
                                     np.array([0.25, 0.25, 0.15]), np.zeros((0, 3), np.float32),
                                     np.zeros((0, 3), np.uint8), 0.0) for kf in d.keyframes]
             store.commit_demo(demo_id, kfs)
     out = tmp_path / "skill.npz"
-    assert main(["learn", str(db), "--teacher", "t1", "--skill", "close_box", "-o", str(out), "--restarts", "2"]) == 0
+    assert main(["learn", str(db), "--teacher", "t1", "--skill", "close_box", "-o", str(out),
+                 "--restarts", "2"]) == 0
     assert main(["info", str(out), "--json"]) == 0
     info = json.loads(capsys.readouterr().out.splitlines()[-1])
     assert info["info"]["n_goal_demonstrations"] == len(demos)
@@ -127,8 +130,8 @@ def test_plan_without_output_prints_the_csv(skill_file, tmp_path, capsys, monkey
 
 
 def _cli(*argv, **kw):
-    return subprocess.run([sys.executable, "-m", "keylfd.cli", *map(str, argv)], capture_output=True, text=True,
-                          timeout=300, **kw)
+    return subprocess.run([sys.executable, "-m", "keylfd.cli", *map(str, argv)], capture_output=True,
+                          text=True, timeout=300, **kw)
 
 
 def _one_line_exit_2(res, *words):
@@ -211,8 +214,8 @@ def test_reading_a_file_that_is_not_a_store_leaves_it_byte_for_byte(tmp_path, co
 
 def test_plan_sample_budget_names_the_option(skill_file, tmp_path):
     pose = ["--object-pose", "0.55", "0", "0.07", "1", "0", "0", "0"]
-    for extra, option in ((["--angular-speed", "0.001"], "--angular-speed"), (["--v-avg", "0.001", "--dt", "0.001"],
-                                                                              "--v-avg")):
+    for extra, option in ((["--angular-speed", "0.001"], "--angular-speed"),
+                          (["--v-avg", "0.001", "--dt", "0.001"], "--v-avg")):
         res = _cli("plan", skill_file, *pose, *extra, "-o", tmp_path / "t.csv")
         _one_line_exit_2(res, "over the budget of 200000 samples", f"raise {option} or --dt")
     assert not (tmp_path / "t.csv").exists()

@@ -32,7 +32,8 @@ from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
 from keylfd.execution.trajectory import spline
 
 SEED = 20261217
-#: Address-space cap of every child: keylfd with MuJoCo and a renderer fits easily; a runaway allocation does not.
+#: Address-space cap of every child: keylfd with MuJoCo and a renderer fits easily; a runaway
+#: allocation does not.
 MEMORY_LIMIT = 3 << 30
 #: Cases per command (the whole file takes one to two minutes on one core at 1).
 SCALE = max(1, int(os.environ.get("KEYLFD_FUZZ_CASES", "1")))
@@ -96,7 +97,10 @@ def inputs(tmp_path_factory):
 
 
 def _session_bag(store_path: Path, out: Path) -> None:
-    """The store's session as a ROS 2 bag (``keylfd sessions export --format bag``), the input of import cases."""
+    """The store's session as a ROS 2 bag (``keylfd sessions export --format bag``).
+
+    The input of the import cases.
+    """
     pytest.importorskip("rosbags")
     from keylfd.ros.exporter import export_bag
     from keylfd.teach.store import Store
@@ -114,7 +118,8 @@ def _session_store(path: Path, demos) -> None:
         for demo in list(demos)[:3]:
             demo_id = store.start_demo(session, "t1", "close_box", demo.kind)
             store.commit_demo(demo_id, [
-                CapturedKeyframe("go here", kf.action, kf.action, kf.goal, np.array([0.5, 0, 0.07, 1, 0, 0, 0.0]),
+                CapturedKeyframe("go here", kf.action, kf.action, kf.goal,
+                                 np.array([0.5, 0, 0.07, 1, 0, 0, 0.0]),
                                  np.array([0.25, 0.25, 0.15]), np.zeros((0, 3), np.float32),
                                  np.zeros((0, 3), np.uint8), 0.0) for kf in demo.keyframes])
 
@@ -122,13 +127,17 @@ def _session_store(path: Path, demos) -> None:
 # -- the cases ----------------------------------------------------------------------------------------
 
 def _file(name: str, rng: np.random.Generator, p_corrupt: float) -> tuple[str, str | None]:
-    """An input file as given or, with probability ``p_corrupt``, a corrupted copy: (name, corruption or None)."""
+    """An input file as given or, with probability ``p_corrupt``, a corrupted copy.
+
+    Returns (name, corruption or None).
+    """
     if rng.random() >= p_corrupt:
         return name, None
     return name, list(CORRUPTIONS)[int(rng.integers(0, len(CORRUPTIONS)))]
 
 
-def _value(rng: np.random.Generator, low: float, high: float, p_valid: float = 0.6, whole: bool = False) -> str:
+def _value(rng: np.random.Generator, low: float, high: float, p_valid: float = 0.6,
+           whole: bool = False) -> str:
     """An option value: log-uniform inside [low, high] with probability ``p_valid``, else anything."""
     if rng.random() < p_valid:
         if whole:
@@ -158,14 +167,17 @@ def _cases() -> list[tuple[str, list[object]]]:
                 argv += [opt, _value(rng, low, high, 0.7)]
         if rng.random() < 0.6:
             pose = [0.55, 0.0, 0.07, 1.0, 0.0, 0.0, 0.0]
-            argv += ["--object-pose", *[_value(rng, 0.1, 1.0, 0.0) if rng.random() < 0.2 else str(v) for v in pose]]
+            argv += ["--object-pose",
+                     *[_value(rng, 0.1, 1.0, 0.0) if rng.random() < 0.2 else str(v) for v in pose]]
         if rng.random() < 0.7:
             argv += ["-o", "OUT/plan.csv"]
         cases.append((f"plan{i}", argv))
     for i in range(5 * SCALE):
-        argv = ["monitor", _file("skill.npz", rng, 0.3), _file(pick(["obs.csv", "obs.npy", "obs.npz"]), rng, 0.7)]
+        argv = ["monitor", _file("skill.npz", rng, 0.3),
+                _file(pick(["obs.csv", "obs.npy", "obs.npz"]), rng, 0.7)]
         if rng.random() < 0.5:
-            argv += ["--threshold", _value(rng, 1.0, 1e4, 0.0) if rng.random() < 0.3 else f"-{_value(rng, 1, 1e4)}"]
+            argv += ["--threshold",
+                     _value(rng, 1.0, 1e4, 0.0) if rng.random() < 0.3 else f"-{_value(rng, 1, 1e4)}"]
         cases.append((f"monitor{i}", argv))
     for i in range(3 * SCALE):
         argv = ["sim", "replay", "--skill", pick(["touch", "close_box"]), _file("traj.csv", rng, 0.75),
@@ -184,7 +196,8 @@ def _cases() -> list[tuple[str, list[object]]]:
             argv += ["--keyframes-at", *[_value(rng, 0.0, 10.0, 0.7) for _ in range(int(rng.integers(1, 4)))]]
         cases.append((f"import{i}", argv))
     for i in range(2 * SCALE):
-        cases.append((f"sessions{i}", ["sessions", pick(["list", "export"]), _file("store.sqlite", rng, 1.0)]))
+        cases.append((f"sessions{i}",
+                      ["sessions", pick(["list", "export"]), _file("store.sqlite", rng, 1.0)]))
     for i in range(2 * SCALE):
         cases.append((f"info{i}", ["info", _file("skill.npz", rng, 1.0), *(["--json"] if i % 2 else [])]))
     return cases
@@ -229,8 +242,8 @@ def test_cli_fuzz_case(case, inputs, tmp_path):
     env = {**os.environ, "MUJOCO_GL": "egl", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
            "MKL_NUM_THREADS": "1"}
     res = subprocess.run([sys.executable, "-m", "keylfd.cli", *args], capture_output=True, text=True,
-                         errors="replace", timeout=600, preexec_fn=_limit_memory, env=env, cwd=tmp_path / "out",
-                         stdin=subprocess.DEVNULL)
+                         errors="replace", timeout=600, preexec_fn=_limit_memory, env=env,
+                         cwd=tmp_path / "out", stdin=subprocess.DEVNULL)
     where = f"keylfd {' '.join(args)}\n--- stderr ---\n{res.stderr[-3000:]}"
     # A scripted teaching session may also end with 1: "a script whose commands failed" (issue 13).
     allowed = (0, 1, 2) if name.startswith("teach") else (0, 2)

@@ -11,7 +11,8 @@ from keylfd.ridge import RidgeSearch
 
 def test_defaults_are_skill_learns_defaults():
     c = LearnConfig()
-    assert (c.goal_from, c.restarts, c.random_state, c.covariance, c.goal_ridge) == ("all", 10, None, "full", "auto")
+    got = (c.goal_from, c.restarts, c.random_state, c.covariance, c.goal_ridge)
+    assert got == ("all", 10, None, "full", "auto")
     assert c.ridge_search == RidgeSearch() and c.hmm_kwargs == {}
 
 
@@ -39,17 +40,19 @@ def test_json_round_trip():
     assert LearnConfig.from_dict(json.loads(json.dumps(LearnConfig().as_dict()))) == LearnConfig()
 
 
-@pytest.mark.parametrize("bad", [[], {"restarts": "many"}, {"ridge_search": 3}, {"ridge_search": {"grid": [0]}},
-                                 {"goal_from": 1}])
+@pytest.mark.parametrize("bad", [[], {"restarts": "many"}, {"ridge_search": 3},
+                                 {"ridge_search": {"grid": [0]}}, {"goal_from": 1}])
 def test_from_dict_rejects_what_as_dict_never_writes(bad):
     with pytest.raises(FormatError, match="skill.npz: config"):
         LearnConfig.from_dict(bad, where="skill.npz: config")
 
 
 def test_from_info_reads_what_old_skills_recorded():
-    info = {"goal_from": "kinesthetic", "restarts": 4, "covariance": "full", "random_state": 2, "teachers": ["T1"]}
+    info = {"goal_from": "kinesthetic", "restarts": 4, "covariance": "full", "random_state": 2,
+            "teachers": ["T1"]}
     c = LearnConfig.from_info(info, goal_reg_covar=1e-3)
-    assert (c.goal_from, c.restarts, c.random_state, c.goal_ridge) == ("kinesthetic", 4, 2, 1e-3)  # fixed ridge
+    # a fixed ridge
+    assert (c.goal_from, c.restarts, c.random_state, c.goal_ridge) == ("kinesthetic", 4, 2, 1e-3)
 
 
 def test_from_info_reads_the_ridge_setting_and_search_when_recorded():

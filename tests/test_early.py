@@ -85,7 +85,8 @@ def test_retry_plans_rejects_bad_tries(skill):
 
 def test_early_monitor_on_synthetic_observations(skill):
     demos = synthetic_demoset()
-    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=3, random_state=0)
+    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=3,
+                                      random_state=0)
     ok = EarlyMonitor(skill.goal_model, progress)
     alarms = [ok.check(q) for q in synthetic_observations(True, seed=1)]
     assert not any(a.failed for a in alarms)

@@ -45,8 +45,8 @@ def brute_force_paths(X, pi, T, zeta, means, covars):
         lpi, lT = np.log(pi), np.log(T)
         lz = np.zeros(N) if zeta is None else np.log(zeta)
     paths = list(itertools.product(range(N), repeat=len(X)))
-    logp = np.array([lpi[p[0]] + sum(lT[a, b] for a, b in zip(p, p[1:])) + logb[range(len(X)), p].sum() + lz[p[-1]]
-                     for p in paths])
+    logp = np.array([lpi[p[0]] + sum(lT[a, b] for a, b in zip(p, p[1:])) + logb[range(len(X)), p].sum()
+                     + lz[p[-1]] for p in paths])
     return paths, logp
 
 
@@ -56,7 +56,8 @@ def left_to_right(rng, dim, n_seq=9, n_states=4, noise=0.15, spread=2.0, with_st
     seqs, paths = [], []
     for k in range(n_seq):
         length = n_states + k % 3
-        states = np.sort(np.concatenate([np.arange(n_states), rng.integers(0, n_states, size=length - n_states)]))
+        extra = rng.integers(0, n_states, size=length - n_states)
+        states = np.sort(np.concatenate([np.arange(n_states), extra]))
         seqs.append(means[states] + noise * rng.normal(size=(length, dim)))
         paths.append(states)
     return (seqs, paths) if with_states else seqs
@@ -80,10 +81,11 @@ def test_score_forward_predict_equal_brute_force(end, diag):
         # α at the last frame is the path sum restricted to each final state, without ζ
         for i in range(N):
             mask = np.array([p[-1] == i for p in paths])
-            assert alpha[-1, i] == pytest.approx(logsumexp(logp[mask]) - (lz[i] if end else 0.0), rel=1e-10, abs=1e-9)
+            ends_in_i = logsumexp(logp[mask]) - (lz[i] if end else 0.0)
+            assert alpha[-1, i] == pytest.approx(ends_in_i, rel=1e-10, abs=1e-9)
         assert tuple(model.predict(X)) == paths[int(np.argmax(logp))]
-        emis = np.array([[multivariate_normal(params[3][i], full_covars(params[4])[i]).logpdf(x) for i in range(N)]
-                         for x in X])
+        covs = full_covars(params[4])
+        emis = np.array([[multivariate_normal(params[3][i], covs[i]).logpdf(x) for i in range(N)] for x in X])
         np.testing.assert_allclose(model.log_emission(X), emis, rtol=1e-10, atol=1e-10)
 
 
@@ -157,9 +159,10 @@ def test_m_step_reseeds_a_state_without_responsibility():
     gamma[3:, 0], gamma[3:, 1] = 0.0, 1.0  # state 2 explains nothing
     logB = np.zeros((7, 3))
     logB[5] = -50.0  # frame 5 is explained worst
-    prev = hmm_em.Params(np.full(3, 1 / 3), np.full((3, 3), 1 / 3), np.full(3, 1 / 3), rng.normal(size=(3, 2)),
-                         np.array([np.eye(2) * (i + 1) for i in range(3)]))
-    p, reseeded = hmm_em._m_step(batch, gamma, np.zeros((3, 3)), logB, 0.1, 0.01, prev, np.ones(3, dtype=bool))
+    prev = hmm_em.Params(np.full(3, 1 / 3), np.full((3, 3), 1 / 3), np.full(3, 1 / 3),
+                         rng.normal(size=(3, 2)), np.array([np.eye(2) * (i + 1) for i in range(3)]))
+    p, reseeded = hmm_em._m_step(batch, gamma, np.zeros((3, 3)), logB, 0.1, 0.01, prev,
+                                 np.ones(3, dtype=bool))
     assert list(reseeded) == [2]
     np.testing.assert_array_equal(p.means[2], batch.Z[5])
     np.testing.assert_allclose(p.covars[2], p.covars[:2].mean(axis=0))
@@ -167,7 +170,8 @@ def test_m_step_reseeds_a_state_without_responsibility():
         assert np.isfinite(a).all()
     np.testing.assert_allclose(p.T.sum(axis=1), 1.0)
     # a state already re-seeded once keeps its previous Gaussian (cannot oscillate)
-    q, reseeded = hmm_em._m_step(batch, gamma, np.zeros((3, 3)), logB, 0.1, 0.01, prev, np.zeros(3, dtype=bool))
+    q, reseeded = hmm_em._m_step(batch, gamma, np.zeros((3, 3)), logB, 0.1, 0.01, prev,
+                                 np.zeros(3, dtype=bool))
     assert reseeded.size == 0
     np.testing.assert_array_equal(q.means[2], prev.means[2])
     np.testing.assert_array_equal(q.covars[2], prev.covars[2])
@@ -175,7 +179,10 @@ def test_m_step_reseeds_a_state_without_responsibility():
 
 
 def test_one_state_fit_is_the_closed_form():
-    """N = 1: μ is the data mean and Σ the ML covariance plus the ridge reg_covar · scale² (original units)."""
+    """N = 1: μ is the data mean and Σ the ML covariance plus the ridge reg_covar · scale².
+
+    Both in original units.
+    """
     rng = np.random.default_rng(8)
     seqs = [rng.normal(size=(L, 3)) * [1.0, 10.0, 0.1] + [0.0, 5.0, -1.0] for L in (2, 5, 3)]
     X = np.concatenate(seqs)
@@ -193,9 +200,8 @@ def test_fitted_model_scores_in_original_units(covariance):
     rng = np.random.default_rng(2)
     seqs = [s * [100.0, 0.01, 1.0, 3.0] + [1e3, 0, -5, 2] for s in left_to_right(rng, 4)]
     model = GaussianHMM(3, covariance=covariance, random_state=0).fit(seqs)
-    twin = GaussianHMM.from_params(model.startprob_, model.transmat_, model.endprob_, model.means_,
-                                   model.covars_ if covariance == "full" else np.diagonal(model.covars_, axis1=1,
-                                                                                           axis2=2))
+    covars = model.covars_ if covariance == "full" else np.diagonal(model.covars_, axis1=1, axis2=2)
+    twin = GaussianHMM.from_params(model.startprob_, model.transmat_, model.endprob_, model.means_, covars)
     for X in seqs + [rng.normal(size=(3, 4)) * 50]:
         assert model.score(X) == pytest.approx(twin.score(X), rel=1e-9, abs=1e-9)
         np.testing.assert_allclose(model.forward(X), twin.forward(X), rtol=1e-9, atol=1e-8)
@@ -203,7 +209,8 @@ def test_fitted_model_scores_in_original_units(covariance):
     # the recorded objective of the final parameters = log L + the log prior (standardised covariances)
     s = model.feature_scale_
     psi = model.reg_covar * sum(len(X) for X in seqs) / model.n_states
-    prior = model.pseudocount * sum(np.log(p).sum() for p in (model.startprob_, model.transmat_, model.endprob_))
+    probs = (model.startprob_, model.transmat_, model.endprob_)
+    prior = model.pseudocount * sum(np.log(p).sum() for p in probs)
     prior -= 0.5 * psi * sum(np.trace(np.linalg.inv(S / np.outer(s, s))) for S in model.covars_)
     assert model.history_[-1] == pytest.approx(model.log_likelihood_ + prior, rel=1e-9)
     if covariance == "diag":
@@ -216,7 +223,8 @@ def test_baum_welch_objective_never_decreases(covariance):
     rng = np.random.default_rng(4)
     iterations = 0
     for seed in range(6):
-        seqs = left_to_right(rng, 3, n_seq=8, n_states=3, noise=0.8, spread=1.0)  # overlapping: many iterations
+        # overlapping: many iterations
+        seqs = left_to_right(rng, 3, n_seq=8, n_states=3, noise=0.8, spread=1.0)
         model = GaussianHMM(4, covariance=covariance, n_iter=60, tol=0.0, random_state=seed).fit(seqs)
         hist = np.array(model.history_)
         assert model.n_reseeds_ == 0
@@ -294,7 +302,8 @@ def test_array_round_trip_is_bit_identical(covariance, end):
     assert all(a.dtype == np.float64 for a in arrays.values())
     # through JSON, as Skill.save may store them
     hyper = json.loads(json.dumps(hyper))
-    arrays = {k: np.array(v) for k, v in json.loads(json.dumps({k: a.tolist() for k, a in arrays.items()})).items()}
+    as_json = json.loads(json.dumps({k: a.tolist() for k, a in arrays.items()}))
+    arrays = {k: np.array(v) for k, v in as_json.items()}
     back = GaussianHMM.from_arrays(hyper, arrays)
     assert back.has_endprob_ == model.has_endprob_ and back.covariance == model.covariance
     for X in seqs:
@@ -325,7 +334,8 @@ def test_sample_path_stops_by_endprob_and_samples_emissions():
         assert path[0] == 0 and path[-1] == 2 and np.all(np.diff(path) >= 0)
         assert np.count_nonzero(path == 2) == 1  # ζ[2] = 1: stops on reaching state 2
         lengths.append(len(path))
-    assert np.mean(lengths) == pytest.approx(5.0, abs=0.3)  # visits: 0 and 1 geometric(1/2) (mean 2 each), 2 once
+    # visits: 0 and 1 geometric(1/2) (mean 2 each), 2 once
+    assert np.mean(lengths) == pytest.approx(5.0, abs=0.3)
     assert len(GaussianHMM.from_params([1, 0, 0], T, None, means, covars).sample_path(rng, max_len=17)) == 17
     X, path = model.sample(rng, path=np.full(4000, 2))
     np.testing.assert_allclose(X.mean(axis=0), means[2], atol=0.05)
@@ -341,7 +351,8 @@ def test_assigning_a_parameter_invalidates_the_cache():
     with pytest.raises(ValueError):
         model.means_[0, 0] = 1.0  # read-only: in-place edits would bypass the cache
     model.means_ = params[3] + 1.0
-    assert model.score(X) == pytest.approx(GaussianHMM.from_params(*params[:3], params[3] + 1.0, params[4]).score(X))
+    moved = GaussianHMM.from_params(*params[:3], params[3] + 1.0, params[4])
+    assert model.score(X) == pytest.approx(moved.score(X))
     assert model.score(X) != before
 
 

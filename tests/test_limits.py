@@ -38,7 +38,8 @@ def _brute_force_first_bad(t, p, limits):
         h = t[i] - t[i - 1]
         v = (p[i] - p[i - 1]) / h
         span = h if i == 1 else 0.5 * (h + t[i - 1] - t[i - 2])
-        if np.linalg.norm(v) > limits.max_speed or np.linalg.norm(v - v_prev) / span > limits.max_acceleration:
+        too_fast = np.linalg.norm(v) > limits.max_speed
+        if too_fast or np.linalg.norm(v - v_prev) / span > limits.max_acceleration:
             return i
         v_prev = v
     return None

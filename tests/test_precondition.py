@@ -75,7 +75,8 @@ def test_ratio_rejects_a_goal_look_that_a_catch_all_start_state_explains():
     """A broad state that some demonstrations start in and all end in: the start score alone accepts
     a goal-like observation; the start-versus-goal ratio (analytically log 0.2 / 1) rejects it."""
     model = GaussianHMM.from_params(
-        startprob=np.array([0.8, 0.2]), transmat=np.array([[0.0, 1.0], [0.0, 1.0]]), endprob=np.array([0.0, 1.0]),
+        startprob=np.array([0.8, 0.2]), transmat=np.array([[0.0, 1.0], [0.0, 1.0]]),
+        endprob=np.array([0.0, 1.0]),
         means=np.array([[0.0, 0.0], [10.0, 10.0]]), covars=np.array([np.eye(2) * 0.01, np.eye(2) * 25.0]))
     goal_like = np.array([10.0, 10.0])
     plain = PreconditionCheck(threshold=-20.0)
@@ -88,8 +89,8 @@ def test_ratio_rejects_a_goal_look_that_a_catch_all_start_state_explains():
 
 def test_last_keyframes_are_made_first_like_by_zeroing_relative_features():
     # Feature 1 is "relative to the first keyframe": 0 in every first keyframe, 1 in the last ones.
-    demos = [np.array([[0.0, 0.0, 0.0], [5.0, 1.0, 5.0]]) + 0.3 * np.random.default_rng(i).standard_normal((2, 3))
-             for i in range(8)]
+    demos = [np.array([[0.0, 0.0, 0.0], [5.0, 1.0, 5.0]])
+             + 0.3 * np.random.default_rng(i).standard_normal((2, 3)) for i in range(8)]
     for d in demos:
         d[0, 1] = 0.0
     check = PreconditionCheck.fit(demos, restarts=2, random_state=0, versus_goal=True, relative=[1])
@@ -102,8 +103,8 @@ def test_last_keyframes_are_made_first_like_by_zeroing_relative_features():
 
 def test_separating_threshold_analytic():
     assert separating_threshold(np.array([3.0, 4.0]), np.array([0.0, 1.0])) == pytest.approx(2.0)
-    # Overlap: the best balanced accuracy (3/4) is reached at 1 (between 0 and 2) and at 4.5 (between 3 and 6);
-    # the wider gap wins.
+    # Overlap: the best balanced accuracy (3/4) is reached at 1 (between 0 and 2) and at 4.5
+    # (between 3 and 6); the wider gap wins.
     t = separating_threshold(np.array([2.0, 6.0]), np.array([0.0, 3.0]))
     assert t == pytest.approx(4.5)
     assert separating_threshold(np.array([np.inf, 1.0]), np.array([-np.inf, 0.0])) == pytest.approx(0.5)
@@ -139,5 +140,5 @@ def test_bad_input_is_a_data_error():
         PreconditionCheck(threshold=0.0, features=(7,)).check(model, np.zeros(3))
     with pytest.raises(DataError):
         PreconditionCheck(threshold=float("nan"))
-    assert PreconditionCheck.fit(demos, restarts=1, random_state=3) == PreconditionCheck.fit(demos, restarts=1,
-                                                                                              random_state=3)
+    first = PreconditionCheck.fit(demos, restarts=1, random_state=3)
+    assert first == PreconditionCheck.fit(demos, restarts=1, random_state=3)

@@ -26,7 +26,8 @@ def test_choice_equals_a_brute_force_loop_over_the_grid():
         held = {}
         for fold, child in zip(folds, children[1:]):
             train = [s for j, s in enumerate(seqs) if j not in fold]
-            model, _ = select_bic(train, restarts=1, random_state=int(child.generate_state(1)[0]), reg_covar=ridge)
+            seed = int(child.generate_state(1)[0])
+            model, _ = select_bic(train, restarts=1, random_state=seed, reg_covar=ridge)
             held.update({int(i): model.score(seqs[i]) for i in fold})
         means.append(np.mean([held[i] for i in range(5)]))
     assert choice.mean_scores == pytest.approx(means, rel=1e-12)

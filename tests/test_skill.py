@@ -21,7 +21,8 @@ def test_learns_two_models_with_own_sizes(skill):
     assert skill.goal_model.n_features_ == 43
     assert skill.info["n_action_demonstrations"] == 6 and skill.info["n_goal_demonstrations"] == 9
     assert skill.action_bic and skill.goal_bic
-    assert skill.action_bic[0].n_states == min(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
+    shortest = min(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
+    assert skill.action_bic[0].n_states == shortest
 
 
 def test_monitoring_tells_success_from_failure(skill):
@@ -115,13 +116,15 @@ def test_every_planner_plans_and_names_are_validated(skill):
     from keylfd.execution.planning import PLANNERS
 
     n_demo = sorted(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
-    assert skill.info["action_lengths"] == [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]
+    lengths = [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]
+    assert skill.info["action_lengths"] == lengths
     assert len(skill.info["action_paths"]) == len(n_demo)
     for name in PLANNERS:
         traj = skill.plan(planner=name)
         assert len(traj.keyframe_index) == len(skill.state_path(planner=name))
     assert skill.state_path(planner="alg1") == action.state_path(skill.action_model)
-    with pytest.raises(InvalidChoiceError, match="planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage'"):
+    expected = "planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage'"
+    with pytest.raises(InvalidChoiceError, match=expected):
         skill.plan(planner="fastest")
 
 
@@ -182,8 +185,9 @@ def test_progress_and_precondition_are_fitted_with_the_skills_settings_and_saved
     fitted = skill.fit_progress(demos).fit_precondition(demos)
     c = skill.config
     # The same as calling the fits by hand with the skill's own settings (independent path).
-    expected = fit_progress_threshold(demos.goal_sequences(), restarts=c.restarts, random_state=c.random_state or 0,
-                                      covariance=c.covariance, reg_covar=skill.goal_model.reg_covar)
+    expected = fit_progress_threshold(demos.goal_sequences(), restarts=c.restarts,
+                                      random_state=c.random_state or 0, covariance=c.covariance,
+                                      reg_covar=skill.goal_model.reg_covar)
     assert fitted.progress == expected
     check = PreconditionCheck.fit(demos, restarts=c.restarts, random_state=c.random_state or 0,
                                   covariance=c.covariance, reg_covar=skill.goal_model.reg_covar)

@@ -102,7 +102,8 @@ def test_sample_budget_is_checked_before_allocating(monkeypatch):
 
     # Computed from the segment durations, not from arrays: 1e-9 rad/s would be ~1e15 samples.
     tracemalloc.start()
-    with pytest.raises(SampleBudgetError, match=f"over the budget of {MAX_SAMPLES} samples; raise angular_speed") as err:
+    expected = f"over the budget of {MAX_SAMPLES} samples; raise angular_speed"
+    with pytest.raises(SampleBudgetError, match=expected) as err:
         spline(keyframes(), angular_speed=1e-9)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
@@ -143,11 +144,12 @@ def test_short_segments_are_slowed_to_the_arms_acceleration_limit():
     """Two keyframes 5 mm apart at 0.12 m/s would take 42 ms, a peak of ~16 m/s^2 for the quintic."""
     from keylfd.execution.limits import ARM_LIMITS, check_motion
 
-    kf = np.array([[0.5, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 0.9998, 0, 0, 0.02],
-                   [0.6, 0.0, 0.3, 1, 0, 0, 0]], dtype=float)
+    kf = np.array([[0.5, 0.0, 0.3, 1, 0, 0, 0], [0.505, 0.0, 0.3, 1, 0, 0, 0],
+                   [0.505, 0.0, 0.3, 0.9998, 0, 0, 0.02], [0.6, 0.0, 0.3, 1, 0, 0, 0]], dtype=float)
     kf[:, 3:] /= np.linalg.norm(kf[:, 3:], axis=1, keepdims=True)
     traj = spline(kf, v_avg=0.12, dt=0.01, angular_speed=0.8)
     check_motion(traj)  # accepted as planned
     acc = np.abs(np.diff(traj.positions, n=2, axis=0)).max() / 0.01**2
     assert acc <= ARM_LIMITS.max_acceleration
-    assert traj.times[traj.keyframe_index[1]] >= np.sqrt(10 / np.sqrt(3) * 0.005 / ARM_LIMITS.max_acceleration)
+    shortest = np.sqrt(10 / np.sqrt(3) * 0.005 / ARM_LIMITS.max_acceleration)
+    assert traj.times[traj.keyframe_index[1]] >= shortest

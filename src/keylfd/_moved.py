@@ -36,7 +36,8 @@ SPLIT: dict[str, tuple[str, ...]] = {
 
 
 class _Finder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
-    def find_spec(self, fullname: str, path: object = None, target: object = None) -> importlib.machinery.ModuleSpec | None:
+    def find_spec(self, fullname: str, path: object = None,
+                  target: object = None) -> importlib.machinery.ModuleSpec | None:
         if fullname in MOVED or fullname in SPLIT:
             return importlib.util.spec_from_loader(fullname, self)
         return None

@@ -64,7 +64,8 @@ def bic_fit(restarts: int = 10, covariance: str = "full", **hmm_kwargs: Any) -> 
     from keylfd.hmm import select_bic
 
     def fit(train: list[np.ndarray], seed: int) -> Any:
-        return select_bic(train, restarts=restarts, covariance=covariance, random_state=seed, **hmm_kwargs).model
+        return select_bic(train, restarts=restarts, covariance=covariance, random_state=seed,
+                          **hmm_kwargs).model
 
     return fit
 
@@ -85,7 +86,8 @@ def heldout_scores(sequences: Sequence[np.ndarray], score: Score[T], fit: Fit, m
     ----------
     sequences : list of array, shape (T_k, D)
     score : callable
-        ``score(model, sequence)``, e.g. :func:`sequence_score` or :func:`keylfd.monitoring.monitor.running_scores`.
+        ``score(model, sequence)``, e.g. :func:`sequence_score` or
+        :func:`keylfd.monitoring.monitor.running_scores`.
     fit : callable
         ``fit(training sequences, seed) -> model`` (:func:`bic_fit`); a DataError (every fit
         failed) leaves that fold's sequences unscored.
@@ -150,5 +152,6 @@ class MarginRule:
         return {"name": "inner-cv-min-minus-margin", "max_folds": int(self.max_folds),
                 "rel_margin": float(self.rel_margin), "abs_margin": float(self.abs_margin),
                 "formula": "min(s) - max(abs_margin, rel_margin * (median(s) - min(s))), "
-                           "s = held-out log-likelihoods of an inner K-fold CV over the training demonstrations, "
+                           "s = held-out log-likelihoods of an inner K-fold CV over the training "
+                           "demonstrations, "
                            "K = min(n, max_folds)"}

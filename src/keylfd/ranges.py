@@ -44,7 +44,10 @@ def check_int(value: object, name: str, low: int | None = None, high: int | None
 
 def check_float(value: object, name: str, low: float | None = None, high: float | None = None,
                 low_open: bool = False) -> float:
-    """``value`` as a float if it is a finite real in ``low`` .. ``high`` (``low`` excluded if ``low_open``)."""
+    """``value`` as a float if it is a finite real in ``low`` .. ``high``.
+
+    ``low`` is excluded if ``low_open``.
+    """
     if isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(v := float(value)):
         if (low is None or v > low or (v == low and not low_open)) and (high is None or v <= high):
             return v
@@ -70,7 +73,8 @@ def int_arg(low: int | None = None, high: int | None = None) -> Callable[[str], 
     return parse
 
 
-def float_arg(low: float | None = None, high: float | None = None, low_open: bool = False) -> Callable[[str], float]:
+def float_arg(low: float | None = None, high: float | None = None,
+              low_open: bool = False) -> Callable[[str], float]:
     """argparse ``type=`` for a finite number in ``low`` .. ``high``."""
 
     def parse(text: str) -> float:

@@ -72,7 +72,8 @@ class RidgeSearch:
     def __post_init__(self) -> None:
         grid = tuple(float(g) for g in self.grid)
         if not grid or any(not math.isfinite(g) or g <= 0 for g in grid) or list(grid) != sorted(set(grid)):
-            raise DataError(f"ridge grid: expected distinct finite ridges > 0 in increasing order, got {self.grid!r}")
+            raise DataError("ridge grid: expected distinct finite ridges > 0 in increasing order, "
+                            f"got {self.grid!r}")
         object.__setattr__(self, "grid", grid)
         for name, low in (("max_folds", 2), ("restarts", 1), ("random_state", 0)):
             check_int(getattr(self, name), f"ridge search {name}", low)
@@ -113,8 +114,8 @@ class RidgeChoice:
                 "n_folds": self.n_folds, "fallback": self.fallback}
 
 
-def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSearch(), covariance: str = "full",
-                 **hmm_kwargs: Any) -> RidgeChoice:
+def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSearch(),
+                 covariance: str = "full", **hmm_kwargs: Any) -> RidgeChoice:
     """The ridge of the grid whose models score held-out sequences best on average (module docstring).
 
     Parameters

@@ -91,10 +91,11 @@ class Skill:
     precondition: PreconditionCheck | None = None
 
     @classmethod
-    def learn(cls, demoset: DemoSet, goal_from: str = "all", restarts: int = 10, random_state: int | None = None,
-              covariance: str = "full", progress: bool = False, goal_threshold: float = GOAL_THRESHOLD,
-              action_threshold: float = ACTION_THRESHOLD, goal_ridge: float | str = "auto",
-              ridge_search: RidgeSearch = RidgeSearch(), **hmm_kwargs: Any) -> Skill:
+    def learn(cls, demoset: DemoSet, goal_from: str = "all", restarts: int = 10,
+              random_state: int | None = None, covariance: str = "full", progress: bool = False,
+              goal_threshold: float = GOAL_THRESHOLD, action_threshold: float = ACTION_THRESHOLD,
+              goal_ridge: float | str = "auto", ridge_search: RidgeSearch = RidgeSearch(),
+              **hmm_kwargs: Any) -> Skill:
         """Learn both models with BIC model selection (``restarts`` Baum-Welch runs per N).
 
         Needs at least 2 kinesthetic demonstrations (action model) and at least 2
@@ -106,14 +107,16 @@ class Skill:
         """
         if not isinstance(demoset, DemoSet):
             raise DataError(f"Skill.learn: expected a DemoSet, got {type(demoset).__name__}")
-        config = LearnConfig(goal_from, restarts, random_state, covariance, goal_ridge, ridge_search, hmm_kwargs)
+        config = LearnConfig(goal_from, restarts, random_state, covariance, goal_ridge, ridge_search,
+                             hmm_kwargs)
         actions = demoset.action_sequences()
         goals = demoset.goal_sequences(include_goal_only=goal_from == "all")
         if len(actions) < 2:
             raise DataError("Skill.learn: the action model needs at least 2 kinesthetic demonstrations, "
                             f"got {len(actions)}")
         if len(goals) < 2:
-            raise DataError(f"Skill.learn: the goal model needs at least 2 goal demonstrations, got {len(goals)}")
+            raise DataError("Skill.learn: the goal model needs at least 2 goal demonstrations, "
+                            f"got {len(goals)}")
         seeds = np.random.SeedSequence(random_state).generate_state(2)
         prepared = prepare_actions(actions)
         action_model, action_bic = select_bic(prepared, restarts=restarts, covariance=covariance,
@@ -210,8 +213,9 @@ class Skill:
 
     def with_thresholds(self, goal: float | None = None, action_: float | None = None) -> Skill:
         """A copy with other monitoring thresholds."""
-        return dataclasses.replace(self, goal_threshold=self.goal_threshold if goal is None else float(goal),
-                                   action_threshold=self.action_threshold if action_ is None else float(action_))
+        goal_threshold = self.goal_threshold if goal is None else float(goal)
+        action_threshold = self.action_threshold if action_ is None else float(action_)
+        return dataclasses.replace(self, goal_threshold=goal_threshold, action_threshold=action_threshold)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the skill to ``path`` atomically (see the module docstring)."""
@@ -248,7 +252,8 @@ class Skill:
                 raise FormatError(f"{path}: {prefix} model: {err}") from None
         try:
             info = dict(manifest.get("info", {}))
-            goal_threshold, action_threshold = float(manifest["goal_threshold"]), float(manifest["action_threshold"])
+            goal_threshold = float(manifest["goal_threshold"])
+            action_threshold = float(manifest["action_threshold"])
         except (KeyError, TypeError, ValueError) as err:
             raise FormatError(f"{path}: field {err} missing or invalid") from None
         if "config" in manifest:
@@ -257,8 +262,8 @@ class Skill:
             config = LearnConfig.from_info(info, models["goal"].reg_covar)
         progress = manifest.get("progress")
         precondition = manifest.get("precondition")
-        return cls(models["action"], models["goal"], bic["action"], bic["goal"], goal_threshold, action_threshold,
-                   info, config,
+        return cls(models["action"], models["goal"], bic["action"], bic["goal"], goal_threshold,
+                   action_threshold, info, config,
                    None if progress is None else ProgressThreshold.from_dict(progress, f"{path}: progress"),
                    None if precondition is None else PreconditionCheck.from_dict(precondition,
                                                                                  f"{path}: precondition"))

@@ -16,6 +16,7 @@ from rich.table import Table
 
 from keylfd.data.container import check_numpy_file, refuse_overwriting_input
 from keylfd.errors import DataError, FormatError
+from keylfd.execution.planning import DEFAULT_PLANNER, PLANNERS
 from keylfd.monitoring.monitor import Verdict
 from keylfd.ranges import float_arg, int_arg, seed_arg
 
@@ -25,25 +26,30 @@ V_AVG = float_arg(1e-3, 0.5)  # m/s: the arm's speed limit is 1 m/s and a quinti
 DT = float_arg(1e-3, 0.1)  # s: 1 kHz (a real arm's control rate) .. 10 Hz
 ANGULAR_SPEED = float_arg(1e-3, 1.3)  # rad/s: peak 1.875x, under the arm's 2.5 rad/s
 THRESHOLD = float_arg(-1e12, 0.0)  # log tau: a log-likelihood threshold is <= 0
-from keylfd.execution.planning import DEFAULT_PLANNER, PLANNERS
 
 _console = Console(highlight=False)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="learn a skill from a bundled synthetic demonstration set and show everything",
-                       description="Build a deterministic synthetic close-the-box demonstration set, learn both "
-                                   "models, print them, plan a trajectory and monitor a good and a bad execution.")
-    p.add_argument("--seed", type=seed_arg, default=0, help="seed of the data and of learning, 0..2**32-1 (default 0)")
+    p = sub.add_parser("demo",
+                       help="learn a skill from a bundled synthetic demonstration set and show everything",
+                       description="Build a deterministic synthetic close-the-box demonstration set, learn "
+                                   "both models, print them, plan a trajectory and monitor a good and a bad "
+                                   "execution.")
+    p.add_argument("--seed", type=seed_arg, default=0,
+                   help="seed of the data and of learning, 0..2**32-1 (default 0)")
     p.add_argument("--restarts", type=RESTARTS, default=10,
                    help="Baum-Welch restarts per number of states, 1..1000 (default 10)")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("learn", help="learn a skill from demonstrations", description="Learn an action model and a "
-                       "goal model (BIC model selection) from a demonstration set and write the skill file.")
-    p.add_argument("demos", help="demonstration set (.npz written by DemoSet.save) or a session store (.sqlite/.db)")
+    p = sub.add_parser("learn", help="learn a skill from demonstrations",
+                       description="Learn an action model and a goal model (BIC model selection) from a "
+                                   "demonstration set and write the skill file.")
+    p.add_argument("demos",
+                   help="demonstration set (.npz written by DemoSet.save) or a session store (.sqlite/.db)")
     p.add_argument("--teacher", help="with a session store: only this teacher's demonstrations")
-    p.add_argument("--skill", dest="skill_name", help="with a session store: only this skill's demonstrations")
+    p.add_argument("--skill", dest="skill_name",
+                   help="with a session store: only this skill's demonstrations")
     p.add_argument("-o", "--output", required=True, help="skill file to write (.npz)")
     p.add_argument("--goal-from", choices=("all", "kinesthetic"), default="all",
                    help="goal model from all demonstrations or the kinesthetic ones only (default all)")
@@ -52,13 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--covariance", choices=("full", "diag"), default="full")
     p.add_argument("--seed", type=seed_arg, default=0, help="random seed, 0..2**32-1 (default 0)")
     p.add_argument("--early-stop", action="store_true",
-                   help="also learn early stop's progress thresholds (held-out; needs >= 3 goal demonstrations)")
+                   help="also learn early stop's progress thresholds "
+                        "(held-out; needs >= 3 goal demonstrations)")
     p.add_argument("--precondition", action="store_true",
                    help="also learn the pre-condition check from the demonstrations' start keyframes")
     p.set_defaults(func=cmd_learn)
 
-    p = sub.add_parser("info", help="print a skill's models", description="Print both models of a skill: states, "
-                       "prior, terminal and transition probabilities, and the BIC table.")
+    p = sub.add_parser("info", help="print a skill's models",
+                       description="Print both models of a skill: states, prior, terminal and transition "
+                                   "probabilities, and the BIC table.")
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.set_defaults(func=cmd_info)
@@ -78,8 +86,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", help="CSV file to write (default: print to stdout)")
     p.set_defaults(func=cmd_plan)
 
-    p = sub.add_parser("monitor", help="judge an execution with the goal model", description="Score observation "
-                       "keyframes (rows of a .csv, a .npy array, or 'observations' in a .npz) with the goal model.")
+    p = sub.add_parser("monitor", help="judge an execution with the goal model",
+                       description="Score observation keyframes (rows of a .csv, a .npy array, or "
+                                   "'observations' in a .npz) with the goal model.")
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("observations", help="observation keyframes, shape (p, D)")
     p.add_argument("--threshold", type=THRESHOLD,
@@ -106,8 +115,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     object_pose = np.array([0.55, 0.0, 0.075, 1.0, 0.0, 0.0, 0.0])
     traj = skill.plan(object_pose)
     path = skill.state_path()
-    _console.print(f"\n[bold]Plan[/bold] for the box at {object_pose[:3].tolist()}: state path {list(path.states)} "
-                   f"(log-prob {path.log_prob:.2f}), {traj.n_samples} samples over {traj.duration:.2f} s")
+    _console.print(f"\n[bold]Plan[/bold] for the box at {object_pose[:3].tolist()}: "
+                   f"state path {list(path.states)} (log-prob {path.log_prob:.2f}), "
+                   f"{traj.n_samples} samples over {traj.duration:.2f} s")
     kt = Table("keyframe", "t (s)", "x", "y", "z", "qw", "qx", "qy", "qz", title="keyframes (robot frame)")
     for i, idx in enumerate(traj.keyframe_index):
         kt.add_row(str(i), f"{traj.times[idx]:.2f}", *(f"{v:.3f}" for v in traj.poses()[idx]))
@@ -147,8 +157,8 @@ def cmd_learn(args: argparse.Namespace) -> int:
     if args.precondition:
         skill = skill.fit_precondition(demos)
     out = skill.save(args.output)
-    extras = "".join(f", {name}" for name, v in (("progress thresholds", skill.progress),
-                                                  ("pre-condition check", skill.precondition)) if v is not None)
+    learned_extras = (("progress thresholds", skill.progress), ("pre-condition check", skill.precondition))
+    extras = "".join(f", {name}" for name, v in learned_extras if v is not None)
     _console.print(f"learned: action model {skill.action_model.n_states} states, goal model "
                    f"{skill.goal_model.n_states} states{extras} -> {out}")
     return 0
@@ -222,7 +232,8 @@ def load_observations(path: str) -> np.ndarray:
     except (ValueError, TypeError, OSError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as err:
         raise FormatError(f"{p}: cannot read observations: {err}") from None
     if data.ndim != 2:
-        raise DataError(f"{p}: observations: expected a 2-D array (keyframes x features), got shape {data.shape}")
+        raise DataError(f"{p}: observations: expected a 2-D array (keyframes x features), "
+                        f"got shape {data.shape}")
     return data
 
 
@@ -243,7 +254,8 @@ def print_skill(skill) -> None:
         for row in table:
             bic.add_row(str(row.n_states), f"{row.log_likelihood:.2f}", f"{row.bic:.2f}", str(row.n_failed))
         _console.print(bic)
-    _console.print(f"thresholds: goal log tau {skill.goal_threshold}, action log tau {skill.action_threshold}")
+    _console.print(f"thresholds: goal log tau {skill.goal_threshold}, "
+                   f"action log tau {skill.action_threshold}")
     if skill.progress is not None:
         _console.print(f"early stop: progress thresholds {_fmt(skill.progress.thresholds)}")
     if skill.precondition is not None:

@@ -102,7 +102,8 @@ def _is_text(head: bytes) -> bool:
     return True
 
 
-def read_container(path: str | os.PathLike, fmt: str, version: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+def read_container(path: str | os.PathLike, fmt: str,
+                   version: int) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """Read a container written by :func:`write_container`, checking format, version and checksum."""
     path = Path(path)
     if not path.is_file():
@@ -112,7 +113,8 @@ def read_container(path: str | os.PathLike, fmt: str, version: int) -> tuple[dic
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, KeyError) as err:
-        raise FormatError(f"{path}: not a readable keylfd {fmt} file (truncated or another format): {err}") from None
+        raise FormatError(f"{path}: not a readable keylfd {fmt} file (truncated or another format): "
+                          f"{err}") from None
     raw = arrays.pop("manifest", None)
     if raw is None or raw.dtype.kind != "U" or raw.shape != ():
         raise FormatError(f"{path}: no keylfd manifest; expected a {fmt} file written by keylfd")

@@ -102,7 +102,8 @@ class Demonstration:
             if not isinstance(kf, Keyframe):
                 raise DataError(f"keyframe {i}: expected a Keyframe, got {type(kf).__name__}")
             if self.kind == "kinesthetic" and kf.action is None:
-                raise DataError(f"keyframe {i}: a kinesthetic demonstration needs an action pose at every keyframe")
+                raise DataError(f"keyframe {i}: a kinesthetic demonstration needs an action pose "
+                                "at every keyframe")
             if self.kind == "goal_only" and kf.action is not None:
                 raise DataError(f"keyframe {i}: a goal-only demonstration has no action poses")
             if kf.goal.shape != kfs[0].goal.shape:
@@ -126,7 +127,8 @@ class Demonstration:
         object.__setattr__(self, "meta", meta)
 
     @classmethod
-    def from_arrays(cls, goals: np.ndarray, actions: np.ndarray | None = None, **kwargs: Any) -> Demonstration:
+    def from_arrays(cls, goals: np.ndarray, actions: np.ndarray | None = None,
+                    **kwargs: Any) -> Demonstration:
         """Build from arrays: ``goals`` shape (T, D) and ``actions`` shape (T, 7) or None (goal-only)."""
         goals = np.asarray(goals, dtype=np.float64)
         if goals.ndim != 2:
@@ -137,7 +139,8 @@ class Demonstration:
         else:
             actions = np.asarray(actions, dtype=np.float64)
             if actions.ndim != 2 or actions.shape != (len(goals), 7):
-                raise DataError(f"actions: expected shape ({len(goals)}, 7) to match goals, got {actions.shape}")
+                raise DataError(f"actions: expected shape ({len(goals)}, 7) to match goals, "
+                                f"got {actions.shape}")
             kfs = [Keyframe(a, g) for a, g in zip(actions, goals)]
             kwargs.setdefault("kind", "kinesthetic")
         return cls(tuple(kfs), **kwargs)
@@ -180,7 +183,8 @@ class DemoSet(Sequence[Demonstration]):
                 raise DataError(f"demonstration {j}: expected a Demonstration, got {type(d).__name__}")
             if d.goal_dim != demos[0].goal_dim:
                 raise DataError(
-                    f"demonstration {j}: goal dimension {d.goal_dim} differs from demonstration 0's {demos[0].goal_dim}")
+                    f"demonstration {j}: goal dimension {d.goal_dim} differs from demonstration 0's "
+                    f"{demos[0].goal_dim}")
         self._demos = demos
 
     def __len__(self) -> int:
@@ -229,7 +233,8 @@ class DemoSet(Sequence[Demonstration]):
                 and (skill is None or d.skill == skill)
                 and (kind is None or d.kind == kind)]
         if not keep:
-            raise DataError(f"DemoSet.filter: no demonstration with teacher={teacher!r}, skill={skill!r}, kind={kind!r}")
+            raise DataError(f"DemoSet.filter: no demonstration with teacher={teacher!r}, skill={skill!r}, "
+                            f"kind={kind!r}")
         return DemoSet(keep)
 
     def save(self, path: str | os.PathLike) -> Path:

@@ -72,7 +72,8 @@ def _marked_steps(rng: np.random.Generator) -> np.ndarray:
     return np.array(steps[:6])
 
 
-def observe(features, constant, lid: np.ndarray, rng: np.random.Generator, tilt: np.ndarray | float = 0.0) -> np.ndarray:
+def observe(features, constant, lid: np.ndarray, rng: np.random.Generator,
+            tilt: np.ndarray | float = 0.0) -> np.ndarray:
     f = features(np.asarray(lid), tilt)
     noise = rng.normal(0, 0.15, f.shape)
     noise[:, constant] = 0.0

@@ -26,8 +26,8 @@ from keylfd.execution import poses
 from keylfd.errors import DataError, NotFittedError
 from keylfd.execution.trajectory import Trajectory, spline
 
-__all__ = ["StatePath", "Trajectory", "nearest_prior_state", "sampled_trajectory", "spline", "state_path", "state_paths",
-           "trajectory"]
+__all__ = ["StatePath", "Trajectory", "nearest_prior_state", "sampled_trajectory", "spline", "state_path",
+           "state_paths", "trajectory"]
 
 #: Metres of position error that weigh as much as one radian of orientation error
 #: when choosing the prior state nearest a start pose.
@@ -167,16 +167,19 @@ def trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose:
     v_avg, dt, angular_speed : see :func:`keylfd.execution.trajectory.spline`
     """
     states = _checked_states(model, path)
-    return trajectory_through(np.asarray(model.means_, dtype=np.float64)[states], object_pose, v_avg, dt, angular_speed)
+    means = np.asarray(model.means_, dtype=np.float64)[states]
+    return trajectory_through(means, object_pose, v_avg, dt, angular_speed)
 
 
-def sampled_trajectory(model: ActionModel, path: StatePath | Sequence[int], object_pose: np.ndarray | None = None,
-                       v_avg: float = 0.1, dt: float = 0.01, angular_speed: float = 0.5,
+def sampled_trajectory(model: ActionModel, path: StatePath | Sequence[int],
+                       object_pose: np.ndarray | None = None, v_avg: float = 0.1, dt: float = 0.01,
+                       angular_speed: float = 0.5,
                        random_state: int | np.random.Generator | None = None) -> Trajectory:
-    """Like :func:`trajectory`, with keyframes drawn from the states' emission Gaussians instead of their means.
+    """Like :func:`trajectory`, with keyframes drawn from the states' emission Gaussians.
 
-    A different plan of the same skill: for retrying after a monitored failure
-    and for exploring executions in self-improvement.  ``model`` needs a
+    The keyframes are draws instead of the states' means: a different plan of
+    the same skill, for retrying after a monitored failure and for exploring
+    executions in self-improvement.  ``model`` needs a
     ``sample(random_state, path=...)`` method (as :class:`keylfd.hmm.GaussianHMM`).
     """
     states = _checked_states(model, path)
@@ -188,15 +191,17 @@ def _checked_states(model: ActionModel, path: StatePath | Sequence[int]) -> list
     states = list(path.states if isinstance(path, StatePath) else path)
     means = np.asarray(model.means_)
     if means.ndim != 2 or means.shape[1] != 7:
-        raise DataError(f"trajectory: the action model must be over 7-D poses, its means have shape {means.shape}")
+        raise DataError(f"trajectory: the action model must be over 7-D poses, "
+                        f"its means have shape {means.shape}")
     if not states or min(states) < 0 or max(states) >= len(means):
         raise DataError(f"trajectory: path {states} has states outside 0..{len(means) - 1}")
     return states
 
 
 def keyframe_poses(points: np.ndarray) -> np.ndarray:
-    """Keyframe poses from 7-D emission vectors: rotation part projected onto SO(3), consistent quaternion signs.
+    """Keyframe poses from 7-D emission vectors.
 
+    The rotation part is projected onto SO(3), with consistent quaternion signs.
     Returns an array, shape (K, 7): x, y, z, qw, qx, qy, qz, in the frame of ``points`` (the object frame).
     """
     keyframes = poses.project_to_se3(points, "action model keyframes")
@@ -206,7 +211,10 @@ def keyframe_poses(points: np.ndarray) -> np.ndarray:
 
 def trajectory_through(points: np.ndarray, object_pose: np.ndarray | None = None, v_avg: float = 0.1,
                        dt: float = 0.01, angular_speed: float = 0.5) -> Trajectory:
-    """The spline through keyframes ``points`` (K, 7) given in the object frame (robot frame with ``object_pose``)."""
+    """The spline through keyframes ``points`` (K, 7) given in the object frame.
+
+    The result is in the robot frame with ``object_pose``, otherwise in the object frame.
+    """
     keyframes = keyframe_poses(points)
     frame = "object"
     if object_pose is not None:

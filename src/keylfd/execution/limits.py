@@ -129,7 +129,8 @@ def check_motion(trajectory, limits: MotionLimits = ARM_LIMITS, where: str = "tr
             bad = np.flatnonzero(values > limit)
             if bad.size:
                 i = int(bad[0])
-                found.append((i, f"{what} {values[i]:.3g} {unit} exceeds the arm's limit of {limit:g} {unit}"))
+                message = f"{what} {values[i]:.3g} {unit} exceeds the arm's limit of {limit:g} {unit}"
+                found.append((i, message))
     if found:
         i, why = min(found, key=lambda f: f[0])
         raise MotionLimitError(f"{where}: refused before moving: sample {i} (t = {t[i] - t0:.3f} s): {why}",

@@ -1,4 +1,6 @@
-"""State-path planners of the action model: the paper's Algorithm 1 and two that keep the demonstrated structure.
+"""State-path planners of the action model.
+
+The paper's Algorithm 1 and two planners that keep the demonstrated structure.
 
 Alg. 1 (:func:`keylfd.execution.action.state_path`) takes the most likely *path* from a
 prior to a terminal state; the shortest chain of likely transitions wins, so a
@@ -109,7 +111,9 @@ def _start_mask(log_pi: np.ndarray, start_state: int | None) -> np.ndarray:
 
 
 def viterbi_path(model: Any, length: int, start_state: int | None = None) -> action.StatePath:
-    """The most probable sequence of ``length`` states, no state twice in a row, under pi, T, zeta (no observations).
+    """The most probable sequence of ``length`` states, no state twice in a row, under pi, T, zeta.
+
+    No observations enter.
 
     ``log_prob`` is log pi + sum log T + log zeta of the returned sequence.  If no sequence of
     ``length`` states has a positive probability, the longest shorter one that has (at least two
@@ -129,7 +133,7 @@ def viterbi_path(model: Any, length: int, start_state: int | None = None) -> act
 
 
 def coverage_path(model: Any, required: Sequence[int], start_state: int | None = None) -> action.StatePath:
-    """The most probable path (no self-transitions) from a prior to a terminal state through every ``required`` state.
+    """The most probable prior-to-terminal path (no self-transitions) through every ``required`` state.
 
     Dijkstra over (state, visited subset of ``required``); the path score is
     log pi + sum log T + log zeta.  ``start_state`` fixes the first state.  In a model
@@ -189,7 +193,10 @@ def coverage_path(model: Any, required: Sequence[int], start_state: int | None =
 
 def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNER,
               start_state: int | None = None) -> action.StatePath:
-    """The state path of ``planner`` (one of :data:`PLANNERS`) for an action model and its skill's ``info``."""
+    """The state path of ``planner`` (one of :data:`PLANNERS`) for an action model.
+
+    ``info`` is the skill's info dictionary (demonstrated lengths and paths).
+    """
     check_planner(planner)
     n = int(np.asarray(model.startprob_).size)
     if planner == "alg1":
@@ -260,7 +267,8 @@ def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 
         seen.add(path.states)
         traj = action.trajectory(model, path, object_pose, **kw)
         made += 1
-        yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(means[list(path.states)]))
+        keyframes = action.keyframe_poses(means[list(path.states)])
+        yield Plan("most_likely" if i == 0 else "next_best", path, traj, keyframes)
     while made < tries:
         drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
         traj = action.trajectory_through(drawn, object_pose, **kw)

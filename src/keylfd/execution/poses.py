@@ -46,7 +46,8 @@ def check_pose(pose: np.ndarray, name: str = "pose", tol: float = UNIT_TOLERANCE
     if np.any(bad):
         idx = np.argwhere(np.atleast_1d(bad))[0]
         where = "" if p.ndim == 1 else f" (row {int(idx[0])})"
-        raise DataError(f"{name}{where}: quaternion norm {float(np.atleast_1d(norms)[tuple(idx)]):.6g} is not 1 (tolerance {tol})")
+        norm = float(np.atleast_1d(norms)[tuple(idx)])
+        raise DataError(f"{name}{where}: quaternion norm {norm:.6g} is not 1 (tolerance {tol})")
     # Rescale only what is off by more than rounding, so stored poses round-trip bit for bit.
     off = np.abs(norms - 1.0) > 4 * np.finfo(float).eps
     p[..., 3:] /= np.where(off, norms, 1.0)[..., None]

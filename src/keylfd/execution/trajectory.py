@@ -94,15 +94,18 @@ class Trajectory:
         if t.size > MAX_SAMPLES:
             raise SampleBudgetError(f"Trajectory: {t.size} samples, over the budget of {MAX_SAMPLES}")
         if p.shape != (t.size, 3) or q.shape != (t.size, 4):
-            raise DataError(f"Trajectory: positions {p.shape} / quaternions {q.shape} do not match {t.size} times")
+            raise DataError(f"Trajectory: positions {p.shape} / quaternions {q.shape} "
+                            f"do not match {t.size} times")
         if not (np.isfinite(t).all() and np.isfinite(p).all() and np.isfinite(q).all()):
             raise DataError("Trajectory: contains NaN or infinite values")
         if np.any(np.diff(t) <= 0):
             raise DataError("Trajectory.times: must be strictly increasing")
         if t[-1] - t[0] > MAX_DURATION:
-            raise SampleBudgetError(f"Trajectory: lasts {t[-1] - t[0]:.6g} s, over the budget of {MAX_DURATION:g} s")
+            raise SampleBudgetError(f"Trajectory: lasts {t[-1] - t[0]:.6g} s, "
+                                    f"over the budget of {MAX_DURATION:g} s")
         if k.ndim != 1 or np.any(k < 0) or np.any(k >= t.size) or np.any(np.diff(k) < 0):
-            raise DataError(f"Trajectory.keyframe_index: expected non-decreasing sample indices in [0, {t.size})")
+            raise DataError("Trajectory.keyframe_index: expected non-decreasing sample indices "
+                            f"in [0, {t.size})")
         if self.frame not in FRAMES:
             raise InvalidChoiceError("Trajectory.frame", self.frame, FRAMES)
         q = poses.check_pose(np.hstack([p, q]), "Trajectory.quaternions")[:, 3:]
@@ -136,8 +139,8 @@ class Trajectory:
 
     def to_csv(self) -> str:
         """The CSV text described in the module docstring."""
-        lines = [f"# frame: {self.frame}", "# keyframes: " + " ".join(str(int(i)) for i in self.keyframe_index),
-                 CSV_HEADER]
+        keyframes = " ".join(str(int(i)) for i in self.keyframe_index)
+        lines = [f"# frame: {self.frame}", "# keyframes: " + keyframes, CSV_HEADER]
         data = np.column_stack([self.times, self.positions, self.quaternions])
         lines += [",".join(f"{v:.9g}" for v in row) for row in data]
         return "\n".join(lines) + "\n"
@@ -149,7 +152,10 @@ class Trajectory:
 
     @classmethod
     def read_csv(cls, path: str | os.PathLike) -> Trajectory:
-        """Read a trajectory CSV; without a ``# keyframes`` line the first and last samples are the keyframes."""
+        """Read a trajectory CSV.
+
+        Without a ``# keyframes`` line the first and last samples are the keyframes.
+        """
         path = Path(path)
         try:
             size = path.stat().st_size
@@ -252,7 +258,8 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
         return Trajectory(np.zeros(1), kf[:, :3], q, np.zeros(1, dtype=int), frame)
     dist, ang = poses.pose_error(kf[:-1], kf[1:])
     fast = ACCELERATION_MARGIN / QUINTIC_PEAK_ACCELERATION
-    seconds = np.maximum.reduce([dist / v_avg, ang / angular_speed, np.sqrt(dist / (fast * limits.max_acceleration)),
+    seconds = np.maximum.reduce([dist / v_avg, ang / angular_speed,
+                                 np.sqrt(dist / (fast * limits.max_acceleration)),
                                  np.sqrt(ang / (fast * limits.max_angular_acceleration))])
     steps_f = np.maximum(np.ceil(seconds / dt - 1e-9), 1.0)
     n_samples = float(np.sum(steps_f)) + 1.0  # computed before anything of that size is allocated
@@ -260,8 +267,8 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
         rotation_bound = float(np.sum(seconds[ang / angular_speed > dist / v_avg]))
         parameter = "angular_speed" if rotation_bound > 0.5 * float(np.sum(seconds)) else "v_avg"
         raise SampleBudgetError(
-            f"spline: {n_samples:.4g} samples ({float(np.sum(seconds)):.4g} s at dt = {dt:g} s), over the budget "
-            f"of {MAX_SAMPLES} samples", parameter)
+            f"spline: {n_samples:.4g} samples ({float(np.sum(seconds)):.4g} s at dt = {dt:g} s), "
+            f"over the budget of {MAX_SAMPLES} samples", parameter)
     steps = steps_f.astype(np.int64)
     index = np.concatenate([[0], np.cumsum(steps)])
     knots = index * dt

@@ -11,4 +11,5 @@ from keylfd.hmm._checks import check_sequences
 from keylfd.hmm.model import COVARIANCES, GaussianHMM, count_params
 from keylfd.hmm.selection import BicRow, Selection, select_bic
 
-__all__ = ["COVARIANCES", "BicRow", "GaussianHMM", "Selection", "check_sequences", "count_params", "select_bic"]
+__all__ = ["COVARIANCES", "BicRow", "GaussianHMM", "Selection", "check_sequences", "count_params",
+           "select_bic"]

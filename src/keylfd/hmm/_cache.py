@@ -41,8 +41,8 @@ def build_cache(startprob: np.ndarray, transmat: np.ndarray, endprob: np.ndarray
     """
     N, D = means.shape
     if covars.shape != (N, D, D) or mean.shape != (D,) or scale.shape != (D,) or (scale <= 0).any():
-        raise DataError(f"covars/feature_mean/feature_scale: inconsistent shapes {covars.shape}, {mean.shape}, "
-                        f"{scale.shape} for means {means.shape}")
+        raise DataError(f"covars/feature_mean/feature_scale: inconsistent shapes {covars.shape}, "
+                        f"{mean.shape}, {scale.shape} for means {means.shape}")
     cov_z = covars / np.outer(scale, scale)
     try:
         chol_z = np.linalg.cholesky(cov_z)
@@ -66,4 +66,5 @@ def build_cache(startprob: np.ndarray, transmat: np.ndarray, endprob: np.ndarray
     smallest = min(float(p.min()) for p in probs)
     # The forward mass shrinks by at most `smallest` per step: renormalise long before e^-700.
     renorm = 0 if smallest <= 0 else int(min(64, max(1, 600 // max(-np.log(smallest), 1e-9))))
-    return Cache(probs, logs[0], logs[1], logs[2], mean, W, b, log_norm, chol_z * scale[None, :, None], renorm)
+    return Cache(probs, logs[0], logs[1], logs[2], mean, W, b, log_norm, chol_z * scale[None, :, None],
+                 renorm)

@@ -16,7 +16,8 @@ def check_random_state(random_state: object) -> None:
         raise DataError(f"random_state: expected an int, a numpy Generator or None, got {random_state!r}")
 
 
-def check_sequences(sequences: object, n_features: int | None = None, what: str = "sequences") -> list[np.ndarray]:
+def check_sequences(sequences: object, n_features: int | None = None,
+                    what: str = "sequences") -> list[np.ndarray]:
     """Validate a list of keyframe sequences, each array-like of shape (T_k, D); return float64 arrays.
 
     Raises :class:`DataError` naming the sequence (and keyframe) for an empty
@@ -40,7 +41,8 @@ def check_sequences(sequences: object, n_features: int | None = None, what: str 
     return out
 
 
-def check_frames(arr: np.ndarray, n_features: int | None, what: str, reference: str = "the model") -> np.ndarray:
+def check_frames(arr: np.ndarray, n_features: int | None, what: str,
+                 reference: str = "the model") -> np.ndarray:
     """Check one float64 sequence, shape (T, D) with T >= 1, D == n_features (if given), all finite."""
     if arr.ndim != 2:
         raise DataError(f"{what}: expected a 2-D array (n_keyframes, n_features), got shape {arr.shape}")
@@ -56,8 +58,12 @@ def check_frames(arr: np.ndarray, n_features: int | None, what: str, reference: 
     return arr
 
 
-def check_prob(p: np.ndarray, name: str, shape: tuple[int, ...], axis: int | None, total: bool = True) -> np.ndarray:
-    """Check probabilities in [0, 1] of the given shape; summing to 1 along ``axis`` if ``total``, else not all 0."""
+def check_prob(p: np.ndarray, name: str, shape: tuple[int, ...], axis: int | None,
+               total: bool = True) -> np.ndarray:
+    """Check probabilities in [0, 1] of the given shape.
+
+    They must sum to 1 along ``axis`` if ``total``, else not be all 0.
+    """
     if p.shape != shape:
         raise DataError(f"{name}: expected shape {shape}, got {p.shape}")
     if not np.isfinite(p).all() or (p < 0).any() or (p > 1 + 1e-12).any():

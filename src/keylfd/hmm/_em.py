@@ -36,7 +36,10 @@ MIN_OCCUPANCY = 1e-3
 
 
 def tri_inv(chol: np.ndarray) -> np.ndarray:
-    """Inverses of lower-triangular matrices, shape (N, D, D) (LAPACK trtri, much faster than inv on a stack)."""
+    """Inverses of lower-triangular matrices, shape (N, D, D).
+
+    LAPACK trtri, much faster than inv on a stack.
+    """
     out = np.empty_like(chol)
     for i, c in enumerate(chol):
         out[i], info = dtrtri(c, lower=1)
@@ -46,7 +49,10 @@ def tri_inv(chol: np.ndarray) -> np.ndarray:
 
 
 def stack_whitening(W: np.ndarray) -> np.ndarray:
-    """Full whitenings (N, D, D) side by side, shape (D, N*D), so that ``x @ Wcat`` whitens x for every state."""
+    """Full whitenings (N, D, D) side by side, shape (D, N*D).
+
+    ``x @ Wcat`` then whitens x for every state.
+    """
     N, D, _ = W.shape
     return np.ascontiguousarray(W.transpose(2, 0, 1).reshape(D, N * D))
 
@@ -70,7 +76,8 @@ def log_gauss(X: np.ndarray, W: np.ndarray, b: np.ndarray, log_norm: np.ndarray)
     return log_norm - 0.5 * Y.reshape(X.shape[0], N, -1).sum(axis=2)
 
 
-def score_positive(logB: np.ndarray, pi: np.ndarray, T: np.ndarray, zeta: np.ndarray, renorm_every: int) -> float:
+def score_positive(logB: np.ndarray, pi: np.ndarray, T: np.ndarray, zeta: np.ndarray,
+                   renorm_every: int) -> float:
     """log P of one sequence, ``logB`` (T, N), for a model whose π, T and ζ are all > 0.
 
     Scaled forward recursion in probability space (a frame-wise max shift turns
@@ -97,7 +104,8 @@ def score_positive(logB: np.ndarray, pi: np.ndarray, T: np.ndarray, zeta: np.nda
     return total + math.log(a @ zeta) + shift_sum
 
 
-def forward(logB: np.ndarray, log_pi: np.ndarray, log_T: np.ndarray, T: np.ndarray | None = None) -> np.ndarray:
+def forward(logB: np.ndarray, log_pi: np.ndarray, log_T: np.ndarray,
+            T: np.ndarray | None = None) -> np.ndarray:
     """Log forward variables log α, shape (K, L, N), without the terminal term.
 
     With ``T`` (= exp(log_T), every entry > 0) the step is
@@ -144,7 +152,8 @@ def lse_rows(a: np.ndarray) -> np.ndarray:
     return np.log(np.exp(a - m[..., None]).sum(axis=-1)) + m
 
 
-def viterbi(logB: np.ndarray, log_pi: np.ndarray, log_T: np.ndarray, log_zeta: np.ndarray) -> tuple[np.ndarray, float]:
+def viterbi(logB: np.ndarray, log_pi: np.ndarray, log_T: np.ndarray,
+            log_zeta: np.ndarray) -> tuple[np.ndarray, float]:
     """Most probable state path of one sequence, ``logB`` shape (T, N), including the terminal term."""
     T_len, N = logB.shape
     delta = log_pi + logB[0]
@@ -189,8 +198,8 @@ class Batch:
         pos = np.arange(ends[-1]) - np.repeat(ends - lengths, lengths)
         L = int(lengths.max())
         t = np.arange(L)
-        return cls(np.concatenate(seqs), seq, pos, lengths, t[None, :-1] + 1 < lengths[:, None], ends - lengths,
-                   ends - 1)
+        return cls(np.concatenate(seqs), seq, pos, lengths, t[None, :-1] + 1 < lengths[:, None],
+                   ends - lengths, ends - 1)
 
 
 @dataclass

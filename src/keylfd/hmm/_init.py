@@ -44,7 +44,8 @@ def kmeans_init(batch: Batch, n_states: int, rng: np.random.Generator, psi: floa
     k = min(n_states, n)
     init = rng.uniform(Z.min(axis=0), Z.max(axis=0), size=(k, D))
     # The frames were validated once at the API; sklearn's re-validation would cost a quarter of the run.
-    with warnings.catch_warnings(), sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+    trusted = sklearn.config_context(assume_finite=True, skip_parameter_validation=True)
+    with warnings.catch_warnings(), trusted:
         # Fewer distinct frames than clusters is handled below (empty clusters).
         warnings.simplefilter("ignore", ConvergenceWarning)
         km = KMeans(n_clusters=k, init=init, n_init=1).fit(Z)

@@ -41,7 +41,8 @@ from keylfd.hmm._checks import check_frames, check_params, check_random_state, c
 from keylfd.ranges import check_float, check_int
 
 COVARIANCES = ("full", "diag")
-_PARAM_NAMES = ("startprob", "transmat", "endprob", "has_endprob", "means", "covars", "feature_mean", "feature_scale")
+_PARAM_NAMES = ("startprob", "transmat", "endprob", "has_endprob", "means", "covars", "feature_mean",
+                "feature_scale")
 RandomState = int | np.random.Generator | None
 
 
@@ -57,7 +58,8 @@ class _Param:
             return self  # type: ignore[return-value]
         value = obj.__dict__.get(self.private)
         if value is None:
-            raise NotFittedError(f"GaussianHMM.{self.name} is not available: call fit() or from_params() first")
+            raise NotFittedError(f"GaussianHMM.{self.name} is not available: "
+                                 "call fit() or from_params() first")
         return value
 
     def __set__(self, obj: object, value: np.ndarray) -> None:
@@ -191,15 +193,16 @@ class GaussianHMM:
         if not (np.isfinite(res.history).all() and all(np.isfinite(a).all() for a in vars(p).values())):
             raise FloatingPointError("GaussianHMM.fit: Baum-Welch produced non-finite values")
         covars = p.covars if full else np.einsum("nd,de->nde", p.covars, np.eye(allx.shape[1]))
-        self._set_params(p.pi, p.T, p.zeta, True, mean + scale * p.means, covars * np.outer(scale, scale), mean, scale)
+        self._set_params(p.pi, p.T, p.zeta, True, mean + scale * p.means, covars * np.outer(scale, scale),
+                         mean, scale)
         jacobian = float(np.log(scale).sum())
         self.history_ = [h - len(allx) * jacobian for h in res.history]
         self.log_likelihood_ = float(res.log_likelihoods.sum()) - len(allx) * jacobian
         self.n_iter_, self.converged_, self.n_reseeds_ = res.n_iter, res.converged, res.n_reseeds
         return self
 
-    def _set_params(self, pi: np.ndarray, T: np.ndarray, zeta: np.ndarray, has_endprob: bool, means: np.ndarray,
-                    covars: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> None:
+    def _set_params(self, pi: np.ndarray, T: np.ndarray, zeta: np.ndarray, has_endprob: bool,
+                    means: np.ndarray, covars: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> None:
         self.startprob_, self.transmat_, self.endprob_ = pi, T, zeta
         self.means_, self.covars_ = means, covars
         self.feature_mean_, self.feature_scale_ = mean, scale
@@ -357,14 +360,16 @@ class GaussianHMM:
         a = {k: np.array(arrays[k], dtype=np.float64) for k in _PARAM_NAMES}
         means = a["means"]
         if means.ndim != 2 or means.shape[0] != model.n_states:
-            raise FormatError(f"GaussianHMM arrays: means has shape {means.shape}, expected ({model.n_states}, D)")
+            raise FormatError(f"GaussianHMM arrays: means has shape {means.shape}, "
+                              f"expected ({model.n_states}, D)")
         D = means.shape[1]
         for k, shape in (("covars", (model.n_states, D, D)), ("feature_mean", (D,)), ("feature_scale", (D,)),
                          ("has_endprob", ())):
             if a[k].shape != shape:
                 raise FormatError(f"GaussianHMM arrays: {k} has shape {a[k].shape}, expected {shape}")
         has = bool(a["has_endprob"])
-        params = check_params(a["startprob"], a["transmat"], a["endprob"] if has else None, means, a["covars"])
+        endprob = a["endprob"] if has else None
+        params = check_params(a["startprob"], a["transmat"], endprob, means, a["covars"])
         if not np.isfinite(a["feature_mean"]).all() or not np.isfinite(a["feature_scale"]).all():
             raise DataError("GaussianHMM arrays: feature_mean/feature_scale contain NaN or infinite values")
         pi, T, zeta, has, means, covars = params

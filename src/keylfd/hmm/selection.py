@@ -50,7 +50,8 @@ class Selection(NamedTuple):
 def _seed_sequence(random_state: object) -> np.random.SeedSequence:
     if isinstance(random_state, np.random.Generator):
         return np.random.SeedSequence(int(random_state.integers(2**63)))
-    if random_state is None or (isinstance(random_state, (int, np.integer)) and not isinstance(random_state, bool)):
+    if random_state is None or (isinstance(random_state, (int, np.integer))
+                                and not isinstance(random_state, bool)):
         return np.random.SeedSequence(None if random_state is None else int(random_state))
     raise DataError(f"random_state: expected an int, a numpy Generator or None, got {random_state!r}")
 
@@ -131,5 +132,6 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
             break
         n_states += 1
     if best is None:
-        raise DataError(f"select_bic: every fit failed numerically for N = {table[0].n_states}..{table[-1].n_states}")
+        raise DataError("select_bic: every fit failed numerically "
+                        f"for N = {table[0].n_states}..{table[-1].n_states}")
     return Selection(best[1], tuple(table))

@@ -90,7 +90,8 @@ def _observations(model: ScoringModel, observations: np.ndarray) -> np.ndarray:
         q = q[None, :]
     d = int(model.n_features_)
     if q.ndim != 2 or q.shape[0] == 0 or q.shape[1] != d:
-        raise DataError(f"observations: expected shape (p, {d}) with p >= 1 keyframes, got {np.shape(observations)}")
+        raise DataError(f"observations: expected shape (p, {d}) with p >= 1 keyframes, "
+                        f"got {np.shape(observations)}")
     if not np.isfinite(q).all():
         row = int(np.argwhere(~np.isfinite(q))[0, 0])
         raise DataError(f"observations: keyframe {row} contains NaN or infinite values")
@@ -151,7 +152,8 @@ class Monitor:
         """Add one observation keyframe, shape (D,); return the running log-likelihood."""
         q = _observations(self.model, observation)
         if q.shape[0] != 1:
-            raise DataError(f"Monitor.update: expected one observation of shape ({q.shape[1]},), got {q.shape[0]}")
+            raise DataError(f"Monitor.update: expected one observation of shape ({q.shape[1]},), "
+                            f"got {q.shape[0]}")
         log_b = self.model.log_emission(q)[0]
         if self._alpha is None:
             alpha = self._log_pi + log_b
@@ -231,7 +233,8 @@ class ProgressThreshold:
             thresholds.append(min_minus_margin(column, rel_margin, abs_margin))
             support.append(int(column.size))
         if not thresholds:
-            raise DataError(f"ProgressThreshold.from_running: fewer than {min_support} finite scores at keyframe 0")
+            raise DataError(f"ProgressThreshold.from_running: fewer than {min_support} finite scores "
+                            "at keyframe 0")
         return cls(tuple(thresholds), tuple(support))
 
     @classmethod
@@ -253,7 +256,8 @@ class ProgressThreshold:
             support = tuple(check_int(n, "support", 0) for n in d.get("support", []))
             return cls(thresholds, support)
         except (KeyError, TypeError, ValueError, DataError) as err:
-            raise FormatError(f"{where}: expected {{thresholds: [finite numbers], support: [counts]}} ({err})") from None
+            raise FormatError(f"{where}: expected {{thresholds: [finite numbers], support: [counts]}} "
+                              f"({err})") from None
 
 
 @dataclass(frozen=True)

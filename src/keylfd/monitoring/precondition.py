@@ -98,7 +98,8 @@ def _log_emission(model: GaussianScoringModel, q: np.ndarray, features: tuple[in
         return model.log_emission(q.reshape(1, -1))[0]
     f = list(features)
     if max(f) >= int(model.n_features_):
-        raise DataError(f"features: indices must be below the model's {model.n_features_} features, got {max(f)}")
+        raise DataError(f"features: indices must be below the model's {model.n_features_} features, "
+                        f"got {max(f)}")
     means = np.asarray(model.means_, dtype=np.float64)[:, f]
     covs = np.asarray(model.covars_, dtype=np.float64)[:, f][:, :, f]
     return np.array([_log_gauss(q[f], means[i], covs[i]) for i in range(len(means))])
@@ -110,18 +111,24 @@ def _log_gauss(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> float:
     d = np.sqrt(np.diag(cov))
     chol = np.linalg.cholesky(cov / np.outer(d, d))
     y = solve_triangular(chol, (x - mean) / d, lower=True)
-    return float(-0.5 * y @ y - np.log(np.diag(chol)).sum() - np.log(d).sum() - 0.5 * len(x) * np.log(2 * np.pi))
+    return float(-0.5 * y @ y - np.log(np.diag(chol)).sum() - np.log(d).sum()
+                 - 0.5 * len(x) * np.log(2 * np.pi))
 
 
-def start_score_of(model: GaussianScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
-    """log sum_i pi_i N(q; mu_i, Sigma_i) (:func:`keylfd.monitoring.monitor.start_score`), optionally on a feature subset."""
+def start_score_of(model: GaussianScoringModel, observation: np.ndarray,
+                   features: Sequence[int] | None = None) -> float:
+    """log sum_i pi_i N(q; mu_i, Sigma_i) (:func:`keylfd.monitoring.monitor.start_score`).
+
+    Optionally on a feature subset ``features``.
+    """
     q = np.asarray(observation, dtype=np.float64).reshape(-1)
     with np.errstate(divide="ignore"):
         log_pi = np.log(np.asarray(model.startprob_, dtype=np.float64))
     return float(logsumexp(log_pi + _log_emission(model, q, _features(features))))
 
 
-def goal_score(model: GaussianScoringModel, observation: np.ndarray, features: Sequence[int] | None = None) -> float:
+def goal_score(model: GaussianScoringModel, observation: np.ndarray,
+               features: Sequence[int] | None = None) -> float:
     """log sum_i zeta_i N(q; mu_i, Sigma_i): how well one observation fits the states demonstrations end in.
 
     ``zeta`` is the model's ``endprob_`` (a distribution over last states, see :mod:`keylfd.hmm`);
@@ -204,7 +211,8 @@ class PreconditionCheck:
         if not math.isfinite(self.threshold):
             raise DataError(f"PreconditionCheck: threshold must be finite, got {self.threshold}")
         if self.ratio_threshold is not None and not math.isfinite(self.ratio_threshold):
-            raise DataError(f"PreconditionCheck: ratio_threshold must be finite or None, got {self.ratio_threshold}")
+            raise DataError("PreconditionCheck: ratio_threshold must be finite or None, "
+                            f"got {self.ratio_threshold}")
 
     @classmethod
     def fit(cls, demos: DemoSet | Sequence[np.ndarray], restarts: int = 10, random_state: int = 0,
@@ -240,13 +248,15 @@ class PreconditionCheck:
         if len(seqs) < 2:
             raise DataError(f"PreconditionCheck.fit: needs at least 2 goal demonstrations, got {len(seqs)}")
         if any(s.ndim != 2 or s.shape[0] == 0 or s.shape[1] != seqs[0].shape[1] for s in seqs):
-            raise DataError("PreconditionCheck.fit: every goal sequence must be an array (T_k >= 1, D), same D")
+            raise DataError("PreconditionCheck.fit: every goal sequence must be an array (T_k >= 1, D), "
+                            "same D")
         rel = np.asarray(relative, dtype=int).reshape(-1)
         feats = _features(features)
         if feats is not None and max(feats) >= seqs[0].shape[1]:
             raise DataError(f"PreconditionCheck.fit: feature indices must be in 0..{seqs[0].shape[1] - 1}")
         if rel.size and (rel.min() < 0 or rel.max() >= seqs[0].shape[1]):
-            raise DataError(f"PreconditionCheck.fit: relative feature indices must be in 0..{seqs[0].shape[1] - 1}")
+            raise DataError("PreconditionCheck.fit: relative feature indices must be "
+                            f"in 0..{seqs[0].shape[1] - 1}")
         for name, value in (("rel_margin", rel_margin), ("abs_margin", abs_margin)):
             if not np.isfinite(value) or value < 0:
                 raise DataError(f"PreconditionCheck.fit: {name} must be a finite number >= 0, got {value!r}")
@@ -259,7 +269,8 @@ class PreconditionCheck:
             return last
 
         n = len(seqs)
-        fit_kw = dict(restarts=restarts, covariance=covariance, **with_goal_ridge(seqs, hmm_kwargs, covariance))
+        ridge_kw = with_goal_ridge(seqs, hmm_kwargs, covariance)
+        fit_kw = dict(restarts=restarts, covariance=covariance, **ridge_kw)
         scores = np.full(n, -np.inf)
         starts = np.full(n, -np.inf)
         ends = np.full(n, np.nan)  # NaN: no last keyframe, or its fold failed
@@ -340,8 +351,10 @@ class PreconditionCheck:
             ratio = d.get("ratio_threshold")
             feats = d.get("features")
             return cls(float(d["threshold"]), None if ratio is None else float(ratio),
-                       tuple(f(v) for v in d.get("scores", [])), tuple(f(v) for v in d.get("start_ratios", [])),
-                       tuple(f(v) for v in d.get("end_ratios", [])), check_int(d.get("n_folds", 0), "n_folds", 0),
+                       tuple(f(v) for v in d.get("scores", [])),
+                       tuple(f(v) for v in d.get("start_ratios", [])),
+                       tuple(f(v) for v in d.get("end_ratios", [])),
+                       check_int(d.get("n_folds", 0), "n_folds", 0),
                        bool(d.get("fallback", False)), float(d.get("rel_margin", 0.5)),
                        float(d.get("abs_margin", 1.0)),
                        None if feats is None else tuple(check_int(i, "features", 0) for i in feats))
@@ -349,8 +362,12 @@ class PreconditionCheck:
             raise FormatError(f"{where}: not a pre-condition check ({err})") from None
 
 
-def _scores(model: GaussianScoringModel, first: np.ndarray, features: tuple[int, ...] | None = None) -> tuple[float, float]:
-    """(start score, start-minus-goal log ratio) of one keyframe; the ratio is -inf when the start score is."""
+def _scores(model: GaussianScoringModel, first: np.ndarray,
+            features: tuple[int, ...] | None = None) -> tuple[float, float]:
+    """(start score, start-minus-goal log ratio) of one keyframe.
+
+    The ratio is -inf when the start score is.
+    """
     s = start_score_of(model, first, features)
     if math.isnan(s):
         raise DataError("PreconditionCheck: the goal model gave a NaN start score")

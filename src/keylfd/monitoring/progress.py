@@ -48,7 +48,8 @@ def heldout_running(sequences: Sequence[np.ndarray], restarts: int = 10, random_
     seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
     n = len(seqs)
     if n < 3:
-        raise DataError(f"heldout_running: needs at least 3 demonstrations (2 to fit, 1 to hold out), got {n}")
+        raise DataError("heldout_running: needs at least 3 demonstrations (2 to fit, 1 to hold out), "
+                        f"got {n}")
     hmm_kwargs = with_goal_ridge(seqs, hmm_kwargs, covariance)
     runs, _ = heldout_scores(seqs, running_scores, bic_fit(restarts, covariance, **hmm_kwargs), max_folds,
                              random_state)
@@ -57,7 +58,8 @@ def heldout_running(sequences: Sequence[np.ndarray], restarts: int = 10, random_
 
 def fit_progress_threshold(sequences: Sequence[np.ndarray], restarts: int = 10, random_state: int = 0,
                            max_folds: int = 10, rel_margin: float = 0.5, abs_margin: float = 1.0,
-                           min_support: int = 2, covariance: str = "full", **hmm_kwargs: Any) -> ProgressThreshold:
+                           min_support: int = 2, covariance: str = "full",
+                           **hmm_kwargs: Any) -> ProgressThreshold:
     """A progress-dependent threshold from held-out running scores (see the module docstring).
 
     tau_k = min(r_k) - max(abs_margin, rel_margin * (median(r_k) - min(r_k))) over the
