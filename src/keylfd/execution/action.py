@@ -25,6 +25,7 @@ from scipy.sparse.csgraph import csgraph_from_dense, dijkstra
 from keylfd.execution import poses
 from keylfd.errors import DataError, NotFittedError
 from keylfd.execution.trajectory import Trajectory, spline
+from keylfd.hmm.protocols import MarkovChain
 
 __all__ = ["StatePath", "Trajectory", "nearest_prior_state", "sampled_trajectory", "spline", "state_path",
            "state_paths", "trajectory"]
@@ -34,15 +35,9 @@ __all__ = ["StatePath", "Trajectory", "nearest_prior_state", "sampled_trajectory
 ROTATION_WEIGHT = 0.1
 
 
-class ActionModel(Protocol):
+class ActionModel(MarkovChain, Protocol):
     """What planning needs of an action model (a fitted :class:`keylfd.hmm.GaussianHMM` is one)."""
 
-    @property
-    def startprob_(self) -> np.ndarray: ...
-    @property
-    def transmat_(self) -> np.ndarray: ...
-    @property
-    def endprob_(self) -> np.ndarray | None: ...
     @property
     def means_(self) -> np.ndarray: ...
     @property

@@ -22,6 +22,7 @@ from scipy.special import logsumexp
 
 from keylfd.errors import DataError, FormatError
 from keylfd.heldout import min_minus_margin
+from keylfd.hmm.protocols import MarkovChain
 from keylfd.ranges import check_int
 
 #: The paper's fixed thresholds (log tau).
@@ -29,15 +30,9 @@ GOAL_THRESHOLD = -500.0
 ACTION_THRESHOLD = -1000.0
 
 
-class ScoringModel(Protocol):
+class ScoringModel(MarkovChain, Protocol):
     """What monitoring needs of a goal model (a fitted :class:`keylfd.hmm.GaussianHMM` is one)."""
 
-    @property
-    def startprob_(self) -> np.ndarray: ...
-    @property
-    def transmat_(self) -> np.ndarray: ...
-    @property
-    def endprob_(self) -> np.ndarray | None: ...
     @property
     def n_features_(self) -> int: ...
 

@@ -354,7 +354,7 @@ class Store:
 
     @_reads
     def to_demoset(self, teacher: str | None = None, skill: str | None = None) -> Any:
-        """The complete demonstrations (optionally of one teacher / skill) as a ``keylfd.data.demonstration.DemoSet``.
+        """The complete demonstrations (optionally of one teacher / skill) as a :class:`keylfd.data.DemoSet`.
 
         Raises DataError when there is none.
         """
