@@ -411,3 +411,22 @@ def test_bad_input_raises_keylfd_errors():
     with pytest.raises(DataError):
         fitted.sample_path(max_len=0)
     assert issubclass(DataError, KeylfdError)
+
+
+def test_marginal_is_the_density_of_the_feature_subset():
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng(5)
+    X = [rng.normal(size=(6, 4)) * [1.0, 100.0, 0.01, 5.0] for _ in range(4)]
+    model = GaussianHMM(2, random_state=0).fit(X)
+    f = [3, 1]
+    sub = model.marginal(f)
+    q = X[0][:2, f]
+    for i in range(2):  # independent oracle: scipy's Gaussian on the sub-mean and sub-covariance
+        ref = multivariate_normal(model.means_[i, f], model.covars_[i][np.ix_(f, f)]).logpdf(q)
+        np.testing.assert_allclose(sub.log_emission(q)[:, i], ref, rtol=1e-10)
+    np.testing.assert_array_equal(sub.transmat_, model.transmat_)
+    with pytest.raises(DataError, match="features"):
+        model.marginal([0, 0])
+    with pytest.raises(DataError, match="features"):
+        model.marginal([4])

@@ -265,6 +265,26 @@ class GaussianHMM:
         """log N(x_t; μ_i, Σ_i), array shape (T, N), for X of shape (T, D) in original units."""
         return _clean(self._log_b(X)[1])
 
+    def marginal(self, features: Sequence[int]) -> GaussianHMM:
+        """The same chain with the emissions' marginals on ``features`` (distinct indices into D).
+
+        The marginal of a Gaussian is the Gaussian of the sub-vector: means ``means_[:, f]``,
+        covariances ``covars_[:, f][:, :, f]``, with the same standardisation, so its
+        ``log_emission`` of ``X[:, f]`` is the density of those features alone.
+        """
+        c = self._fitted()
+        f = [int(i) for i in features]
+        if not f or len(set(f)) != len(f) or min(f) < 0 or max(f) >= self.n_features_:
+            raise DataError(f"features: expected distinct indices in 0..{self.n_features_ - 1}, "
+                            f"got {features!r}")
+        model = GaussianHMM(self.n_states, self.covariance, self.reg_covar, self.n_iter, self.tol,
+                            self.pseudocount)
+        pi, T, zeta = c.probs
+        model._set_params(pi, T, zeta, self.has_endprob_, self.means_[:, f], self.covars_[:, f][:, :, f],
+                          self.feature_mean_[f], self.feature_scale_[f])
+        model._prepare()
+        return model
+
     def forward(self, X: np.ndarray) -> np.ndarray:
         """Log forward table log α, shape (T, N), **without** the terminal term (for online monitoring).
 

@@ -67,7 +67,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.linalg import solve_triangular
 from scipy.special import logsumexp
 
 from keylfd.data.demonstration import DemoSet
@@ -83,12 +82,9 @@ MIN_HELD_OUT = 3
 
 
 class GaussianScoringModel(ScoringModel, Protocol):
-    """A goal model with Gaussian emissions (marginals on a feature subset need their parameters)."""
+    """A goal model whose emissions have marginals on a feature subset (a GaussianHMM has)."""
 
-    @property
-    def means_(self) -> np.ndarray: ...
-    @property
-    def covars_(self) -> np.ndarray: ...
+    def marginal(self, features: Sequence[int]) -> ScoringModel: ...
 
 
 def _log_emission(model: GaussianScoringModel, q: np.ndarray, features: tuple[int, ...] | None) -> np.ndarray:
@@ -100,19 +96,7 @@ def _log_emission(model: GaussianScoringModel, q: np.ndarray, features: tuple[in
     if max(f) >= int(model.n_features_):
         raise DataError(f"features: indices must be below the model's {model.n_features_} features, "
                         f"got {max(f)}")
-    means = np.asarray(model.means_, dtype=np.float64)[:, f]
-    covs = np.asarray(model.covars_, dtype=np.float64)[:, f][:, :, f]
-    return np.array([_log_gauss(q[f], means[i], covs[i]) for i in range(len(means))])
-
-
-def _log_gauss(x: np.ndarray, mean: np.ndarray, cov: np.ndarray) -> float:
-    """log N(x; mean, cov), computed on the correlation matrix: features in 0..255 next to ones in m^3
-    make the covariance itself too ill-conditioned for a direct Cholesky factorisation."""
-    d = np.sqrt(np.diag(cov))
-    chol = np.linalg.cholesky(cov / np.outer(d, d))
-    y = solve_triangular(chol, (x - mean) / d, lower=True)
-    return float(-0.5 * y @ y - np.log(np.diag(chol)).sum() - np.log(d).sum()
-                 - 0.5 * len(x) * np.log(2 * np.pi))
+    return model.marginal(f).log_emission(q[f].reshape(1, -1))[0]
 
 
 def start_score_of(model: GaussianScoringModel, observation: np.ndarray,
