@@ -26,11 +26,12 @@ from keylfd.demo import DemoSet
 from keylfd.errors import KeylfdError
 from keylfd.hmm import select_bic
 from keylfd.monitor import GOAL_THRESHOLD
-from keylfd.study.analysis import cross_validate, teacher_calibrations
-from keylfd.study.benchmark import BenchmarkRun, score_benchmark
+from keylfd.study.crossval.analysis import cross_validate, teacher_calibrations
+from keylfd.study.trials.benchmark import BenchmarkRun, score_benchmark
 from keylfd.cli.study import goal_ridge_arg
 from keylfd.study.results import read_results
-from keylfd.study.trials import SKILL_CODES, derived_seed, learn_skill
+from keylfd.study.trials.trial import learn_skill
+from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.teach.store import Store
 
 

@@ -27,10 +27,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from keylfd.monitor import GOAL_THRESHOLD, ProgressThreshold  # noqa: E402
 from keylfd.early import heldout_running  # noqa: E402
-from keylfd.study.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,  # noqa: E402
+from keylfd.study.beyond.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,  # noqa: E402
                                  executions_from_results, retry_batch, retry_stats)
-from keylfd.study.trials import SKILL_CODES, derived_seed  # noqa: E402
-from keylfd.study.online_report import markdown, plot_early, plot_retry  # noqa: E402
+from keylfd.study.seeds import SKILL_CODES, derived_seed  # noqa: E402
+from keylfd.study.report.online import markdown, plot_early, plot_retry  # noqa: E402
 from keylfd.study.results import read_results  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 

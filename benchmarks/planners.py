@@ -1,7 +1,7 @@
 """Execution success of every planner on a finished study's demonstrations (run by hand).
 
 Re-learns each teacher's skills from ``DIR/sessions/*.sqlite`` exactly as the study does and executes the
-Table-3 scenes with every planner of :data:`keylfd.planners.PLANNERS` (:func:`keylfd.study.trials.run_trials`;
+Table-3 scenes with every planner of :data:`keylfd.planners.PLANNERS` (:func:`keylfd.study.trials.trial.run_trials`;
 the study itself runs Alg. 1 and the default only),
 then prints success per planner and skill and the failure causes.  Usage::
 
@@ -16,9 +16,9 @@ from pathlib import Path
 
 from keylfd.demo import DemoSet
 from keylfd.planners import PLANNERS
-from keylfd.study.parallel import map_tasks
-from keylfd.study.planner_results import planner_block
-from keylfd.study.trials import TrialBatch, quiet_worker, run_trials
+from keylfd.study.parallel import map_tasks, quiet_worker
+from keylfd.study.trials.planner_results import planner_block
+from keylfd.study.trials.trial import TrialBatch, run_trials
 from keylfd.teach.store import Store
 
 

@@ -16,7 +16,9 @@ import time
 import warnings
 from pathlib import Path
 
-from keylfd.study.precondition import markdown, precondition_stats, precondition_trials
+from keylfd.study.beyond.precondition_trials import precondition_stats, precondition_trials
+
+from keylfd.study.report.precondition import markdown
 from keylfd.teach.store import Store
 
 

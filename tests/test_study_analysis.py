@@ -10,11 +10,12 @@ import pytest
 
 from keylfd.demo import Demonstration, DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
-from keylfd.study import folds, thresholds
-from keylfd.study.analysis import cross_validate, one_vs_rest, teacher_calibrations, within_teacher_loo
-from keylfd.study.monitoring import Execution, monitoring_stats
+from keylfd.study.crossval import folds
+from keylfd.study.crossval import thresholds
+from keylfd.study.crossval.analysis import cross_validate, one_vs_rest, teacher_calibrations, within_teacher_loo
+from keylfd.study.trials.monitoring import Execution, monitoring_stats
 from keylfd.ridge import choose_ridge
-from keylfd.study.thresholds import CalibrationRule, calibrate_threshold, fit_model, score
+from keylfd.study.crossval.thresholds import CalibrationRule, calibrate_threshold, fit_model, score
 from keylfd.synthetic import synthetic_demoset
 
 RESTARTS = 2
@@ -22,7 +23,8 @@ RESTARTS = 2
 
 def teacher(seed: int, name: str, skill: str = "close_box", shift: float = 0.0, n_k: int = 6, n_g: int = 3,
             outlier: int | None = None) -> list[Demonstration]:
-    """One synthetic teacher; ``shift`` moves every goal feature (and positions by shift cm) away from the rest;
+    """One synthetic teacher; ``shift`` moves every goal feature (and positions by shift cm) away from the
+    rest;
     ``outlier`` shifts that one demonstration's goals by 30."""
     out = []
     for j, d in enumerate(synthetic_demoset(n_kinesthetic=n_k, n_goal_only=n_g, seed=seed)):
@@ -75,7 +77,8 @@ def test_accuracies_match_the_fold_scores(far_results):
 
 
 def test_identical_teachers_are_fully_recognised():
-    ds = DemoSet(teacher(1, "a", n_k=4, n_g=2) + teacher(1, "b", n_k=4, n_g=2) + teacher(1, "c", n_k=4, n_g=2))
+    ds = DemoSet(teacher(1, "a", n_k=4, n_g=2) + teacher(1, "b", n_k=4, n_g=2) + teacher(1, "c", n_k=4,
+                                                                                         n_g=2))
     r = cross_validate(ds, ("aggregate", "table2a"), restarts=RESTARTS, seed=3, n_jobs=2)["close_box"]
     for analysis in ("aggregate", "table2a"):
         for variant, v in r[analysis].items():
@@ -147,7 +150,8 @@ def test_calibration_only_sees_the_training_set(monkeypatch):
 def test_calibrated_threshold_does_not_depend_on_the_test_teachers():
     a = teacher(5, "a", n_k=4, n_g=2)
     near = one_vs_rest(DemoSet(a + teacher(6, "b", n_k=4, n_g=2)), restarts=RESTARTS, seed=2, n_jobs=1)
-    far = one_vs_rest(DemoSet(a + teacher(6, "b", n_k=4, n_g=2, shift=30.0)), restarts=RESTARTS, seed=2, n_jobs=1)
+    far = one_vs_rest(DemoSet(a + teacher(6, "b", n_k=4, n_g=2, shift=30.0)), restarts=RESTARTS, seed=2,
+                      n_jobs=1)
     for variant in ("all", "reduced"):
         th_near = near["close_box"][variant]["per_teacher"]["a"]["thresholds"]
         th_far = far["close_box"][variant]["per_teacher"]["a"]["thresholds"]
@@ -191,7 +195,8 @@ def test_bad_inputs_are_rejected():
         cross_validate(ds, ("table9",))
     with pytest.raises(DataError, match="at least 2 teachers"):
         cross_validate(ds, ("table2a",), restarts=1)
-    unnamed = DemoSet([Demonstration.from_arrays(d.goals(), kind="goal_only") for d in synthetic_demoset(2, 0)])
+    unnamed = DemoSet([Demonstration.from_arrays(d.goals(), kind="goal_only") for d in synthetic_demoset(2,
+                                                                                                         0)])
     with pytest.raises(DataError, match="teacher and a skill"):
         cross_validate(unnamed, ("table2b",))
     with pytest.raises(InvalidChoiceError):
@@ -233,6 +238,7 @@ def test_executions_are_validated():
     with pytest.raises(DataError, match="quantity"):
         Execution("a", "s", 0, 0, True, -1.0, (), {"lid": "open"})
     with pytest.raises(DataError, match="no threshold for teacher 'b'"):
-        monitoring_stats([_ex("b", 0, True, -1.0)], {"paper": -500.0, "calibrated": {("a", "close_box"): 0.0}})
+        monitoring_stats([_ex("b", 0, True, -1.0)], {"paper": -500.0, "calibrated": {("a",
+                                                                                      "close_box"): 0.0}})
     pose = Execution("a", "s", 0, np.array([0, 0, 0, 1, 0, 0, 0.0]), True, -1.0)
     assert pose.as_dict()["pose"] == [0, 0, 0, 1, 0, 0, 0]

@@ -7,9 +7,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from sklearn.metrics import roc_auc_score  # noqa: E402
 
-from keylfd.study.benchmark import (VARIANTS, BenchmarkRun, benchmark_items, roc_auc,  # noqa: E402
+from keylfd.study.trials.benchmark import (VARIANTS, BenchmarkRun, benchmark_items, roc_auc,  # noqa: E402
                                     run_benchmark_item, score_benchmark, variant_keyframes)
-from keylfd.study.summary import build_summary, summary_lines  # noqa: E402
+from keylfd.study.report.summary import build_summary, summary_lines  # noqa: E402
 
 
 def test_items_are_balanced_by_intent_and_seeded_by_identity():
@@ -60,7 +60,8 @@ def test_scores_auc_against_sklearn_and_accuracy_by_hand():
         finite = np.where(np.isfinite(ll), ll, -1e300)
         assert out["per_teacher"][name]["auc"] == pytest.approx(roc_auc_score(labels, finite))
         n_obs = np.array([max(len(r.observations), 1) for r in runs])
-        assert out["per_teacher"][name]["auc_per_keyframe"] == pytest.approx(roc_auc_score(labels, finite / n_obs))
+        assert out["per_teacher"][name]["auc_per_keyframe"] == pytest.approx(roc_auc_score(labels,
+                                                                                           finite / n_obs))
         tau_c = 1.0 if name == "A" else -500.0
         for rule, tau in (("paper", -500.0), ("calibrated", tau_c)):
             assert out["per_teacher"][name]["accuracy"][rule] == pytest.approx(np.mean((ll >= tau) == labels))
@@ -83,8 +84,10 @@ def test_summary_takes_the_headline_figures_as_fractions():
              "execution_planner": {"alg1": 0.4, "coverage": 0.6},
              "planned_beyond": {"retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}}
     results = {"skills": {"pour": entry, "close_box": {k: v for k, v in entry.items()
-                                                       if k not in ("monitoring_benchmark", "planned_beyond")}},
-               "beyond": {"early_stop": {"pour": {"overall": {"detected_early_rate": 0.25, "false_alarm_rate": 0.1}}}}}
+                                                       if k not in ("monitoring_benchmark",
+                                                                    "planned_beyond")}},
+               "beyond": {"early_stop": {"pour": {"overall": {"detected_early_rate": 0.25,
+                                                              "false_alarm_rate": 0.1}}}}}
     s = build_summary(results)
     assert s["pour"] == {"execution": 0.4, "monitoring": {"paper": 0.5, "calibrated": 0.7, "baseline": 0.6},
                          "monitoring_benchmark": {"median_auc": 0.75, "paper": 0.55, "calibrated": 0.65},

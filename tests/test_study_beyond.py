@@ -10,9 +10,10 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from keylfd.errors import DataError, InvalidChoiceError  # noqa: E402
-from keylfd.study.beyond import BeyondConfig  # noqa: E402
-from keylfd.study.beyond_report import md_to_html, split_timings  # noqa: E402
-from keylfd.study.report import write_report  # noqa: E402
+from keylfd.study.beyond.experiments import BeyondConfig  # noqa: E402
+from keylfd.study.report.beyond import md_to_html  # noqa: E402
+from keylfd.study.beyond.experiments import split_timings  # noqa: E402
+from keylfd.study.report.write import write_report  # noqa: E402
 from keylfd.study.results import read_results  # noqa: E402
 from keylfd.study.run import StudyConfig, run_study  # noqa: E402
 
@@ -65,8 +66,8 @@ def test_split_timings_and_markdown_subset():
     value, timings = split_timings({"a": 1, "b_seconds": 2.0, "c": [{"seconds": 3, "d": 4}]})
     assert value == {"a": 1, "c": [{"d": 4}]}
     assert timings == {"b_seconds": 2.0, "c.0.seconds": 3}
-    page = md_to_html("## Title\n\nSome **bold** and `code`.\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n- x\n- y\n\n"
-                      "![cap](f.png)\n")
+    page = md_to_html("## Title\n\nSome **bold** and `code`.\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n- x\n- "
+                      "y\n\n![cap](f.png)\n")
     assert "<h2>Title</h2>" in page and "<b>bold</b>" in page and "<code>code</code>" in page
     assert "<tr><th>a</th><th>b</th></tr><tr><td>1</td><td>2</td></tr>" in page
     assert "<ul><li>x</li><li>y</li></ul>" in page and '<img src="f.png" alt="cap">' in page
@@ -81,7 +82,7 @@ def test_bad_settings_are_one_clear_error():
 
 
 def test_scene_overlay_draws_each_teachers_states_inside_the_image(improved):
-    from keylfd.study.overlays import scene_overlays
+    from keylfd.study.trials.overlays import scene_overlays
 
     _, run, _ = improved
     overlays = scene_overlays(run.demoset, ["T1", "T2"], ("close_box",), seed=1, restarts=2)

@@ -20,8 +20,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from keylfd.study.protocol import collect_teacher  # noqa: E402
-from keylfd.study.teachers import teacher  # noqa: E402
+from keylfd.study.collect.protocol import collect_teacher  # noqa: E402
+from keylfd.study.collect.teachers import teacher  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 
 
@@ -41,7 +41,8 @@ def _spread_deg(angles: np.ndarray) -> float:
 def test_kinesthetic_demonstrations_of_all_poses_agree_in_the_object_frame(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        collect_teacher(teacher("T2"), 1, tmp_path / "T2.sqlite", ("close_box", "pour"), seed=0, practice=False)
+        collect_teacher(teacher("T2"), 1, tmp_path / "T2.sqlite", ("close_box", "pour"), seed=0,
+                        practice=False)
     with Store(tmp_path / "T2.sqlite", recover=False) as store:
         for skill in ("close_box", "pour"):
             demos = [d for d in store.to_demoset(teacher="T2", skill=skill) if d.kind == "kinesthetic"]

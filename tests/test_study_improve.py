@@ -1,4 +1,5 @@
-"""Self-improvement on a reduced study: the loop never reads the predicate, replays are deterministic, records."""
+"""Self-improvement on a reduced study: the loop never reads the predicate, replays are deterministic,
+records."""
 
 from __future__ import annotations
 
@@ -15,13 +16,15 @@ from keylfd.errors import DataError, InvalidChoiceError  # noqa: E402
 from keylfd.monitor import GOAL_THRESHOLD  # noqa: E402
 from keylfd.sim.scenes.close_box import CloseBoxScene  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
-from keylfd.study import improve  # noqa: E402
-from keylfd.study.improve import (ReplayPlanner, SampledPlanner, audit, improve_skill, improvement_batch,  # noqa: E402
+from keylfd.study.beyond import improve  # noqa: E402
+from keylfd.study.beyond.improve import (ReplayPlanner, SampledPlanner, audit, improve_skill,
+                                         improvement_batch,  # noqa: E402
                                   judge_threshold, refit)
-from keylfd.study.improve_report import improvement_stats, markdown, plot_before_after  # noqa: E402
-from keylfd.study.protocol import collect_teacher  # noqa: E402
-from keylfd.study.teachers import teacher  # noqa: E402
-from keylfd.study.trials import learn_skill, run_trial  # noqa: E402
+from keylfd.study.report.improve import markdown, plot_before_after  # noqa: E402
+from keylfd.study.beyond.improve_stats import improvement_stats  # noqa: E402
+from keylfd.study.collect.protocol import collect_teacher  # noqa: E402
+from keylfd.study.collect.teachers import teacher  # noqa: E402
+from keylfd.study.trials.trial import learn_skill, run_trial  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -66,7 +69,9 @@ def test_improvement_never_reads_the_predicate(model, demos, predicate_calls):
     res = improve_skill(model, "close_box", demos, INDEX, SEED, rounds=1, per_round=2, threshold="calibrated",
                         restarts=RESTARTS)
     assert predicate_calls == {"world": 0, "scene": 0}
-    assert res.spent == 2 and [p.index for p in res.practice] == [0, 1] and [p.pose for p in res.practice] == [1, 2]
+    assert res.spent == 2 and [p.index for p in res.practice] == [0,
+                                                                  1] and [p.pose for p in res.practice] == [1,
+                                                                                                            2]
     assert len(res.kept) == sum(p.kept for p in res.practice) <= 2  # keep_best=2 per round
     assert res.skill.goal_model is model.goal_model  # the judge never learns from its own judgements
     assert len(res.n_states) == 2
@@ -100,7 +105,8 @@ def test_sampled_planner_without_noise_follows_a_candidate_path_of_means(model):
     means = poses.project_to_se3(np.asarray(model.action_model.means_)[list(planner.states_)], "means")
     np.testing.assert_allclose(planner.keyframes_[:, :3], means[:, :3], atol=1e-12)
     assert planner.states_ == model.state_path().states  # the default planner's path
-    np.testing.assert_allclose(traj.keyframe_poses()[:, :3], poses.object_to_robot(obj, means)[:, :3], atol=1e-9)
+    np.testing.assert_allclose(traj.keyframe_poses()[:, :3], poses.object_to_robot(obj, means)[:, :3],
+                               atol=1e-9)
     paper = SampledPlanner(random_state=3, scale=0.0, planner="alg1")
     paper(model, obj)
     assert paper.states_ in [p.states for p in improve.action.state_paths(model.action_model)]
@@ -111,7 +117,8 @@ def test_sampled_planner_without_noise_follows_a_candidate_path_of_means(model):
 
 
 def test_refit_adds_kept_executions_with_their_weight(model, demos):
-    kept = demos.filter(kind="kinesthetic")[:1]  # any kinesthetic demonstration stands in for a kept execution
+    # any kinesthetic demonstration stands in for a kept execution
+    kept = demos.filter(kind="kinesthetic")[:1]
     new = refit(model, demos, list(kept), restarts=RESTARTS, seed=1, weight=3)
     assert new.goal_model is model.goal_model and new.goal_threshold == model.goal_threshold
     assert new.info["n_self_demonstrations"] == 1 and new.info["self_weight"] == 3
@@ -127,18 +134,21 @@ def test_judge_threshold_rules(demos):
     assert judge_threshold(-42, demos, RESTARTS, 0) == -42.0
     cal = judge_threshold("calibrated", demos, RESTARTS, 0)
     assert judge_threshold("strict", demos, RESTARTS, 0) == max(cal, GOAL_THRESHOLD)
-    assert judge_threshold("median", demos, RESTARTS, 0) >= cal  # the calibrated rule is below every held-out score
+    # the calibrated rule is below every held-out score
+    assert judge_threshold("median", demos, RESTARTS, 0) >= cal
     with pytest.raises(InvalidChoiceError):
         judge_threshold("oracle", demos, RESTARTS, 0)
 
 
 def test_improvement_batch_record_and_report(demos, tmp_path):
-    batch = improvement_batch("T2", INDEX, "close_box", demos, n_trials=1, seed=SEED, restarts=RESTARTS, rounds=1,
+    batch = improvement_batch("T2", INDEX, "close_box", demos, n_trials=1, seed=SEED, restarts=RESTARTS,
+                              rounds=1,
                               per_round=2)
     assert json.loads(json.dumps(batch)) == batch
     assert batch["spent"] == 2 and len(batch["practice"]) == 2 and len(batch["rounds"]) == 1
     assert batch["kept"] == sum(p["kept"] for p in batch["practice"])
-    assert all((p["success"] is None) != p["kept"] for p in batch["practice"])  # audited: exactly the kept ones
+    # audited: exactly the kept ones
+    assert all((p["success"] is None) != p["kept"] for p in batch["practice"])
     assert batch["precision"] == (None if not batch["kept"] else batch["kept_successful"] / batch["kept"])
     assert [r["trial"] for r in batch["before"]] == [r["trial"] for r in batch["after"]] == [0]
     assert all(isinstance(r["success"], bool) for r in batch["before"] + batch["after"])

@@ -1,4 +1,5 @@
-"""Online monitoring with early stop and retry (keylfd.study.online): in the simulator and on hand-made executions.
+"""Online monitoring with early stop and retry (keylfd.study.beyond.online): in the simulator and on hand-made
+executions.
 
 The simulated tests learn a goal model and a progress threshold from demonstrations given by the scripted
 expert (``keylfd.sim.expert``, which closes the box), perceived exactly as the robot trials perceive.
@@ -25,12 +26,14 @@ from keylfd.sim.expert import SETTLE_SECONDS, expert_keyframes, facing, prepare_
 from keylfd.sim.scenes import make_scene  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
 from keylfd.skill import Skill  # noqa: E402
-from keylfd.study.monitoring import Execution  # noqa: E402
-from keylfd.study.online import (early_decision, early_stop_stats, executions_from_results, retry_batch,  # noqa: E402
+from keylfd.study.trials.monitoring import Execution  # noqa: E402
+from keylfd.study.beyond.online import (early_decision, early_stop_stats, executions_from_results,
+                                        retry_batch,  # noqa: E402
                                  retry_stats)
-from keylfd.study.online_report import markdown, plot_early, plot_retry  # noqa: E402
-from keylfd.study.trials import ANGULAR_SPEED, V_AVG, derived_seed, run_trial  # noqa: E402
-from keylfd.study.tracking import TrackingPerceiver  # noqa: E402
+from keylfd.study.report.online import markdown, plot_early, plot_retry  # noqa: E402
+from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, run_trial  # noqa: E402
+from keylfd.study.seeds import derived_seed  # noqa: E402
+from keylfd.study.collect.tracking import TrackingPerceiver  # noqa: E402
 from keylfd.trajectory import spline  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -49,7 +52,8 @@ def expert_planner(home: np.ndarray, **options):
     """``plan(model, object_pose)``: the scripted expert's keyframes (options as ``close_box_keyframes``)."""
     def plan(model, object_pose):
         kf = facing(SKILL, expert_keyframes(SKILL, **options), object_pose, home)
-        return spline(poses.object_to_robot(object_pose, kf), v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED,
+        return spline(poses.object_to_robot(object_pose, kf), v_avg=V_AVG, dt=0.01,
+                      angular_speed=ANGULAR_SPEED,
                       frame="robot")
     return plan
 
@@ -84,7 +88,8 @@ def learned():
     # (measured; a property of the new goal models that the study's early-stop figures report), which is
     # not what these tests are about.
     model = Skill.learn(demos, restarts=2, random_state=0, goal_ridge=1e-3)
-    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=2, random_state=0,
+    progress = fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=2,
+                                      random_state=0,
                                       reg_covar=1e-3)
     return home, demos, model, progress
 
@@ -124,7 +129,8 @@ def test_early_stop_triggers_on_an_early_failure_and_not_on_the_expert(learned):
 def test_retry_uses_a_different_plan_each_time(learned):
     _, demos, _, progress = learned
     # A final threshold no execution can pass: the robot's own monitoring asks for every try.
-    b = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=3, final_threshold=math.inf,
+    b = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=3,
+                    final_threshold=math.inf,
                     progress=progress)
     json.dumps(b)
     (ep,) = b["episodes"]
@@ -135,7 +141,8 @@ def test_retry_uses_a_different_plan_each_time(learned):
     keyframes = [np.array(t["keyframes"]) for t in ep["tries"]]
     for i in range(3):
         for j in range(i + 1, 3):
-            assert keyframes[i].shape != keyframes[j].shape or not np.allclose(keyframes[i], keyframes[j], atol=1e-4)
+            assert keyframes[i].shape != keyframes[j].shape or not np.allclose(keyframes[i], keyframes[j],
+                                                                               atol=1e-4)
     assert ep["success"] == ep["tries"][-1]["success"]
     assert ep["any_success"] == any(t["success"] for t in ep["tries"])
     # Accepting every end verdict and never alarming: one try, whatever the physics says.
@@ -162,9 +169,11 @@ def test_early_stop_stats_known_answers(tmp_path):
         _ex("B", 0, False, [-1.0, -6.0], -7.0),  # alarm at the last keyframe: not early
         _ex("B", 1, False, [], -math.inf),  # never observed
     ]
-    st = early_stop_stats(execs, progress, {"paper": -500.0, "loose": {("A", "pour"): -1e9, ("B", "pour"): -1e9}})
+    st = early_stop_stats(execs, progress, {"paper": -500.0, "loose": {("A", "pour"): -1e9, ("B",
+                                                                                             "pour"): -1e9}})
     a = st["pour"]["per_teacher"]["A"]
-    assert (a["failures"], a["successes"], a["failures_detected_early"], a["failures_alarmed"]) == (2, 2, 1, 1)
+    assert (a["failures"], a["successes"], a["failures_detected_early"], a["failures_alarmed"]) == (2, 2, 1,
+                                                                                                    1)
     assert a["keyframes_before_end"] == {"mean": 2.0, "median": 2.0, "distribution": {"2": 1}}
     assert a["false_alarms"] == 1 and a["false_alarm_rate"] == 0.5
     # paper -500: the end verdict misses trial 0 (-45), the alarm catches it but wrongly stops trial 3.
@@ -212,7 +221,7 @@ def test_executions_from_results_reads_null_as_minus_infinity():
 
 
 def test_try_one_from_table3_is_the_executed_try_one(learned):
-    from keylfd.study.trials import run_trials
+    from keylfd.study.trials.trial import run_trials
 
     _, demos, _, progress = learned
     # The default planner's Table-3 execution of trial 0 (same learning seed and scene as retry_batch's).
@@ -229,7 +238,8 @@ def test_try_one_from_table3_is_the_executed_try_one(learned):
         a, b = ran["episodes"][0], reused["episodes"][0]
         assert b["tries"][0].pop("from_table3") is True
         assert a["n_tries"] == b["n_tries"] == (1 if final < 0 else 2)
-        for key in ("kind", "states", "keyframes", "stopped_at", "alarm_at", "success", "judged_success", "seed"):
+        for key in ("kind", "states", "keyframes", "stopped_at", "alarm_at", "success", "judged_success",
+                    "seed"):
             assert a["tries"][0][key] == b["tries"][0][key], key
         np.testing.assert_allclose(a["tries"][0]["running"], b["tries"][0]["running"], rtol=1e-9)
         assert a["tries"][-1] == b["tries"][-1] or a["n_tries"] == 1

@@ -18,7 +18,7 @@ from keylfd import cli  # noqa: E402
 from keylfd.errors import BackendError, DataError  # noqa: E402
 from keylfd.study import parallel  # noqa: E402
 from keylfd.study.parallel import ProcessBackend, RayBackend, map_tasks  # noqa: E402
-from keylfd.study.report import write_report  # noqa: E402
+from keylfd.study.report.write import write_report  # noqa: E402
 from keylfd.study.run import StudyConfig, run_study  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -157,7 +157,8 @@ def test_ray_address_joins_a_running_cluster(ray_backend):
     import ray
 
     address = ray.get_runtime_context().gcs_address
-    env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")}
+    env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS",
+                                                            "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")}
     done = subprocess.run([sys.executable, "-c", _CLIENT, address], env=env, capture_output=True, text=True,
                           timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]

@@ -1,16 +1,18 @@
 import pytest
 
 from keylfd.planners import DEFAULT_PLANNER
-from keylfd.study.monitoring import Execution
-from keylfd.study.planner_results import add_beyond_figures, add_planner_results
-from keylfd.study.trials import TrialBatch
+from keylfd.study.trials.monitoring import Execution
+from keylfd.study.trials.planner_results import add_beyond_figures, add_planner_results
+from keylfd.study.trials.trial import TrialBatch
 
-RAN = {"executed": 1.0, "n_keyframes": 4.0, "pose_error_x_m": 0.0, "pose_error_y_m": 0.0, "pose_error_yaw_deg": 0.0}
+RAN = {"executed": 1.0, "n_keyframes": 4.0, "pose_error_x_m": 0.0, "pose_error_y_m": 0.0,
+       "pose_error_yaw_deg": 0.0}
 
 
 def _ex(teacher, trial, success, lid):
     return Execution(teacher, "close_box", trial, 1 + trial % 3, success, -10.0, (-5.0,),
-                     {**RAN, "lid_angle_deg": lid, "box_shift_m": 0.0, "box_tilt_deg": 0.0, "box_max_tilt_deg": 0.0})
+                     {**RAN, "lid_angle_deg": lid, "box_shift_m": 0.0, "box_tilt_deg": 0.0,
+                      "box_max_tilt_deg": 0.0})
 
 
 def test_planner_blocks_rates_and_causes():

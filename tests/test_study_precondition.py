@@ -1,4 +1,5 @@
-"""Pre-condition trials: the "done" scene variants (physics ground truth) and the check learned from a teacher."""
+"""Pre-condition trials: the "done" scene variants (physics ground truth) and the check learned from a
+teacher."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from keylfd.sim.expert import SETTLE_SECONDS, prepare_hand, settle  # noqa: E402
 from keylfd.sim.scenes import close_box, make_scene, pour  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
-from keylfd.study.precondition import (DONE_OPTION, PRIMARY_RULE, RULES, markdown,  # noqa: E402
-                                       precondition_stats, precondition_trials, scene_plan)
+from keylfd.study.beyond.precondition_trials import (DONE_OPTION, PRIMARY_RULE, RULES,  # noqa: E402
+                                                   precondition_stats, precondition_trials, scene_plan)
+from keylfd.study.report.precondition import markdown  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -61,7 +63,8 @@ def test_filled_bowl_grid_lies_inside_the_bowl():
 
 
 def _record(teacher: str, skill: str, accepted: list[bool]) -> dict:
-    scenes = [{"kind": kind, "pose": pose, "valid": valid, "goal_holds": kind == "done", "found": True, "note": "",
+    scenes = [{"kind": kind, "pose": pose, "valid": valid, "goal_holds": kind == "done", "found": True,
+               "note": "",
                "rules": {r: {"accepted": a} for r in RULES}}
               for (kind, pose, valid), a in zip(scene_plan(skill), accepted)]
     return {"teacher": teacher, "skill": skill, "checks": {}, "error": None, "scenes": scenes}
@@ -83,8 +86,8 @@ def test_stats_count_right_decisions():
 
 def test_check_from_a_collected_teacher_rejects_a_closed_box_and_accepts_the_open_one(tmp_path):
     """One simulated teacher's nine close_box demonstrations (the study's protocol), then the check."""
-    from keylfd.study.protocol import collect_teacher
-    from keylfd.study.teachers import teacher
+    from keylfd.study.collect.protocol import collect_teacher
+    from keylfd.study.collect.teachers import teacher
     from keylfd.teach.store import Store
 
     with warnings.catch_warnings():

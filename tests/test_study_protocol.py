@@ -12,11 +12,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from keylfd import poses  # noqa: E402
 from keylfd.perception.features import CENTROID, YAW  # noqa: E402
-from keylfd.study.protocol import (abandon, collect_teacher, give_goal_only, give_kinesthetic,  # noqa: E402
+from keylfd.study.collect.protocol import (abandon, collect_teacher, give_goal_only,
+                                           give_kinesthetic,  # noqa: E402
                                    make_world, skill_order)
-from keylfd.study.teachers import goal_schedule, kinesthetic_path, teacher, with_profile  # noqa: E402
-from keylfd.study.trials import derived_seed  # noqa: E402
-from keylfd.study.tracking import TrackingPerceiver  # noqa: E402
+from keylfd.study.collect.teachers import goal_schedule, kinesthetic_path, teacher, with_profile  # noqa: E402
+from keylfd.study.seeds import derived_seed  # noqa: E402
+from keylfd.study.collect.tracking import TrackingPerceiver  # noqa: E402
 from keylfd.teach.session import Session, State  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 
@@ -35,7 +36,8 @@ def test_seeds_and_counterbalancing():
 
 @pytest.mark.parametrize("pose", [2, 3])
 def test_tracking_perceiver_frame_is_the_scenes_box_frame(pose):
-    """Square box: the open lid resolves the quarter-turn ambiguity to the scene's box frame (physics ground truth)."""
+    """Square box: the open lid resolves the quarter-turn ambiguity to the scene's box frame (physics ground
+    truth)."""
     world = make_world("close_box", pose, teacher("T1"), seed=11)
     try:
         perc = TrackingPerceiver()
@@ -141,8 +143,9 @@ def test_goal_only_pour_from_the_teachers_own_cup(tmp_path):
 
 
 def test_goal_only_end_here_is_said_when_the_scene_is_still(tmp_path, monkeypatch):
-    """The teacher says "end here" once the beans have landed: nothing moves when the last keyframe is taken."""
-    import keylfd.study.goal_only as goal_only
+    """The teacher says "end here" once the beans have landed: nothing moves when the last keyframe is
+    taken."""
+    import keylfd.study.collect.goal_only as goal_only
     from keylfd.sim.still import is_still
 
     profile = teacher("T3")
@@ -167,14 +170,16 @@ def test_goal_only_end_here_is_said_when_the_scene_is_still(tmp_path, monkeypatc
 
 
 def test_a_teacher_redoes_a_pour_they_see_fail_and_keeps_the_last(tmp_path):
-    """Tipping the cup too little leaves the beans in it: seen, retracted with the reason, done again, then kept."""
-    from keylfd.study.protocol import TeacherLog, teach_until_satisfied
+    """Tipping the cup too little leaves the beans in it: seen, retracted with the reason, done again, then
+    kept."""
+    from keylfd.study.collect.protocol import TeacherLog, teach_until_satisfied
     from keylfd.study.results import demonstration_counts
 
     profile = with_profile(teacher("T6"), tilt_deg=25.0)
     store, perc, session = _session(tmp_path, "T6", "pour")
     log = TeacherLog("T6")
-    teach_until_satisfied(session, perc, log, profile, "pour", 1, "kinesthetic", 1, (0, 5, 2, 1, 1), max_redos=1)
+    teach_until_satisfied(session, perc, log, profile, "pour", 1, "kinesthetic", 1, (0, 5, 2, 1, 1),
+                          max_redos=1)
     rows = store.list_demos()
     assert [r["status"] for r in rows] == ["abandoned", "complete"]
     assert rows[0]["reason"].startswith("redone: the teacher saw") and "still in the cup" in rows[0]["reason"]
@@ -208,31 +213,36 @@ def test_waiting_until_still_lets_a_dropped_lid_come_to_rest_within_the_cap():
 
 
 def test_an_execution_whose_object_is_never_seen_is_judged_failed_not_an_error(monkeypatch):
-    """The object hidden from the camera throughout: verdict "failed: object not observed", -inf, physics still judges."""
+    """The object hidden from the camera throughout: verdict "failed: object not observed", -inf, physics
+    still judges."""
     import math
 
     from keylfd.errors import ObjectNotFound
-    from keylfd.study import trials
+    from keylfd.study.trials import trial as trials
 
     def hidden(self, cloud, near=None):
         raise ObjectNotFound("no object on the table (hidden for the test)")
 
     monkeypatch.setattr(trials.TrackingPerceiver, "__call__", hidden)
-    out = trials.run_trial(None, "close_box", 1, seed=3)  # no model needed: nothing is planned without an object
+    # no model needed: nothing is planned without an object
+    out = trials.run_trial(None, "close_box", 1, seed=3)
     assert out.verdict == trials.NOT_OBSERVED == "failed: object not observed"
     assert out.log_likelihood == -math.inf and out.observations.shape == (0, trials.N_FEATURES)
     assert out.success is False and out.quantities["object_observed"] == 0.0
 
 
 def test_touch_practice_last_keyframe_finds_no_blocks_because_none_is_in_view(tmp_path, monkeypatch):
-    """Why every teacher's kinesthetic touch practice is dropped at "end here" (pose 1, blocks side by side along y).
+    """Why every teacher's kinesthetic touch practice is dropped at "end here" (pose 1, blocks side by side
+    along y).
 
     Physics ground truth (the renderer's segmentation): at the last keyframe the robot's hand, 10 cm above the
-    blue block, hides it, and the teacher's forearm -- they stand on the robot's right (-y) and hold its wrist --
-    lies over the red one.  Perception does not throw visible blocks away (test_perception_segment.py); there are
+    blue block, hides it, and the teacher's forearm -- they stand on the robot's right (-y) and hold its wrist
+    --
+    lies over the red one.  Perception does not throw visible blocks away (test_perception_segment.py); there
+    are
     none to see.
     """
-    import keylfd.study.protocol as protocol
+    import keylfd.study.collect.protocol as protocol
 
     profile = teacher("T1")
     store, perc, session = _session(tmp_path, "T1", "touch")
@@ -253,6 +263,7 @@ def test_touch_practice_last_keyframe_finds_no_blocks_because_none_is_in_view(tm
     path = kinesthetic_path(profile, "touch", np.random.default_rng(0))
     ok, why, _ = give_kinesthetic(session, world, profile, "touch", path)
     assert not ok and "no object" in why, why
-    assert visible[0] + visible[1] < 100, visible  # fewer pixels of both blocks than perception's smallest object
+    # fewer pixels of both blocks than perception's smallest object
+    assert visible[0] + visible[1] < 100, visible
     world.close()
     store.close()

@@ -13,11 +13,12 @@ from rich.console import Console
 
 from keylfd.demo import Demonstration, DemoSet
 from keylfd.errors import DataError, FormatError
-from keylfd.study.analysis import cross_validate, teacher_calibrations
-from keylfd.study.monitoring import Execution
-from keylfd.study.report import reading, write_report
-from keylfd.study.report_plots import SceneOverlay, plot_scene
-from keylfd.study.report_tables import print_tables
+from keylfd.study.crossval.analysis import cross_validate, teacher_calibrations
+from keylfd.study.trials.monitoring import Execution
+from keylfd.study.report.write import reading, write_report
+from keylfd.study.report.plots import plot_scene
+from keylfd.study.results import SceneOverlay
+from keylfd.study.report.tables import print_tables
 from keylfd.study.results import Dropped, assemble_results, read_results, results_schema_check
 from keylfd.synthetic import synthetic_demoset
 
@@ -30,7 +31,8 @@ def demoset() -> DemoSet:
     for k, t in enumerate(TEACHERS):
         for s, skill in enumerate(SKILLS):
             for d in synthetic_demoset(n_kinesthetic=4, n_goal_only=2, seed=10 * k + s):
-                demos.append(Demonstration.from_arrays(d.goals(), d.actions() if d.kind == "kinesthetic" else None,
+                demos.append(Demonstration.from_arrays(d.goals(),
+                                                       d.actions() if d.kind == "kinesthetic" else None,
                                                        kind=d.kind, teacher=t, skill=skill))
     return DemoSet(demos)
 
@@ -87,7 +89,8 @@ def test_results_layout_and_schema(results):
     cal = results["skills"]["close_box"]["calibrations"]["p1"]["threshold"]
     assert s["monitoring"]["calibrated"]["per_teacher"]["p1"]["threshold"] == cal
     assert results["skills"]["pour"]["dropped"] == [{"teacher": "p2", "skill": "pour", "kind": "kinesthetic",
-                                                     "index": 4, "reason": "object fully occluded at keyframe 3"}]
+                                                     "index": 4,
+                                                     "reason": "object fully occluded at keyframe 3"}]
     assert results["skills"]["close_box"]["dropped"] == []
     assert set(s["table2a"]) == {"all", "reduced"} and set(s["aggregate"]) == {"all", "reduced", "action"}
     json.dumps(results, allow_nan=False)
@@ -137,7 +140,8 @@ def test_same_seed_reproduces_results_json(results, report_dir, tmp_path):
 
 
 def test_report_files_and_figures(report_dir, results):
-    for name in ("results.json", "aggregate.csv", "table2a.csv", "table2b.csv", "table3.csv", "executions.csv",
+    for name in ("results.json", "aggregate.csv", "table2a.csv", "table2b.csv", "table3.csv",
+                 "executions.csv",
                  "report.md", "report.html"):
         assert (report_dir / name).stat().st_size > 0, name
     for name in ("execution.png", "monitoring.png", "loglik.png", "running.png", "cross_validation.png",
@@ -193,7 +197,8 @@ def test_scene_projection_and_plot(tmp_path):
     k = np.array([[200.0, 0, 100], [0, 200.0, 80], [0, 0, 1]])
     # camera 2 m above the origin looking straight down: OpenCV z = -world z, y = -world y
     down = np.array([0, 0, 2.0, 0.0, 1.0, 0, 0])  # 180 deg about x
-    overlay = SceneOverlay(np.zeros((160, 200, 3), np.uint8), {"s": np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0]])},
+    overlay = SceneOverlay(np.zeros((160, 200, 3), np.uint8), {"s": np.array([[0.1, 0.0, 0.0], [0.0, 0.2,
+                                                                                                0.0]])},
                            intrinsics=k, camera_pose=down)
     uv = overlay.pixels(np.array([[0.1, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 3.0]]))
     np.testing.assert_allclose(uv[0], [100 + 200 * 0.1 / 2, 80])

@@ -1,4 +1,5 @@
-"""The reduced study end to end: results layout, reproducibility, dropped demonstrations in the report, CLI."""
+"""The reduced study end to end: results layout, reproducibility, dropped demonstrations in the report,
+CLI."""
 
 from __future__ import annotations
 
@@ -10,10 +11,10 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from keylfd import cli  # noqa: E402
-from keylfd.study.report import write_report  # noqa: E402
+from keylfd.study.report.write import write_report  # noqa: E402
 from keylfd.study.results import read_results, results_schema_check  # noqa: E402
 from keylfd.study.run import StudyConfig, quick_config, run_study  # noqa: E402
-from keylfd.study.teachers import teacher, with_profile  # noqa: E402
+from keylfd.study.collect.teachers import teacher, with_profile  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -51,7 +52,7 @@ def test_results_have_every_table_field(study):
     assert [e["pose"] for e in entry["executions"] if e["teacher"] == "T1"] == [1, 2]
     # Every planner on the same scenes; Alg. 1's is Table 3; a failure has a cause, a success none.
     from keylfd.planners import DEFAULT_PLANNER, PLANNERS
-    from keylfd.study.causes import CAUSES
+    from keylfd.study.trials.monitoring import CAUSES
 
     assert set(entry["execution_by_planner"]) == {"alg1", DEFAULT_PLANNER} <= set(PLANNERS)
     assert entry["default_planner"] == DEFAULT_PLANNER

@@ -8,7 +8,8 @@ import pytest
 from keylfd import poses
 from keylfd.errors import InvalidChoiceError
 from keylfd.sim.scenes import close_box
-from keylfd.study.teachers import (PROFILES, TeacherProfile, choose_marks, goal_schedule, kinesthetic_path, teacher,
+from keylfd.study.collect.teachers import (PROFILES, TeacherProfile, choose_marks, goal_schedule,
+                                           kinesthetic_path, teacher,
                                    teachers, with_profile)
 
 SEEDS = range(60)
@@ -146,7 +147,7 @@ def test_what_a_teacher_sees_of_the_result():
     os.environ.setdefault("MUJOCO_GL", "egl")
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
-    from keylfd.study.watching import Glance
+    from keylfd.study.collect.watching import Glance
 
     for kwargs, seen in (({}, "still in the cup"), ({"filled": True}, None)):
         w = World(make_scene("pour", 1, seed=1, **kwargs), seed=1, camera=False)
@@ -160,7 +161,8 @@ def test_what_a_teacher_sees_of_the_result():
         eye = Glance(w)
         assert eye.failure(w) is None
         j = w.model.joint("box_free")
-        w.data.qpos[w.model.jnt_qposadr[j.id]] += 0.04  # pushed 4 cm: the predicate fails (3 cm), a person does not mind
+        # pushed 4 cm: the predicate fails (3 cm), a person does not mind
+        w.data.qpos[w.model.jnt_qposadr[j.id]] += 0.04
         import mujoco
 
         mujoco.mj_forward(w.model, w.data)

@@ -5,7 +5,7 @@ its in-sample scores are inflated (for a 43-D HMM by hundreds of nats), so
 everything that must know how a *new* demonstration scores asks a model that
 did not see it.  This module is that engine, used by
 
-- the calibrated goal / action threshold (:func:`keylfd.study.thresholds.calibrate_threshold`),
+- the calibrated goal / action threshold (:func:`keylfd.study.crossval.thresholds.calibrate_threshold`),
 - the progress thresholds of early stop (:func:`keylfd.early.fit_progress_threshold`),
 - the pre-condition check (:meth:`keylfd.precondition.PreconditionCheck.fit`),
 - the goal model's ridge (:func:`keylfd.ridge.choose_ridge`).

@@ -10,7 +10,7 @@ shape or colour) is rejected.
 
 Threshold rule
 --------------
-As for the calibrated goal threshold (:mod:`keylfd.study.thresholds`), in-sample
+As for the calibrated goal threshold (:mod:`keylfd.study.crossval.thresholds`), in-sample
 scores of a 43-D HMM fitted to a handful of demonstrations are far too
 optimistic, so the threshold comes from held-out start keyframes: a K-fold
 cross-validation over the demonstrations (K = min(n, ``max_folds``), i.e.

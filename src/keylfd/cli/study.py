@@ -20,10 +20,13 @@ from keylfd.ranges import int_arg, seed_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("study", help="run the simulated user study (teachers, cross-validation, robot trials)",
-                       description="Simulated naive teachers demonstrate close_box and pour; cross-validation (Table 2), "
-                                   "robot trials and goal monitoring (Table 3); report beside the paper.")
-    p.add_argument("--teachers", type=int_arg(2, 8), default=8, help="number of simulated teachers, 2..8 (default 8)")
+    p = sub.add_parser("study",
+                       help="run the simulated user study (teachers, cross-validation, robot trials)",
+                       description="Simulated naive teachers demonstrate close_box and pour; "
+                                   "cross-validation (Table 2), robot trials and goal monitoring (Table 3); "
+                                   "report beside the paper.")
+    p.add_argument("--teachers", type=int_arg(2, 8), default=8,
+                   help="number of simulated teachers, 2..8 (default 8)")
     p.add_argument("--trials", type=int_arg(1, 100), default=5,
                    help="robot trials per teacher and skill, 1..100 (default 5)")
     p.add_argument("--seed", type=seed_arg, default=0, help="root seed, 0..2**32-1 (default 0)")
@@ -33,19 +36,21 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="reduced study: 2 teachers, close_box, 2 trials, 2 restarts, no practice")
     p.add_argument("--out", default="report", help="output directory (default report/)")
     p.add_argument("--jobs", type=int_arg(1, 1024), default=None,
-                   help="worker processes, or Ray tasks in flight, 1..1024 (default: all cores / the cluster's CPUs)")
+                   help="worker processes, or Ray tasks in flight, 1..1024 (default: all cores / the "
+                        "cluster's CPUs)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--ray", metavar="auto|ADDRESS", default=None,
-                   help="run the same tasks on Ray (needs keylfd[ray]): 'auto' = the cluster in RAY_ADDRESS, else a "
-                        "private local instance on 127.0.0.1; ADDRESS = a running cluster (HOST:PORT or ray://...) "
-                        "whose nodes share the --out directory. Same seed, same results as worker processes")
+                   help="run the same tasks on Ray (needs keylfd[ray]): 'auto' = the cluster in RAY_ADDRESS, "
+                        "else a private local instance on 127.0.0.1; ADDRESS = a running cluster (HOST:PORT "
+                        "or ray://...) whose nodes share the --out directory. Same seed, same results as "
+                        "worker processes")
     p.add_argument("--goal-ridge", default="auto", metavar="auto|RIDGE",
-                   help="the goal models' reg_covar: 'auto' = chosen from each training set by held-out likelihood "
-                        "(default), or a number (e.g. 0.001, the old fixed ridge)")
+                   help="the goal models' reg_covar: 'auto' = chosen from each training set by held-out "
+                        "likelihood (default), or a number (e.g. 0.001, the old fixed ridge)")
     p.add_argument("--no-benchmark", action="store_true", help="skip the monitoring benchmark")
     p.add_argument("--improve", action="store_true",
-                   help="also run what goes beyond the paper on the same teachers and scenes: early stop, retry, "
-                        "self-improvement with the goal model as the objective, pre-condition check")
+                   help="also run what goes beyond the paper on the same teachers and scenes: early stop, "
+                        "retry, self-improvement with the goal model as the objective, pre-condition check")
     p.add_argument("--rounds", type=int_arg(1, 100), default=3,
                    help="self-improvement rounds with --improve, 1..100 (default 3)")
     p.add_argument("--tries", type=int_arg(1, 100), default=3,
@@ -68,10 +73,10 @@ def goal_ridge_arg(text: str) -> float | str:
 def cmd_study(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from keylfd.study.beyond import BeyondConfig
-    from keylfd.study.overlays import scene_overlays
+    from keylfd.study.beyond.experiments import BeyondConfig
+    from keylfd.study.trials.overlays import scene_overlays
     from keylfd.study.parallel import open_backend
-    from keylfd.study.report import write_report
+    from keylfd.study.report.write import write_report
     from keylfd.study.run import StudyConfig, quick_config, run_study
 
     ridge = goal_ridge_arg(args.goal_ridge)
@@ -94,16 +99,17 @@ def cmd_study(args: argparse.Namespace) -> int:
     session_table(run.logs, console)
     n_drop = sum(len(e["dropped"]) for e in run.results["skills"].values())
     console.print(f"{len(run.demoset)} demonstrations kept, {n_drop} dropped; "
-                  f"{sum(len(b.executions) for b in run.batches)} robot trials; "
-                  f"{run.seconds['total']:.0f} s (collect {run.seconds['collect']:.0f}, "
-                  f"cross-validation {run.seconds['cross_validation']:.0f}, trials {run.seconds['trials']:.0f}"
+                  f"{sum(len(b.executions) for b in run.batches)} robot trials; {run.seconds['total']:.0f} s "
+                  f"(collect {run.seconds['collect']:.0f}, cross-validation "
+                  f"{run.seconds['cross_validation']:.0f}, trials {run.seconds['trials']:.0f}"
                   + (f", benchmark {run.seconds['benchmark']:.0f})" if "benchmark" in run.seconds else ")"))
     console.print(f"report written to {args.out}/")
     return 0
 
 
 def session_table(logs, console) -> None:
-    """One rich table of the demonstrations the teachers dropped (a keyframe unusable) or redid (saw it fail)."""
+    """One rich table of the demonstrations the teachers dropped (a keyframe unusable) or redid (saw it
+    fail)."""
     from rich.table import Table
 
     rows = [(d.teacher, d.skill, d.kind or "", "dropped", d.reason)

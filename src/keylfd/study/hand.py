@@ -16,7 +16,7 @@ import numpy as np
 from keylfd import poses
 from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE
 from keylfd.sim.scenes import pour
-from keylfd.study.teachers import PARKED
+from keylfd.study.collect.teachers import PARKED
 
 #: Body of the teacher's hand in the simulated world.
 HAND_BODY = "teacher_hand"

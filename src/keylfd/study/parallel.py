@@ -23,7 +23,8 @@ Backends
     run, every server bound to 127.0.0.1, no dashboard, stopped by
     :meth:`RayBackend.close`.  Any other ``address`` (``host:port`` of a GCS
     started with ``ray start --head``, or ``ray://host:port``) connects to
-    that running cluster (a loopback host keeps this driver on loopback).  Its nodes need keylfd installed, and the study's
+    that running cluster (a loopback host keeps this driver on loopback).  Its nodes need keylfd installed,
+    and the study's
     output directory must be on a filesystem they share (the teaching
     sessions write their SQLite stores there).  Workers get ``MUJOCO_GL``
     (``egl`` unless the caller set another) through the job's runtime_env.
@@ -38,6 +39,7 @@ import multiprocessing
 import os
 import socket
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
@@ -52,6 +54,16 @@ CONNECT_TIMEOUT = 5.0
 _MISSING = "--ray needs the optional extra: pip install 'keylfd[ray]'"
 #: Imported once by the forkserver, so that its workers start with them loaded.
 PRELOAD: tuple[str, ...] = ("keylfd.study.run",)
+
+
+def quiet_worker() -> None:
+    """Set up a study worker: headless rendering, and no RuntimeWarning noise.
+
+    Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not
+    useful.
+    """
+    warnings.simplefilter("ignore", RuntimeWarning)
+    os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 class Backend(Protocol):

@@ -1,4 +1,7 @@
-"""The study's ``results`` dict: built in one place (:func:`assemble_results`), checked by :func:`results_schema_check`.
+"""What the pipeline hands the report: the ``results`` dict and the scene overlays (:class:`SceneOverlay`).
+
+The ``results`` dict is built in one place (:func:`assemble_results`) and checked by
+:func:`results_schema_check`; the overlays are figures, not part of results.json.
 
 Layout (every accuracy / rate in [0, 1]; ``null`` for a log-likelihood means -inf)::
 
@@ -10,7 +13,8 @@ Layout (every accuracy / rate in [0, 1]; ``null`` for a log-likelihood means -in
          "execution":  {"per_teacher": {t: {"successes", "trials", "rate"}}, "overall": {...}},
          "monitoring": {"paper" | "calibrated": {"per_teacher": {t: {"tp", "tn", "fp", "fn", "accuracy",
                                                                      "baseline", "threshold"}},
-                                                 "overall": {"tp", "tn", "fp", "fn", "accuracy", "baseline"}}},
+                                                 "overall": {"tp", "tn", "fp", "fn", "accuracy",
+                                                 "baseline"}}},
          "executions": [{teacher, skill, trial, pose, success, log_likelihood, running, quantities, judged}],
          "calibrations": {t: {"threshold", "scores", "n_folds", "fallback"}},
          "aggregate":  {"all" | "reduced" | "action": VARIANT},
@@ -34,20 +38,20 @@ from __future__ import annotations
 import json
 import os
 import platform
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy
 
-from keylfd import __version__
+from keylfd import __version__, poses
 from keylfd.errors import DataError, FormatError
 from keylfd.monitor import GOAL_THRESHOLD
-from keylfd.study.analysis import ANALYSES, ANALYSIS_VARIANTS
-from keylfd.study.monitoring import Execution, Thresholds, confusion, monitoring_stats
+from keylfd.study.crossval.analysis import ANALYSES, ANALYSIS_VARIANTS
+from keylfd.study.trials.monitoring import Execution, Thresholds, confusion, monitoring_stats
 from keylfd.study.paper import paper_participants
-from keylfd.study.thresholds import PAPER_THRESHOLDS, RULES, Calibration, CalibrationRule
+from keylfd.study.crossval.thresholds import PAPER_THRESHOLDS, RULES, Calibration, CalibrationRule
 
 RESULTS_FORMAT = "keylfd.study.results"
 RESULTS_VERSION = 1
@@ -82,7 +86,8 @@ _DEMO_COUNTS = ("successful", "failed_kept", "redone")
 
 
 def demonstration_counts(demos: Iterable[Mapping[str, Any]], skill: str) -> dict[str, Any]:
-    """``skills.<skill>.demonstrations`` from per-demonstration entries (teacher, skill, kind, success, kept)."""
+    """``skills.<skill>.demonstrations`` from per-demonstration entries (teacher, skill, kind, success,
+    kept)."""
     def count(rows: list[Mapping[str, Any]]) -> dict[str, int]:
         return {"successful": sum(1 for d in rows if d["kept"] and d["success"]),
                 "failed_kept": sum(1 for d in rows if d["kept"] and not d["success"]),
@@ -116,11 +121,11 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
     Parameters
     ----------
     cv : {skill: {analysis: summary}}
-        From :func:`keylfd.study.analysis.cross_validate` (all three analyses).
+        From :func:`keylfd.study.crossval.analysis.cross_validate` (all three analyses).
     executions : iterable of Execution
         The robot trials (may be empty).
     calibrations : {skill: {teacher: Calibration}}, optional
-        From :func:`keylfd.study.analysis.teacher_calibrations`: the calibrated
+        From :func:`keylfd.study.crossval.analysis.teacher_calibrations`: the calibrated
         threshold of each teacher's own goal model.  Gives the "calibrated"
         monitoring rule unless ``thresholds`` is given.
     thresholds : rule -> float or {(teacher, skill): float}, optional
@@ -220,7 +225,8 @@ def results_schema_check(results: Mapping[str, Any]) -> None:
 
 
 def read_results(path: str | os.PathLike) -> dict[str, Any]:
-    """Load a ``results.json`` written by :func:`keylfd.study.report.write_report` and check its layout."""
+    """Load a ``results.json`` written by :func:`keylfd.study.report.write.write_report` and check its
+    layout."""
     try:
         with open(path, encoding="utf-8") as fh:
             results = json.load(fh)
@@ -233,3 +239,46 @@ def read_results(path: str | os.PathLike) -> dict[str, Any]:
     except FormatError as err:
         raise FormatError(f"{path}: {err}") from None
     return results
+
+
+@dataclass(frozen=True, eq=False)
+class SceneOverlay:
+    """The learned action states drawn over a camera image of the scene.
+
+    Parameters
+    ----------
+    image : array, shape (H, W, 3), uint8
+    states : mapping label -> array, shape (N, 3)
+        Robot-frame positions (m) of the action model's states (e.g. one skill's
+        means composed with the object pose), drawn in order and joined.
+    intrinsics : array, shape (3, 3), optional
+        Pinhole K, with ``camera_pose``.
+    camera_pose : array, shape (7,), optional
+        Camera-to-robot transform, x, y, z, qw, qx, qy, qz, OpenCV camera axes
+        (x right, y down, z forward), as in :class:`keylfd.robot.Capture`.
+    project : callable, optional
+        Instead of K and the pose: robot-frame points (N, 3) -> pixels (N, 2).
+    title : str
+    """
+
+    image: np.ndarray
+    states: Mapping[str, np.ndarray]
+    intrinsics: np.ndarray | None = None
+    camera_pose: np.ndarray | None = None
+    project: Callable[[np.ndarray], np.ndarray] | None = None
+    title: str = "learned action states"
+
+    def pixels(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates (N, 2) of robot-frame points (N, 3); NaN behind the camera."""
+        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if self.project is not None:
+            return np.asarray(self.project(p), dtype=np.float64).reshape(-1, 2)
+        if self.intrinsics is None or self.camera_pose is None:
+            raise DataError("SceneOverlay: give either project or both intrinsics and camera_pose")
+        world_to_cam = np.linalg.inv(poses.matrix_from_pose(self.camera_pose))
+        pc = p @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
+        uvw = pc @ np.asarray(self.intrinsics, dtype=np.float64).T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = uvw[:, :2] / uvw[:, 2:3]
+        uv[pc[:, 2] <= 0] = np.nan
+        return uv

@@ -4,7 +4,7 @@ Work is split into independent units mapped over one backend (worker
 processes or Ray, :mod:`keylfd.study.parallel`; each unit builds its own
 worlds): one teaching session per teacher, the cross-validation folds, one
 batch of robot trials per (teacher, skill) and, with ``beyond``, the
-experiments of :mod:`keylfd.study.beyond`.  Every seed derives from (seed,
+experiments of :mod:`keylfd.study.beyond.experiments`.  Every seed derives from (seed,
 teacher, skill, pose, demonstration / trial) via SeedSequence, so results do
 not depend on the backend, the number of workers or the order they finish in.
 """
@@ -24,17 +24,16 @@ import numpy as np
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.ridge import resolve_ridge
-from keylfd.study.analysis import cross_validate, teacher_calibrations
-from keylfd.study.beyond import BeyondConfig, run_beyond
-from keylfd.study.beyond_report import split_timings
-from keylfd.study.benchmark import BenchmarkRun, run_benchmark
-from keylfd.study.parallel import Backend, ProcessBackend, map_tasks
-from keylfd.study.planner_results import add_beyond_figures, add_planner_results
-from keylfd.study.protocol import TeacherLog, collect_teacher
+from keylfd.study.beyond.experiments import BeyondConfig, run_beyond, split_timings
+from keylfd.study.collect.protocol import TeacherLog, collect_teacher
+from keylfd.study.collect.teachers import PROFILES, TeacherProfile, teachers
+from keylfd.study.crossval.analysis import cross_validate, teacher_calibrations
+from keylfd.study.parallel import Backend, ProcessBackend, map_tasks, quiet_worker
+from keylfd.study.report.summary import build_summary
 from keylfd.study.results import assemble_results
-from keylfd.study.summary import build_summary
-from keylfd.study.teachers import PROFILES, TeacherProfile, teachers
-from keylfd.study.trials import TrialBatch, quiet_worker, run_trials
+from keylfd.study.trials.benchmark import BenchmarkRun, run_benchmark
+from keylfd.study.trials.planner_results import add_beyond_figures, add_planner_results
+from keylfd.study.trials.trial import TrialBatch, run_trials
 from keylfd.teach.store import Store
 
 log = logging.getLogger(__name__)
@@ -55,7 +54,7 @@ class StudyConfig:
     practice: bool = True
     #: The goal models' ridge: "auto" (chosen from the demonstrations, :mod:`keylfd.ridge`) or a number.
     goal_ridge: float | str = "auto"
-    #: Run the monitoring benchmark (:mod:`keylfd.study.benchmark`).
+    #: Run the monitoring benchmark (:mod:`keylfd.study.trials.benchmark`).
     benchmark: bool = True
 
     def __post_init__(self) -> None:
@@ -105,7 +104,8 @@ def _trials(args: tuple) -> TrialBatch:
 
 
 def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
-    """The goal vectors every trial's monitor saw, keyed ``teacher/skill/trial`` (re-scoring without re-running)."""
+    """The goal vectors every trial's monitor saw, keyed ``teacher/skill/trial`` (re-scoring without
+    re-running)."""
     arrays = {f"{b.teacher}/{b.skill}/{e.trial}": np.asarray(o, dtype=np.float64)
               for b in batches for e, o in zip(b.executions, b.observations)}
     _save_npz(path, arrays)
@@ -129,8 +129,8 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     """Run the study; session stores go to ``out_dir/sessions/<teacher>.sqlite``.
 
     ``profiles`` replaces the first ``config.n_teachers`` standard teachers (e.g. a test's own).
-    ``beyond`` also runs :func:`keylfd.study.beyond.run_beyond` (``results["beyond"]``).
-    The report itself is written by the caller (:func:`keylfd.study.report.write_report`).
+    ``beyond`` also runs :func:`keylfd.study.beyond.experiments.run_beyond` (``results["beyond"]``).
+    The report itself is written by the caller (:func:`keylfd.study.report.write.write_report`).
     """
     quiet_worker()
     backend = backend or ProcessBackend()

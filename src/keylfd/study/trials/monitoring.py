@@ -17,12 +17,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from keylfd.errors import DataError
 from keylfd.monitor import GOAL_THRESHOLD
-from keylfd.study.thresholds import json_float
+from keylfd.study.crossval.thresholds import json_float
 
 #: rule -> one log tau for everyone, or {(teacher, skill): log tau}.
 Thresholds = Mapping[str, "float | Mapping[tuple[str, str], float]"]
@@ -174,3 +175,28 @@ def monitoring_stats(executions: Iterable[Execution], thresholds: Thresholds | N
                                                       for r in thresholds}} for e in mine],
         }
     return out
+
+
+#: Why an execution failed (:mod:`keylfd.study.trials.causes`), in order of precedence.
+CAUSES: tuple[str, ...] = ("object not observed", "no plan", "unreachable (IK)", "object pose misperceived",
+                           "skipped a demonstrated state", "box pushed or tilted", "lid not closed",
+                           "tilt too small", "poured beside the bowl", "other")
+
+
+def cause_table(executions: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
+    """Counts of ``failure_cause`` per teacher and overall: ``{"per_teacher": {t: {cause: n}}, "overall":
+    {...}}``."""
+    per: dict[str, dict[str, int]] = {}
+    overall: dict[str, int] = {}
+    for e in executions:
+        cause = e.get("failure_cause")
+        row = per.setdefault(str(e["teacher"]), {})
+        if cause is None:
+            continue
+        row[cause] = row.get(cause, 0) + 1
+        overall[cause] = overall.get(cause, 0) + 1
+    order = {c: i for i, c in enumerate(CAUSES)}
+
+    def sort(counts: dict[str, int]) -> dict[str, int]:
+        return dict(sorted(counts.items(), key=lambda kv: order.get(kv[0], len(order))))
+    return {"per_teacher": {t: sort(v) for t, v in sorted(per.items())}, "overall": sort(overall)}

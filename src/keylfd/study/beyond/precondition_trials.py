@@ -1,6 +1,6 @@
 """Pre-condition trials (issue #7): does the learned check tell executable scenes from ones that are not?
 
-Per teacher and skill: learn the teacher's skill (:func:`~keylfd.study.trials.learn_skill`), fit the
+Per teacher and skill: learn the teacher's skill (:func:`~keylfd.study.trials.trial.learn_skill`), fit the
 :class:`~keylfd.precondition.PreconditionCheck` on the same demonstrations' start keyframes, then
 build fresh scenes and read ONE camera frame each, with the arm in its start pose (no motion):
 
@@ -38,8 +38,9 @@ from keylfd.precondition import PreconditionCheck
 from keylfd.sim.expert import prepare_hand
 from keylfd.sim.scenes import make_scene
 from keylfd.sim.world import World
-from keylfd.study.trials import SKILL_CODES, derived_seed, learn_skill
-from keylfd.study.tracking import TrackingPerceiver
+from keylfd.study.trials.trial import learn_skill
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.collect.tracking import TrackingPerceiver
 
 #: The option of each skill's scene that starts it in its goal state.
 DONE_OPTION = {"close_box": "closed", "pour": "filled"}
@@ -145,7 +146,8 @@ def _accuracy(scenes: list[dict], rule: str) -> dict:
 
 
 def precondition_stats(records: list[dict]) -> dict:
-    """Per skill and rule: accuracy on valid scenes, on invalid ones (and per invalid kind), overall, per teacher."""
+    """Per skill and rule: accuracy on valid scenes, on invalid ones (and per invalid kind), overall, per
+    teacher."""
     out: dict = {"rules": list(RULES), "primary": PRIMARY_RULE, "skills": {}}
     for skill in sorted({r["skill"] for r in records}):
         recs = [r for r in records if r["skill"] == skill]
@@ -164,37 +166,3 @@ def precondition_stats(records: list[dict]) -> dict:
                                 "errors": {r["teacher"]: r["error"] for r in recs if r["error"]},
                                 "goal_holds_in_done": all(s["goal_holds"] for s in allsc if s["kind"] == "done")}
     return out
-
-
-RULE_TEXT = {
-    "start": "start score >= held-out min - margin, 43 features",
-    "start_vs_goal": "also start-minus-goal log ratio >= the threshold separating held-out first and last keyframes",
-    "box_start": "as `start` on colour and box geometry only",
-    "box_start_vs_goal": "as `start_vs_goal` on colour and box geometry only",
-}
-
-
-def _pct(a: dict) -> str:
-    return "-" if a["accuracy"] is None else f"{100 * a['accuracy']:.0f}% ({a['correct']}/{a['n']})"
-
-
-def markdown(stats: dict) -> str:
-    """The report section: one table row per skill and rule, then notes."""
-    rules = "; ".join(f"`{r}`: {RULE_TEXT[r]}" for r in stats["rules"])
-    lines = ["## Pre-condition check", "",
-             "One camera frame per scene, arm in its start pose.  Valid: the normal scene at poses 1-3; "
-             "invalid: the scene already in its goal state at poses 1-3 (\"done\"; the physics predicate "
-             f"says success there) and a bare table (\"absent\").  Rules: {rules}.", "",
-             "| skill | rule | valid accepted | invalid rejected | done rejected | absent rejected | overall "
-             "| per teacher |",
-             "|---|---|---|---|---|---|---|---|"]
-    notes = []
-    for skill, s in stats["skills"].items():
-        for rule, a in s["rules"].items():
-            per = ", ".join(f"{t} {_pct(v)}" for t, v in a["per_teacher"].items())
-            lines.append(f"| {skill} | {rule} | {_pct(a['valid'])} | {_pct(a['invalid'])} | {_pct(a['done'])} | "
-                         f"{_pct(a['absent'])} | {_pct(a['overall'])} | {per} |")
-        if not s["goal_holds_in_done"]:
-            notes.append(f"Warning: in some {skill} \"done\" scene the physics predicate did not hold.")
-        notes.extend(f"{skill} {t}: {e}" for t, e in s["errors"].items())
-    return "\n".join(lines + ([""] + notes if notes else [])) + "\n"

@@ -1,7 +1,10 @@
-"""Why a robot execution failed: a short fixed set of causes, from physics and from the plan (issue 12 item 2).
+"""Why a robot execution failed: a short fixed set of causes, from physics and from the plan (issue 12 item
+2).
 
 Computed after the fact, for the report, from what a trial recorded in its
-``quantities`` (the learner never reads them).  Causes, in order of
+``quantities`` (the learner never reads them).  Causes
+(:data:`keylfd.study.trials.monitoring.CAUSES`, counted by
+:func:`~keylfd.study.trials.monitoring.cause_table`), in order of
 precedence -- the first that applies is ``failure_cause``, all that apply are
 ``failure_causes``.  The order follows the pipeline (perception -> planning ->
 execution -> physics): a cause upstream explains the symptoms downstream (a
@@ -30,7 +33,8 @@ leaves the beans in the cup).
 ``lid not closed``
     close_box: the lid ended >= 5 degrees open with the box in place.
 ``tilt too small``
-    pour: fewer than 90 % of the beans reached the bowl and more of the rest are still in the cup than spilled.
+    pour: fewer than 90 % of the beans reached the bowl and more of the rest are still in the cup than
+    spilled.
 ``poured beside the bowl``
     pour: fewer than 90 % reached the bowl and more were spilled than stayed in the cup.
 ``other``
@@ -46,9 +50,6 @@ import numpy as np
 
 from keylfd.sim.scenes.close_box import CLOSED_DEG, MAX_SHIFT, MAX_TILT_DEG
 
-CAUSES: tuple[str, ...] = ("object not observed", "no plan", "unreachable (IK)", "object pose misperceived",
-                           "skipped a demonstrated state", "box pushed or tilted", "lid not closed",
-                           "tilt too small", "poured beside the bowl", "other")
 #: Largest xy error (m) and yaw error (degrees) of the perceived object pose that counts as perceived right.
 POSITION_TOLERANCE = 0.02
 YAW_TOLERANCE = 15.0
@@ -61,7 +62,8 @@ def _wrap(angle: np.ndarray | float, period: float) -> np.ndarray:
 
 
 def pose_offsets(executions: Iterable[Mapping[str, Any]], skill: str) -> tuple[np.ndarray, float]:
-    """The skill's median perception offset: xy (m), shape (2,), and yaw (degrees, circular median modulo symmetry)."""
+    """The skill's median perception offset: xy (m), shape (2,), and yaw (degrees, circular median modulo
+    symmetry)."""
     period = YAW_PERIOD.get(skill, 360.0)
     rows = [e["quantities"] for e in executions if "pose_error_yaw_deg" in e.get("quantities", {})]
     if not rows:
@@ -75,7 +77,8 @@ def pose_offsets(executions: Iterable[Mapping[str, Any]], skill: str) -> tuple[n
 
 def causes_of(skill: str, success: bool | None, q: Mapping[str, float], offset_xy: np.ndarray = np.zeros(2),
               offset_yaw: float = 0.0) -> list[str]:
-    """Every cause (in precedence order) that applies to a failed execution; [] on success or without a verdict."""
+    """Every cause (in precedence order) that applies to a failed execution; [] on success or without a
+    verdict."""
     if success is None or success:
         return []
     found: list[str] = []
@@ -110,19 +113,3 @@ def add_causes(executions: list[MutableMapping[str, Any]], skill: str) -> None:
         found = causes_of(skill, e.get("success"), e.get("quantities", {}), xy, yaw)
         e["failure_cause"] = found[0] if found else None
         e["failure_causes"] = found
-
-
-def cause_table(executions: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
-    """Counts of ``failure_cause`` per teacher and overall: ``{"per_teacher": {t: {cause: n}}, "overall": {...}}``."""
-    per: dict[str, dict[str, int]] = {}
-    overall: dict[str, int] = {}
-    for e in executions:
-        cause = e.get("failure_cause")
-        row = per.setdefault(str(e["teacher"]), {})
-        if cause is None:
-            continue
-        row[cause] = row.get(cause, 0) + 1
-        overall[cause] = overall.get(cause, 0) + 1
-    order = {c: i for i, c in enumerate(CAUSES)}
-    sort = lambda d: dict(sorted(d.items(), key=lambda kv: order.get(kv[0], len(order))))  # noqa: E731
-    return {"per_teacher": {t: sort(v) for t, v in sorted(per.items())}, "overall": sort(overall)}

@@ -7,7 +7,8 @@ Adds to ``results["skills"][skill]``:
   :data:`keylfd.planners.PLANNERS` (``alg1`` is the paper's Table 3, the same scenes as ``execution``);
 - ``execution_planner.<name>``: the overall rate of each planner (a fraction; for the summary block);
 - ``default_planner``: the planner the library (and the study's retry and self-improvement) use;
-- ``failure_causes.<name>``: counts of failure causes per teacher and overall (:mod:`keylfd.study.causes`);
+- ``failure_causes.<name>``: counts of failure causes per teacher and overall
+(:mod:`keylfd.study.trials.causes`);
 - ``failure_cause`` and ``failure_causes`` on every entry of ``executions`` (Table 3, Alg. 1);
 - with ``--improve``, ``planned_beyond``: retry and self-improvement figures (:func:`add_beyond_figures`).
 """
@@ -18,9 +19,9 @@ from collections.abc import Iterable, MutableMapping
 from typing import Any
 
 from keylfd.planners import DEFAULT_PLANNER
-from keylfd.study.causes import add_causes, cause_table
-from keylfd.study.monitoring import Execution, _execution
-from keylfd.study.trials import TrialBatch
+from keylfd.study.trials.causes import add_causes
+from keylfd.study.trials.monitoring import Execution, _execution, cause_table
+from keylfd.study.trials.trial import TrialBatch
 
 
 def planner_block(executions: list[Execution]) -> dict[str, Any]:
@@ -52,7 +53,8 @@ def add_planner_results(results: MutableMapping[str, Any], batches: Iterable[Tri
 
 
 def add_beyond_figures(results: MutableMapping[str, Any]) -> None:
-    """``skills.<skill>.planned_beyond`` from ``results["beyond"]`` (after ``keylfd study --improve``), in place.
+    """``skills.<skill>.planned_beyond`` from ``results["beyond"]`` (after ``keylfd study --improve``), in
+    place.
 
     ``{"planner": the default planner retry and self-improvement start from, "tries": k,
     "retry": success within k tries (the try the robot's own monitor stopped at; a fraction),

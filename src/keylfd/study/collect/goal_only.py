@@ -1,23 +1,22 @@
 """Goal-only demonstrations (paper Sec. 3.2) by a simulated teacher: their own hand does the task in view.
 
-Split from :mod:`keylfd.study.protocol` (which gives the kinesthetic ones and
+Split from :mod:`keylfd.study.collect.protocol` (which gives the kinesthetic ones and
 runs the sessions): the teacher's hand takes the lid down, touches the blocks
 with a fingertip, or pours from their own cup, and says the commands through
 the teaching session.  Before "end here" the teacher waits until the result is
-there to see (:func:`keylfd.study.watching.wait_for_result`): the lid resting on
+there to see (:func:`keylfd.study.collect.watching.wait_for_result`): the lid resting on
 the box, the beans landed.
 """
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
 from keylfd import poses
 from keylfd.sim.scenes import close_box
 from keylfd.study.hand import WithTeacherHand
-from keylfd.study.teachers import BLOCK, PARKED, SPACING, GoalSchedule, TeacherProfile
-from keylfd.study.watching import wait_for_result
+from keylfd.study.collect.teachers import BLOCK, PARKED, SPACING, GoalSchedule, TeacherProfile
+from keylfd.study.collect.watching import wait_for_result
 
 #: Lid angle steps (deg) and physics steps per angle step while the hand closes the lid.
 LID_STEP_DEG = 6.0
@@ -38,11 +37,6 @@ def mark(session, text: str) -> tuple[bool, str]:
     """Say a command; (accepted, the session's answer)."""
     fb = session.handle(text)
     return fb.ok, fb.message
-
-
-def _hinge_adr(world) -> int:
-    j = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_JOINT, "box_hinge")
-    return int(world.model.jnt_qposadr[j]), int(world.model.jnt_dofadr[j])
 
 
 def _lid_edge(world, angle_deg: float) -> np.ndarray:
@@ -88,15 +82,14 @@ def give_goal_only(session, world, profile: TeacherProfile, skill: str, schedule
     if skill == "pour":
         return _goal_only_pour(session, world, profile, schedule)
     n = 0
-    adr = _hinge_adr(world) if skill == "close_box" else None
     angle = schedule.values[0]
     for i, value in enumerate(schedule.values):
-        if adr is not None:
+        if skill == "close_box":
             while angle > value + 1e-9:
                 angle = max(value, angle - LID_STEP_DEG)
                 for _ in range(LID_SUBSTEPS):
-                    world.data.qpos[adr[0]] = np.radians(angle)
-                    world.data.qvel[adr[1]] = 0.0
+                    # The step right after computes what mj_forward would: no forward pass needed.
+                    world.scene.set_lid_angle_deg(world, angle, forward=False)
                     world.step(1)
                 _place_goal_hand(world, profile, skill, angle, False)
             if i == len(schedule.values) - 1:
@@ -112,7 +105,8 @@ def give_goal_only(session, world, profile: TeacherProfile, skill: str, schedule
 
 
 def _mark_moment(session, world, schedule: GoalSchedule, i: int, last: int, n: int) -> str:
-    """Say the command for marked moment ``i`` (keyframe ``n``); the reason if it failed (hand parked), else ""."""
+    """Say the command for marked moment ``i`` (keyframe ``n``); the reason if it failed (hand parked), else
+    ""."""
     text = "start here" if i == 0 else "end here" if i == last else "go here"
     if text == "end here":
         wait_for_result(world)  # the result there to see: lid resting, beans landed

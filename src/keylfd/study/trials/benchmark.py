@@ -1,4 +1,5 @@
-"""The monitoring benchmark (issue 11): every teacher's goal model judges the same executions, labelled by physics.
+"""The monitoring benchmark (issue 11): every teacher's goal model judges the same executions, labelled by
+physics.
 
 Table 3's monitoring figure depends on how often a teacher's own plan happens
 to work.  The benchmark does not: for each skill and object pose it executes
@@ -20,7 +21,7 @@ pour
     ``small_tilt`` (30°: too little for the beans to run); ``beside`` (the
     full pour, 25 cm short of the bowl).
 
-Each execution runs exactly as a Table-3 trial (:func:`keylfd.study.trials.run_trial`:
+Each execution runs exactly as a Table-3 trial (:func:`keylfd.study.trials.trial.run_trial`:
 a fresh world at the pose with the trial's seeded jitter, the object perceived,
 the plan placed in the *perceived* object frame, the object observed at every
 keyframe by the same perceiver, the physics predicate read after settling).
@@ -54,8 +55,10 @@ import numpy as np
 from keylfd import poses
 from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.sim import expert
-from keylfd.study.thresholds import json_float
-from keylfd.study.trials import ANGULAR_SPEED, SKILL_CODES, TRIAL_POSES, V_AVG, derived_seed, quiet_worker, run_trial
+from keylfd.study.crossval.thresholds import json_float
+from keylfd.study.trials.trial import ANGULAR_SPEED, TRIAL_POSES, V_AVG, run_trial
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.parallel import map_tasks, quiet_worker
 from keylfd.trajectory import Trajectory, spline
 
 #: Expert keyframe options per variant (module docstring); "stop_x" / "hold": :func:`close_box_stopped`.
@@ -70,7 +73,8 @@ SEED_OFFSET = 700
 
 
 def close_box_stopped(stop_x: float, hold: bool = False) -> np.ndarray:
-    """The expert's close_box keyframes up to pushing the lid, the push ending at box x = ``stop_x`` (m), then up.
+    """The expert's close_box keyframes up to pushing the lid, the push ending at box x = ``stop_x`` (m), then
+    up.
 
     Object frame.  The expert pushes forward to x = -0.08 and then over the box; stopping
     the push earlier leaves the lid short of vertical.  ``hold``: the hand stays where the
@@ -216,12 +220,11 @@ def score_benchmark(runs: Sequence[BenchmarkRun], models: Mapping[str, Any],
 def run_benchmark(skills: Sequence[str], seed: int, models: Mapping[tuple[str, str], Any],
                   calibrated: Mapping[tuple[str, str], float], jobs: int, progress: bool,
                   backend: Any) -> tuple[dict[str, Any], list[BenchmarkRun]]:
-    """Execute the benchmark over ``backend`` and score it; ``models`` / ``calibrated`` keyed (teacher, skill).
+    """Execute the benchmark over ``backend`` and score it; ``models`` / ``calibrated`` keyed (teacher,
+    skill).
 
     Returns ({skill: results}, the executions).
     """
-    from keylfd.study.parallel import map_tasks
-
     items = benchmark_items(skills, seed)
     runs = map_tasks(run_benchmark_item, items, jobs, "monitoring benchmark (executions)", progress, backend)
     out = {}

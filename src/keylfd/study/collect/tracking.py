@@ -58,7 +58,8 @@ class TrackingPerceiver:
         self._most = 0
 
     def expect(self, xy) -> None:
-        """Where (robot-frame x, y) the object was placed: the first keyframe takes the candidate nearest it."""
+        """Where (robot-frame x, y) the object was placed: the first keyframe takes the candidate nearest
+        it."""
         self.expected_xy = np.asarray(xy, dtype=float)[:2]
 
     def expect_placement(self, skill: str, pose: int) -> None:

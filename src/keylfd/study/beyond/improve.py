@@ -22,7 +22,7 @@ Judge
     (over the perceived keyframes, as the Table-3 monitor scores it) is at
     least log tau.  log tau is learned from the training demonstrations only:
     ``"calibrated"`` (the inner-CV rule of
-    :func:`keylfd.study.thresholds.calibrate_threshold` on the teacher's goal
+    :func:`keylfd.study.crossval.thresholds.calibrate_threshold` on the teacher's goal
     demonstrations), ``"paper"`` (-500), ``"strict"`` (the larger of the two),
     ``"median"`` (the median of that rule's held-out demonstration scores: half
     of the teacher's own unseen demonstrations would pass) or a number.  Of a
@@ -47,7 +47,7 @@ Refit
     the new action model (``dataclasses.replace``), same goal model and thresholds.
     A round that keeps nothing leaves the model as it was.
 
-Seeds (all :func:`~keylfd.study.trials.derived_seed` of the study seed,
+Seeds (all :func:`~keylfd.study.trials.trial.derived_seed` of the study seed,
 teacher index and skill code): improvement execution j (over all rounds) at
 pose ``trial_pose(j)`` with scene seed ``500 + j`` and planner seed ``600 + j``;
 refit of round r ``700 + r``; threshold calibration ``800``; evaluation trial k
@@ -75,9 +75,9 @@ from keylfd.errors import DataError, InvalidChoiceError, KeylfdError
 from keylfd.hmm import select_bic
 from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.skill import Skill, prepare_actions
-from keylfd.study.thresholds import calibrate_threshold, json_float
-from keylfd.study.trials import (ANGULAR_SPEED, SKILL_CODES, V_AVG, TrialOutcome, derived_seed, learn_skill,
-                                 plan_default, run_trial, trial_pose)
+from keylfd.study.crossval.thresholds import calibrate_threshold, json_float
+from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, TrialOutcome, learn_skill, plan_default, run_trial, trial_pose
+from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.trajectory import Trajectory, spline
 
 #: Threshold rules of the judge (or pass a number).
@@ -246,7 +246,8 @@ def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts:
     model, table = select_bic(prepared, restarts=restarts, covariance=skill.info.get("covariance", "full"),
                               random_state=seed)
     info = {**skill.info, "n_action_demonstrations": len(demos.action_sequences()), "n_self_demonstrations": len(kept),
-            "self_weight": int(weight), **planners.action_structure(model, prepared)}  # what the planners read
+            # what the planners read
+            "self_weight": int(weight), **planners.action_structure(model, prepared)}
     return dataclasses.replace(skill, action_model=model, action_bic=tuple(table), info=info)
 
 

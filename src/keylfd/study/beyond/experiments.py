@@ -1,16 +1,17 @@
-"""Beyond the paper (its Sec. 4.7 and 7.2) on a finished study: early stop, retry, self-improvement, pre-condition.
+"""Beyond the paper (its Sec. 4.7 and 7.2) on a finished study: early stop, retry, self-improvement,
+pre-condition.
 
 ``keylfd study --improve`` runs these after the paper's study, on the same
 teachers, demonstrations and scenes; every gain comes from the learner:
 
-- *early stop* (:mod:`keylfd.study.online`): progress thresholds from held-out
+- *early stop* (:mod:`keylfd.study.beyond.online`): progress thresholds from held-out
   running scores of each teacher's demonstrations, replayed on the Table-3
   executions (the decision after keyframe k needs only observations up to k);
-- *retry* (:mod:`keylfd.study.online`): each Table-3 scene again, with online
+- *retry* (:mod:`keylfd.study.beyond.online`): each Table-3 scene again, with online
   early stop and up to ``tries`` plans, the robot deciding from its own monitor;
-- *self-improvement* (:mod:`keylfd.study.improve`): practice executions judged
+- *self-improvement* (:mod:`keylfd.study.beyond.improve`): practice executions judged
   by the goal model refit the action model; evaluated on the Table-3 scenes;
-- *pre-condition check* (:mod:`keylfd.study.precondition`): valid scenes and
+- *pre-condition check* (:mod:`keylfd.study.beyond.precondition_trials`): valid scenes and
   scenes already in their goal state or without the object.
 
 Work units are (teacher, skill) pairs mapped over the study's backend; every
@@ -28,9 +29,10 @@ from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.planners import DEFAULT_PLANNER
-from keylfd.study import improve, improve_report, online, precondition
-from keylfd.study.parallel import Backend, map_tasks
-from keylfd.study.trials import quiet_worker
+from keylfd.study.beyond import improve, online
+from keylfd.study.beyond import precondition_trials as precondition
+from keylfd.study.beyond.improve_stats import improvement_stats
+from keylfd.study.parallel import Backend, map_tasks, quiet_worker
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,7 @@ class BeyondConfig:
     retry_rule : {"paper", "calibrated"}
         Which end-of-execution log tau tells the retrying robot it is done.
     judge : {"calibrated", "paper", "strict", "median"}
-        Self-improvement's log tau rule (see :mod:`keylfd.study.improve`).
+        Self-improvement's log tau rule (see :mod:`keylfd.study.beyond.improve`).
     """
 
     rounds: int = 3
@@ -111,7 +113,8 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     seed, restarts, n_trials = int(conf["seed"]), int(conf["restarts"]), int(conf["n_trials"])
     skills = list(results["skills"])
     executions, calibrated = online.executions_from_results(results)
-    # Retry and self-improvement start from the default planner's plan: its Table-3 scenes are their "one try".
+    # Retry and self-improvement start from the default planner's plan: its Table-3 scenes are their "one
+    # try".
     by_planner = all("execution_by_planner" in e for e in results["skills"].values())
     planned = online.executions_from_results(results, DEFAULT_PLANNER)[0] if by_planner else executions
     pairs = [(t, i, s, demoset.filter(teacher=t, skill=s)) for s in skills for i, t in enumerate(teachers)]
@@ -143,7 +146,7 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
                                    for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
                         progress, backend)
-    improvement = improve_report.improvement_stats(batches)
+    improvement = improvement_stats(batches)
     seconds["improvement"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -155,3 +158,24 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     return {"settings": cfg.as_dict(), "early_stop": early, "retry": retry, "retry_episodes": episodes,
             "improvement": improvement, "improvement_batches": batches, "precondition": pre,
             "precondition_records": records, "_seconds": seconds}
+
+
+def split_timings(value: Any) -> tuple[Any, dict[str, Any]]:
+    """(value without any ``*seconds*`` keys, those keys by dotted path): wall-clock figures stay out of
+    results.json."""
+    timings: dict[str, Any] = {}
+
+    def strip(v: Any, path: str) -> Any:
+        if isinstance(v, Mapping):
+            out = {}
+            for k, x in v.items():
+                if "seconds" in str(k):
+                    timings[f"{path}{k}"] = x
+                else:
+                    out[k] = strip(x, f"{path}{k}.")
+            return out
+        if isinstance(v, list):
+            return [strip(x, f"{path}{i}.") for i, x in enumerate(v)]
+        return v
+
+    return strip(value, ""), timings

@@ -4,7 +4,7 @@ A held-out demonstration is *recognised* when its log-likelihood under the
 fold's model (forward algorithm with terminal probabilities) is >= log tau.
 Every analysis reports two thresholds side by side, ``"paper"`` (fixed -500 /
 -1000) and ``"calibrated"`` (from the fold's training set only, see
-:mod:`keylfd.study.thresholds`).  Variants:
+:mod:`keylfd.study.crossval.thresholds`).  Variants:
 
 ``"all"``      goal model on every demonstration (goal-only and kinesthetic);
 ``"reduced"``  goal model on the kinesthetic demonstrations only, for training
@@ -34,9 +34,9 @@ import numpy as np
 
 from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
-from keylfd.study.folds import CVConfig, FoldResult, FoldTask, make_task, run_folds, sequences
+from keylfd.study.crossval.folds import CVConfig, FoldResult, FoldTask, make_task, run_folds, sequences
 from keylfd.study.parallel import Backend
-from keylfd.study.thresholds import RULES, Calibration, CalibrationRule
+from keylfd.study.crossval.thresholds import RULES, Calibration, CalibrationRule
 
 ANALYSES: tuple[str, ...] = ("aggregate", "table2a", "table2b")
 ANALYSIS_VARIANTS: dict[str, tuple[str, ...]] = {"aggregate": ("all", "reduced", "action"),

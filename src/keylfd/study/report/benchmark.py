@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from keylfd.study.report_plots import RULE_STYLES, _empty, _save, plt
+from keylfd.study.report.plots import RULE_STYLES, _empty, _save, plt
 
 FIGURE = "benchmark.png"
 CAPTION = ("Monitoring benchmark: per-teacher ROC AUC (top) and goal log-likelihood of the benchmark's expert and "

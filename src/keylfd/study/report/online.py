@@ -1,4 +1,5 @@
-"""Report sections and figures of :mod:`keylfd.study.online` (early stop, retry): markdown tables and PNGs (Agg)."""
+"""Report sections and figures of :mod:`keylfd.study.beyond.online` (early stop, retry): markdown tables and
+PNGs (Agg)."""
 
 from __future__ import annotations
 
@@ -14,8 +15,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
-from keylfd.study.report_plots import _empty, _save  # noqa: E402
-from keylfd.study.report_tables import pct  # noqa: E402
+from keylfd.study.report.plots import _empty, _save  # noqa: E402
+from keylfd.study.report.tables import pct  # noqa: E402
 
 _SUCCESS, _FAILURE = "#2a9d8f", "#e76f51"
 

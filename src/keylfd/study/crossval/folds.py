@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from keylfd.errors import DataError, InvalidChoiceError
-from keylfd.study import thresholds
+from keylfd.study.crossval import thresholds
 from keylfd.study.parallel import Backend, map_tasks
-from keylfd.study.thresholds import PAPER_THRESHOLDS, Calibration, CalibrationRule, json_float
+from keylfd.study.crossval.thresholds import PAPER_THRESHOLDS, Calibration, CalibrationRule, json_float
 
 #: Variant -> (model kind, include goal-only demonstrations).
 VARIANTS: dict[str, tuple[str, bool]] = {"all": ("goal", True), "reduced": ("goal", False),
@@ -153,6 +153,7 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
 def run_folds(tasks: Sequence[FoldTask], config: CVConfig, n_jobs: int | None = None,
               progress: bool = False, description: str = "cross-validation",
               backend: Backend | None = None) -> list[FoldResult]:
-    """Run every fold over ``n_jobs`` workers of ``backend`` (default processes); results in the order of ``tasks``."""
+    """Run every fold over ``n_jobs`` workers of ``backend`` (default processes); results in the order of
+    ``tasks``."""
     return map_tasks(functools.partial(run_fold, config=config), tasks, jobs=n_jobs, label=description,
                      progress=progress, backend=backend)

@@ -14,11 +14,11 @@ A demonstration with an unusable keyframe (the object not found, or fewer than
 is abandoned and reported as a :class:`~keylfd.study.results.Dropped` entry.
 
 The teacher says "end here" when the result is there to see (they wait until
-the scene has come to rest, :mod:`keylfd.study.watching`), and redoes a
+the scene has come to rest, :mod:`keylfd.study.collect.watching`), and redoes a
 kinesthetic demonstration they see fail (at most ``MAX_REDOS`` times; the
 failed one stays in the store, abandoned with what the teacher saw).  Every
 finished demonstration's physics outcome is stored with it.  Goal-only
-demonstrations are in :mod:`keylfd.study.goal_only`.
+demonstrations are in :mod:`keylfd.study.collect.goal_only`.
 
 Goal keyframes
 --------------
@@ -44,13 +44,13 @@ import numpy as np
 from keylfd import poses
 from keylfd.sim.scenes import close_box, make_scene
 from keylfd.sim.world import World
-from keylfd.study.goal_only import POUR_WAIT, give_goal_only, park as _park, mark as _mark
+from keylfd.study.collect.goal_only import POUR_WAIT, give_goal_only, park as _park, mark as _mark
 from keylfd.study.results import Dropped
 from keylfd.study.hand import WithTeacherHand
-from keylfd.study.teachers import TeacherPath, TeacherProfile, goal_schedule, kinesthetic_path
-from keylfd.study.trials import SKILL_CODES, derived_seed
-from keylfd.study.tracking import TrackingPerceiver
-from keylfd.study.watching import MAX_REDOS, Glance, wait_for_result
+from keylfd.study.collect.teachers import TeacherPath, TeacherProfile, goal_schedule, kinesthetic_path
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.collect.tracking import TrackingPerceiver
+from keylfd.study.collect.watching import MAX_REDOS, Glance, wait_for_result
 from keylfd.teach.session import Session
 from keylfd.teach.store import Store
 
@@ -195,7 +195,7 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
 
     After each finished demonstration its physics outcome is stored with it
     (:meth:`keylfd.teach.store.Store.set_outcome`).  A teacher who sees their own
-    kinesthetic demonstration fail (:class:`keylfd.study.watching.Glance`) retracts it
+    kinesthetic demonstration fail (:class:`keylfd.study.collect.watching.Glance`) retracts it
     with what they saw and does it again in a fresh scene, at most ``MAX_REDOS`` times;
     the last try is kept whatever it looks like.
 
@@ -216,7 +216,8 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
     perceiver = TrackingPerceiver()
     out = TeacherLog(profile.name)
     session = Session(None, None, store, teacher=profile.name, skills=order, perceive=perceiver)
-    # The session's refusals ("'end here' failed: ...") are this log's drops: the study shows them in one table.
+    # The session's refusals ("'end here' failed: ...") are this log's drops: the study shows them in one
+    # table.
     session_log = logging.getLogger("keylfd.teach.session")
     level = session_log.level
     session_log.setLevel(logging.ERROR)
@@ -239,7 +240,8 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
 def teach_until_satisfied(session: Session, perceiver: TrackingPerceiver, out: TeacherLog, profile: TeacherProfile,
                           skill: str, pose: int, kind: str, n: int, seed_parts: tuple[int, ...],
                           max_redos: int = MAX_REDOS) -> None:
-    """One planned demonstration, redone (fresh scene, seeds ``seed_parts + (attempt,)``) while the teacher sees it fail.
+    """One planned demonstration, redone (fresh scene, seeds ``seed_parts + (attempt,)``) while the teacher
+    sees it fail.
 
     The first try's seed is ``derived_seed(*seed_parts)``; at most ``max_redos`` redos, the last try is kept.
     """

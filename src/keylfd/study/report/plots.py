@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -15,54 +14,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
-from keylfd import poses  # noqa: E402
 from keylfd.errors import DataError  # noqa: E402
+from keylfd.study.results import SceneOverlay  # noqa: E402
 
 OUTCOME_COLOURS = {"tp": "#2a9d8f", "tn": "#8ab17d", "fp": "#e76f51", "fn": "#f4a261"}
 RULE_STYLES = {"paper": ("#264653", "--"), "calibrated": ("#9b5de5", "-")}
-
-
-@dataclass(frozen=True, eq=False)
-class SceneOverlay:
-    """The learned action states drawn over a camera image of the scene.
-
-    Parameters
-    ----------
-    image : array, shape (H, W, 3), uint8
-    states : mapping label -> array, shape (N, 3)
-        Robot-frame positions (m) of the action model's states (e.g. one skill's
-        means composed with the object pose), drawn in order and joined.
-    intrinsics : array, shape (3, 3), optional
-        Pinhole K, with ``camera_pose``.
-    camera_pose : array, shape (7,), optional
-        Camera-to-robot transform, x, y, z, qw, qx, qy, qz, OpenCV camera axes
-        (x right, y down, z forward), as in :class:`keylfd.robot.Capture`.
-    project : callable, optional
-        Instead of K and the pose: robot-frame points (N, 3) -> pixels (N, 2).
-    title : str
-    """
-
-    image: np.ndarray
-    states: Mapping[str, np.ndarray]
-    intrinsics: np.ndarray | None = None
-    camera_pose: np.ndarray | None = None
-    project: Callable[[np.ndarray], np.ndarray] | None = None
-    title: str = "learned action states"
-
-    def pixels(self, points: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (N, 2) of robot-frame points (N, 3); NaN behind the camera."""
-        p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-        if self.project is not None:
-            return np.asarray(self.project(p), dtype=np.float64).reshape(-1, 2)
-        if self.intrinsics is None or self.camera_pose is None:
-            raise DataError("SceneOverlay: give either project or both intrinsics and camera_pose")
-        world_to_cam = np.linalg.inv(poses.matrix_from_pose(self.camera_pose))
-        pc = p @ world_to_cam[:3, :3].T + world_to_cam[:3, 3]
-        uvw = pc @ np.asarray(self.intrinsics, dtype=np.float64).T
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = uvw[:, :2] / uvw[:, 2:3]
-        uv[pc[:, 2] <= 0] = np.nan
-        return uv
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
@@ -165,7 +121,8 @@ def plot_loglik(results: Mapping[str, Any], path: str | os.PathLike) -> Path:
 
 
 def plot_running(results: Mapping[str, Any], path: str | os.PathLike) -> Path:
-    """Running goal log-likelihood after each observation keyframe, every execution (colour = physics outcome)."""
+    """Running goal log-likelihood after each observation keyframe, every execution (colour = physics
+    outcome)."""
     skills = list(results["skills"])
     fig, axes = plt.subplots(1, max(1, len(skills)), figsize=(5 * max(1, len(skills)), 3.6), squeeze=False)
     for ax, skill in zip(axes[0], skills):

@@ -9,11 +9,11 @@
   ``cross_validation.png``, ``benchmark.png`` (when the monitoring benchmark ran) and,
   when scene overlays are given, ``scene_<k>.png``;
 - ``report.md`` and ``report.html``: the headline figures (``results["summary"]``,
-  :mod:`keylfd.study.summary`), the tables beside the paper's, the figures
+  :mod:`keylfd.study.report.summary`), the tables beside the paper's, the figures
   and a short reading generated from the numbers;
 - with ``results["beyond"]`` (``keylfd study --improve``) also its sections and
   ``early_stop.png``, ``retry.png``, ``improvement.png``
-  (:mod:`keylfd.study.beyond_report`).
+  (:mod:`keylfd.study.report.beyond`).
 
 The same results dict gives the same bytes (no timestamps).
 """
@@ -28,15 +28,15 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from keylfd.study import report_plots
-from keylfd.study.benchmark_report import CAPTION as BENCHMARK_CAPTION
-from keylfd.study.benchmark_report import FIGURE as BENCHMARK_FIGURE
-from keylfd.study.benchmark_report import benchmark_lines, has_benchmark, plot_benchmark
-from keylfd.study.report_plots import SceneOverlay
-from keylfd.study.report_tables import TextTable, all_tables, pct, print_tables
+from keylfd.study.report import plots as report_plots
+from keylfd.study.report.benchmark import CAPTION as BENCHMARK_CAPTION
+from keylfd.study.report.benchmark import FIGURE as BENCHMARK_FIGURE
+from keylfd.study.report.benchmark import benchmark_lines, has_benchmark, plot_benchmark
+from keylfd.study.results import SceneOverlay
+from keylfd.study.report.tables import TextTable, all_tables, pct, print_tables
 from keylfd.study.results import results_schema_check
-from keylfd.study.summary import build_summary, summary_lines
-from keylfd.study.thresholds import RULES
+from keylfd.study.report.summary import build_summary, summary_lines
+from keylfd.study.crossval.thresholds import RULES
 
 __all__ = ["SceneOverlay", "print_tables", "reading", "write_report"]
 
@@ -146,7 +146,7 @@ def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> l
         blocks += [("h2", "Monitoring benchmark"),
                    ("p", "Every teacher's goal model judges the same robot executions at every pose: the scripted "
                          "expert and failure variants of its keyframes, executed and observed as a Table-3 trial, "
-                         "labelled by physics (keylfd.study.benchmark)."),
+                         "labelled by physics (keylfd.study.trials.benchmark)."),
                    ("ul", benchmark_lines(results))]
     blocks.append(("h2", "Tables"))
     for t in all_tables(results):
@@ -250,7 +250,7 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
     blocks = _blocks(results, captions)
     md, page = _md(blocks), _html(blocks)
     if "beyond" in results:  # keylfd study --improve
-        from keylfd.study.beyond_report import md_to_html, write_beyond
+        from keylfd.study.report.beyond import md_to_html, write_beyond
 
         text, extra = write_beyond(results["beyond"], out)
         files.update(extra)

@@ -1,14 +1,15 @@
-"""Robot trials (paper Sec. 6.2-6.3, Table 3): execute a teacher's learned skill, monitor it, judge by physics.
+"""Robot trials (paper Sec. 6.2-6.3, Table 3): execute a teacher's learned skill, monitor it, judge by
+physics.
 
 Each trial builds a fresh world with the skill's scene at the trial's object
 pose (poses cycle 1, 2, 3, 1, 2, ... with seeded jitter), perceives the object
 (the action model's frame), plans Alg. 1's trajectory from the arm's current
 pose, and follows it.  At every action keyframe the camera is read and the
 teacher's goal model gets one observation (goal vector relative to the first
-keyframe's box, :class:`~keylfd.study.tracking.TrackingPerceiver`); a keyframe
+keyframe's box, :class:`~keylfd.study.collect.tracking.TrackingPerceiver`); a keyframe
 at which the object cannot be perceived gives no observation.  The robot looks
 at its last keyframe as a teacher's "end here" was looked at: after waiting
-until the scene has come to rest (:func:`keylfd.study.watching.wait_for_result`),
+until the scene has come to rest (:func:`keylfd.study.collect.watching.wait_for_result`),
 through the same camera and self-mask.  An execution in which the object is
 seen at no keyframe gets the verdict ``NOT_OBSERVED`` (judged failed, counted
 in monitoring like any other), not an error.  After the arm
@@ -20,9 +21,7 @@ outcome before the execution is over.
 from __future__ import annotations
 
 import math
-import os
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -38,28 +37,13 @@ from keylfd.sim.scenes import make_scene
 from keylfd.sim.world import World
 from keylfd.robot import STOP
 from keylfd.skill import Skill
-from keylfd.study.monitoring import Execution
-from keylfd.study.tracking import TrackingPerceiver, yaw_of
-from keylfd.study.watching import wait_for_result
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.trials.monitoring import Execution
+from keylfd.study.collect.tracking import TrackingPerceiver, yaw_of
+from keylfd.study.collect.watching import wait_for_result
 from keylfd.trajectory import Trajectory
 
-#: Stable numbers of the skills in derived seeds.
-SKILL_CODES = {"touch": 0, "close_box": 1, "pour": 2}
 N_FEATURES = len(FEATURE_NAMES)
-
-
-def quiet_worker() -> None:
-    """Set up a study worker: headless rendering, and no RuntimeWarning noise.
-
-    Perception averages empty slices for fully hidden patches; the outcome is handled, the noise is not useful.
-    """
-    warnings.simplefilter("ignore", RuntimeWarning)
-    os.environ.setdefault("MUJOCO_GL", "egl")
-
-
-def derived_seed(*parts: int) -> int:
-    """A 32-bit seed from integers (root seed, teacher, skill, ...) via SeedSequence: order-free."""
-    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
 #: The monitor's verdict on an execution in which the object was never observed.
@@ -86,7 +70,8 @@ class TrialBatch:
     executions: list[Execution] = field(default_factory=list)
     notes: list[dict] = field(default_factory=list)
     learn_seconds: float = 0.0
-    #: Per execution, array shape (n, 43): what the goal model was given (for re-analysis, not in results.json).
+    #: Per execution, array shape (n, 43): what the goal model was given (for re-analysis, not in
+    #: results.json).
     observations: list[np.ndarray] = field(default_factory=list)
     #: The same scenes executed with every planner of :data:`keylfd.planners.PLANNERS` (``"alg1"`` is
     #: ``executions``); a planner whose state path equals another's shares its execution (same physics).
@@ -113,7 +98,8 @@ def plan_most_likely(model: Skill, object_pose: np.ndarray) -> Trajectory:
 
 
 def planner_named(name: str) -> Planner:
-    """``plan(model, object_pose)`` with :mod:`keylfd.planners`' ``name`` over every prior state, at trial speeds."""
+    """``plan(model, object_pose)`` with :mod:`keylfd.planners`' ``name`` over every prior state, at trial
+    speeds."""
     planners.check_planner(name)
 
     def plan(model: Skill, object_pose: np.ndarray) -> Trajectory:
@@ -244,7 +230,8 @@ def pose_error_quantities(perceived: np.ndarray, true: np.ndarray) -> dict[str, 
 
 
 def plan_quantities(model: Skill, states: tuple[int, ...]) -> dict[str, float]:
-    """How a plan relates to the demonstrations: common states it skips, its length (for the failure causes)."""
+    """How a plan relates to the demonstrations: common states it skips, its length (for the failure
+    causes)."""
     n = model.action_model.n_states
     common = planners.common_states(model.info, n)
     return {"plan_n_keyframes": float(len(states)),
@@ -252,14 +239,16 @@ def plan_quantities(model: Skill, states: tuple[int, ...]) -> dict[str, float]:
             "demo_typical_length": float(planners.typical_length(model.info, n))}
 
 
-#: The study's planners: the paper's Alg. 1 (Table 3) and the library's default (the others: benchmarks/planners.py).
+#: The study's planners: the paper's Alg. 1 (Table 3) and the library's default (the others:
+#: benchmarks/planners.py).
 STUDY_PLANNERS: tuple[str, ...] = tuple(dict.fromkeys(("alg1", planners.DEFAULT_PLANNER)))
 
 
 def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
                restarts: int = 10, planner_names: tuple[str, ...] = STUDY_PLANNERS,
                goal_ridge: float | str = "auto") -> TrialBatch:
-    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with each of ``planner_names``.
+    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with each of
+    ``planner_names``.
 
     ``executions`` are Alg. 1's (the paper's Table 3); ``by_planner`` holds every planner's, each trial k
     in the same scene (seed) for all planners.  Planners whose state paths coincide share one execution:
@@ -285,23 +274,22 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
         trial_seed = derived_seed(seed, teacher_index, code, 100 + k)
         done: dict[tuple[int, ...] | None, tuple] = {}
         for name in names:
-            if model is None:  # nothing learned: nothing moves, the physics judges the untouched scene
-                key = None
-                if key not in done:
-                    success, ll, running, q = _untouched(skill, pose, trial_seed)
-                    done[key] = (success, ll, running, {**q, "learned": 0.0}, np.zeros((0, N_FEATURES)))
+            missing = None  # what the robot lacks to move: nothing learned, or no path for this planner
+            if model is None:
+                key, missing = None, "learned"
             else:
                 try:
                     key = model.state_path(planner=name).states
-                except KeylfdError:  # this planner finds no path: nothing moves for it
-                    key = ("no path", name)
-                    if key not in done:
-                        success, ll, running, q = _untouched(skill, pose, trial_seed)
-                        done[key] = (success, ll, running, {**q, "planned": 0.0}, np.zeros((0, N_FEATURES)))
-                if key not in done:
-                    t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
-                    q = {**t.quantities, **plan_quantities(model, key)}
-                    done[key] = (t.success, t.log_likelihood, t.running, q, t.observations)
+                except KeylfdError:
+                    key, missing = ("no path", name), "planned"
+            # nothing moves: the physics judges the untouched scene
+            if key not in done and missing is not None:
+                success, ll, running, q = _untouched(skill, pose, trial_seed)
+                done[key] = (success, ll, running, {**q, missing: 0.0}, np.zeros((0, N_FEATURES)))
+            elif key not in done:
+                t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
+                q = {**t.quantities, **plan_quantities(model, key)}
+                done[key] = (t.success, t.log_likelihood, t.running, q, t.observations)
             success, ll, running, q, seen = done[key]
             batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q)))
             if name == "alg1":

@@ -199,7 +199,8 @@ def _jitter(profile: TeacherProfile, rng: np.random.Generator, n: int) -> tuple[
 
 
 def close_box_path(profile: TeacherProfile, rng: np.random.Generator) -> TeacherPath:
-    """High behind the lid, down behind it, an arc over the back wall pushing the lid, over the box, press, up."""
+    """High behind the lid, down behind it, an arc over the back wall pushing the lid, over the box, press,
+    up."""
     top = close_box.SIZE[2]
     side = float(rng.choice([-1.0, 1.0])) * 0.04
     moments = [
@@ -234,7 +235,8 @@ def touch_path(profile: TeacherProfile, rng: np.random.Generator) -> TeacherPath
     return TeacherPath(names, np.array(out), choose_marks(names, salience, (4, max(4, profile.n_marks[1])), rng))
 
 
-#: pour: the motion turns about the bowl's z by this much (as the expert's), tool point this high over the bowl frame.
+#: pour: the motion turns about the bowl's z by this much (as the expert's), tool point this high over the
+#: bowl frame.
 POUR_YAW_DEG = 90.0
 POUR_HEIGHT = 0.17
 

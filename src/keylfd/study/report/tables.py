@@ -1,4 +1,5 @@
-"""Tables 2 and 3 (and the aggregate analysis) as rows of strings, ours beside the paper's numbers.
+"""Tables 2 and 3, the aggregate analysis, the planners and the failure causes: rows of strings beside the
+paper.
 
 One builder feeds the terminal (rich), report.md and report.html, so the three
 never disagree.  Ours are given under both threshold rules (τp = the paper's
@@ -13,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from keylfd.study import paper
+from keylfd.study.trials.monitoring import CAUSES
 
 Row = tuple[str, ...]
 LEGEND = ("τp: the paper's fixed log τ (-500 goal, -1000 action); τc: calibrated from each fold's training set; "
@@ -139,9 +141,42 @@ def demonstrations_table(results: Mapping[str, Any], skill: str) -> TextTable | 
                      "dropped: a keyframe unusable)", header, tuple(rows))
 
 
-def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
-    from keylfd.study.planner_tables import planner_tables  # it builds on this module's TextTable
+def planner_table(results: Mapping[str, Any], skill: str) -> TextTable | None:
+    """Execution success (%) of every planner on Table 3's scenes, per teacher (None without the block)."""
+    blocks = results["skills"][skill].get("execution_by_planner")
+    if not blocks:
+        return None
+    names = list(blocks)
+    teachers = sorted({t for b in blocks.values() for t in b["per_teacher"]})
+    rows = [(t, *(pct(blocks[n]["per_teacher"].get(t, {}).get("rate")) for n in names)) for t in teachers]
+    rows.append(("All", *(pct(blocks[n]["overall"]["rate"]) for n in names)))
+    default = results["skills"][skill].get("default_planner")
+    header = ("teacher", *(f"{n} (default)" if n == default else n for n in names))
+    return TextTable(f"Table 3 execution success (%) by planner (alg1 = the paper's Alg. 1): {skill}", header,
+                     tuple(rows))
 
+
+def cause_text_table(results: Mapping[str, Any], skill: str, planner: str) -> TextTable | None:
+    """Failed executions per cause (columns) and teacher (rows) of one planner (None without the block)."""
+    table = results["skills"][skill].get("failure_causes", {}).get(planner)
+    if table is None:
+        return None
+    used = [c for c in CAUSES if c in table["overall"]]
+    rows = [(t, *(str(per.get(c, 0)) for c in used)) for t, per in table["per_teacher"].items()]
+    rows.append(("All", *(str(table["overall"][c]) for c in used)))
+    return TextTable(f"Why executions failed ({planner}; first cause by precedence): {skill}", ("teacher", *used),
+                     tuple(rows))
+
+
+def planner_tables(results: Mapping[str, Any], skill: str) -> list[TextTable]:
+    """The planner table and the cause tables of Alg. 1 and the default planner, where present."""
+    entry = results["skills"][skill]
+    names = dict.fromkeys(["alg1", entry.get("default_planner", "alg1")])
+    found = [planner_table(results, skill)] + [cause_text_table(results, skill, n) for n in names]
+    return [t for t in found if t is not None]
+
+
+def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
     out = []
     for skill in results["skills"]:
         demos = demonstrations_table(results, skill)
@@ -152,7 +187,8 @@ def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
 
 
 def print_tables(results: Mapping[str, Any], console=None) -> None:
-    """Print the aggregate analysis and Tables 2 and 3 to the terminal with rich, beside the paper's numbers."""
+    """Print the aggregate analysis and Tables 2 and 3 to the terminal with rich, beside the paper's
+    numbers."""
     from rich.console import Console
     from rich.table import Table
 

@@ -1,4 +1,5 @@
-"""Beyond the paper: online monitoring with early failure detection, and retrying with another plan (issue #7).
+"""Beyond the paper: online monitoring with early failure detection, and retrying with another plan (issue
+#7).
 
 *Early stop.*  After every observed action keyframe k of an execution, the
 goal model's running log-likelihood r_k (forward variables summed, no terminal
@@ -16,7 +17,8 @@ perceived gives no observation, the monitor skips it (as the Table-3 monitor
 does), so "keyframes before the end" counts the observations still to come.
 
 *Retry.*  :func:`retry_batch` executes each Table-3 scene with the early
-monitor watching, first with the library's default planner (:mod:`keylfd.planners`); when the robot's own monitoring says "failed" (an alarm, or
+monitor watching, first with the library's default planner (:mod:`keylfd.planners`); when the robot's own
+monitoring says "failed" (an alarm, or
 the end-of-execution verdict below log tau) the scene is reset as a person
 would reset it (a new seeded jitter of the same object pose: the box re-opened,
 the beans back in the cup) and the next plan of :func:`keylfd.early.retry_plans`
@@ -39,17 +41,18 @@ from keylfd.early import Plan, fit_progress_threshold, retry_plans
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD, EarlyMonitor, ProgressThreshold
 from keylfd.skill import Skill
-from keylfd.study.monitoring import Execution, Thresholds, threshold_for
-from keylfd.study.retry_first import first_try
-from keylfd.study.thresholds import json_float
-from keylfd.study.trials import ANGULAR_SPEED, SKILL_CODES, V_AVG, derived_seed, learn_skill, run_trial, trial_pose
+from keylfd.study.trials.monitoring import Execution, Thresholds, threshold_for
+from keylfd.study.beyond.retry_first import first_try
+from keylfd.study.crossval.thresholds import json_float
+from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, learn_skill, run_trial, trial_pose
 
 #: Seed offsets of this module (Table 3 uses 99 for learning and 100 + k for trial k's scene).
+from keylfd.study.seeds import SKILL_CODES, derived_seed
 PROGRESS_SEED = 300
 RESET_SEED = 400
 PLAN_SEED = 500
 #: Margins of the progress threshold: the same rule as the calibrated end-of-execution threshold
-#: (:class:`keylfd.study.thresholds.CalibrationRule` defaults), applied keyframe by keyframe.
+#: (:class:`keylfd.study.crossval.thresholds.CalibrationRule` defaults), applied keyframe by keyframe.
 REL_MARGIN = 0.5
 ABS_MARGIN = 1.0
 THRESHOLD_RULES = ("paper", "calibrated")
@@ -68,7 +71,8 @@ def progress_threshold(demos: DemoSet, restarts: int, seed: int, teacher_index: 
 
 def progress_thresholds(demoset: DemoSet, teachers: Sequence[str], skills: Sequence[str], restarts: int, seed: int
                         ) -> dict[tuple[str, str], ProgressThreshold]:
-    """:func:`progress_threshold` of every (teacher, skill); a teacher's index is its position in ``teachers``."""
+    """:func:`progress_threshold` of every (teacher, skill); a teacher's index is its position in
+    ``teachers``."""
     return {(t, s): progress_threshold(demoset.filter(teacher=t, skill=s), restarts, seed, i, s)
             for s in skills for i, t in enumerate(teachers)}
 
@@ -178,7 +182,7 @@ def early_stop_stats(executions: Iterable[Execution], progress: Mapping[tuple[st
     progress : mapping (teacher, skill) -> ProgressThreshold
     final_thresholds : mapping rule -> log tau or {(teacher, skill): log tau}
         The end-of-execution rules (default ``{"paper": -500}``), as for
-        :func:`keylfd.study.monitoring.monitoring_stats`.
+        :func:`keylfd.study.trials.monitoring.monitoring_stats`.
 
     Returns
     -------
@@ -226,7 +230,8 @@ def early_stop_stats(executions: Iterable[Execution], progress: Mapping[tuple[st
 
 
 def _nth_plan(t: int, tries: int, plan_seed: int, record: dict):
-    """``plan(model, object_pose)`` giving the t-th plan (0-based) of :func:`retry_plans` for the perceived pose."""
+    """``plan(model, object_pose)`` giving the t-th plan (0-based) of :func:`retry_plans` for the perceived
+    pose."""
     def plan(model: Skill, object_pose: np.ndarray):
         chosen: Plan | None = None
         for i, p in enumerate(retry_plans(model, object_pose, tries=tries, random_state=plan_seed,
@@ -266,7 +271,7 @@ def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int
     the robot stopped at, "any_success", "n_tries"}``.  ``stopped_at`` is the action keyframe after which
     the arm stopped, ``alarm_at`` the observation index of the alarm (they differ when a keyframe was
     unobservable); ``kind`` is None when the object was not found and nothing was planned.
-    ``first``: try 1's record when it is known without executing (:mod:`keylfd.study.retry_first`).
+    ``first``: try 1's record when it is known without executing (:mod:`keylfd.study.beyond.retry_first`).
     """
     if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
         raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
@@ -314,7 +319,7 @@ def retry_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_
         if threshold_rule == "paper":
             final_threshold = GOAL_THRESHOLD
         else:
-            from keylfd.study.analysis import teacher_calibrations
+            from keylfd.study.crossval.analysis import teacher_calibrations
 
             final_threshold = teacher_calibrations(demos, "all", skills=[skill], restarts=restarts, seed=seed,
                                                    n_jobs=1)[skill][teacher].threshold

@@ -18,9 +18,10 @@ from keylfd.errors import KeylfdError
 from keylfd.sim.expert import prepare_hand
 from keylfd.sim.scenes import make_scene
 from keylfd.sim.world import World
-from keylfd.study.report_plots import SceneOverlay
-from keylfd.study.trials import SKILL_CODES, derived_seed, learn_skill
-from keylfd.study.tracking import TrackingPerceiver
+from keylfd.study.results import SceneOverlay
+from keylfd.study.trials.trial import learn_skill
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.collect.tracking import TrackingPerceiver
 
 #: Scene seed of the overlay images (not one of the trials' scenes).
 OVERLAY_SEED = 800

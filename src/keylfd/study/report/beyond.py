@@ -13,7 +13,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from keylfd.study import improve_report, online_report, precondition
+from keylfd.study.report import improve as improve_report
+from keylfd.study.report import online as online_report
+from keylfd.study.report import precondition
 
 FIGURES = (("early_stop.png", "early_stop", online_report.plot_early,
             "Running goal log-likelihood minus the progress threshold at each observation (below 0: alarm)."),
@@ -21,26 +23,6 @@ FIGURES = (("early_stop.png", "early_stop", online_report.plot_early,
             "Execution success in one try (Table 3) and within k tries, per teacher."),
            ("improvement.png", "improvement", improve_report.plot_before_after,
             "Execution success per teacher before and after self-improvement (same scenes)."))
-
-
-def split_timings(value: Any) -> tuple[Any, dict[str, Any]]:
-    """(value without any ``*seconds*`` keys, those keys by dotted path): wall-clock figures stay out of results.json."""
-    timings: dict[str, Any] = {}
-
-    def strip(v: Any, path: str) -> Any:
-        if isinstance(v, Mapping):
-            out = {}
-            for k, x in v.items():
-                if "seconds" in str(k):
-                    timings[f"{path}{k}"] = x
-                else:
-                    out[k] = strip(x, f"{path}{k}.")
-            return out
-        if isinstance(v, list):
-            return [strip(x, f"{path}{i}.") for i, x in enumerate(v)]
-        return v
-
-    return strip(value, ""), timings
 
 
 def beyond_markdown(beyond: Mapping[str, Any]) -> str:

@@ -6,7 +6,7 @@
 - ``monitoring.{paper,calibrated,baseline}``: Table 3's monitoring accuracy with tau_p and tau_c, and the
   class-balance baseline (always answering the majority outcome);
 - ``monitoring_benchmark.{median_auc,paper,calibrated}``: the monitoring benchmark
-  (:mod:`keylfd.study.benchmark`), when it ran;
+  (:mod:`keylfd.study.trials.benchmark`), when it ran;
 - ``table2a_all.{paper,calibrated}`` / ``table2b_all.{paper,calibrated}``: Table 2's All-column averages
   (1-vs-rest and within-teacher leave-one-out, goal models from all demonstrations);
 - ``execution_planner.<name>``: Table 3's scenes executed with each of the study's planners
@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from keylfd.study.thresholds import RULES
+from keylfd.study.crossval.thresholds import RULES
 
 
 def _get(d: Any, *keys: str) -> Any:
