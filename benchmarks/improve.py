@@ -23,7 +23,7 @@ from pathlib import Path
 def _one(args: tuple) -> dict:
     warnings.simplefilter("ignore", RuntimeWarning)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from keylfd.study.beyond.improve import improvement_batch
+    from keylfd.study.beyond.improve_trials import improvement_batch
     from keylfd.teach.store import Store
 
     study, teacher, index, skill, kw = args
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         batches = [_one(w) for w in work]
     from keylfd.study.report.improve import markdown, plot_before_after
-    from keylfd.study.beyond.improve_stats import improvement_stats
+    from keylfd.study.beyond.improve_trials import improvement_stats
 
     stats = improvement_stats(batches)
     print(markdown(stats))

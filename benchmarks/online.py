@@ -28,7 +28,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from keylfd.monitor import GOAL_THRESHOLD, ProgressThreshold  # noqa: E402
 from keylfd.early import heldout_running  # noqa: E402
 from keylfd.study.beyond.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,  # noqa: E402
-                                 executions_from_results, retry_batch, retry_stats)
+                                        executions_from_results)
+from keylfd.study.beyond.retry import retry_batch, retry_stats  # noqa: E402
 from keylfd.study.seeds import SKILL_CODES, derived_seed  # noqa: E402
 from keylfd.study.report.online import markdown, plot_early, plot_retry  # noqa: E402
 from keylfd.study.results import read_results  # noqa: E402

@@ -12,7 +12,8 @@ from keylfd.demo import Demonstration, DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.study.crossval import folds
 from keylfd.study.crossval import thresholds
-from keylfd.study.crossval.analysis import cross_validate, one_vs_rest, teacher_calibrations, within_teacher_loo
+from keylfd.study.crossval.analysis import (cross_validate, one_vs_rest, teacher_calibrations,
+                                            within_teacher_loo)
 from keylfd.study.trials.monitoring import Execution, monitoring_stats
 from keylfd.ridge import choose_ridge
 from keylfd.study.crossval.thresholds import CalibrationRule, calibrate_threshold, fit_model, score
@@ -60,7 +61,8 @@ def test_far_teacher_is_not_recognised_between_teachers(far_results):
             n_b = per["a"]["per_test_teacher"]["b"]["n_test"]
             assert per["a"][rule] == pytest.approx(n_b / per["a"]["n_test"])
             assert one[variant]["average"][rule] == pytest.approx(np.mean([per[t][rule] for t in per]))
-    assert one["all"]["per_teacher"]["a"]["n_test"] == 18 and one["reduced"]["per_teacher"]["a"]["n_test"] == 12
+    assert one["all"]["per_teacher"]["a"]["n_test"] == 18
+    assert one["reduced"]["per_teacher"]["a"]["n_test"] == 12
     assert agg["action"]["per_teacher"]["a"]["n_train"] == 12  # kinesthetic demonstrations of b and far
 
 

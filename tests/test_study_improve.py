@@ -17,11 +17,10 @@ from keylfd.monitor import GOAL_THRESHOLD  # noqa: E402
 from keylfd.sim.scenes.close_box import CloseBoxScene  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
 from keylfd.study.beyond import improve  # noqa: E402
-from keylfd.study.beyond.improve import (ReplayPlanner, SampledPlanner, audit, improve_skill,
-                                         improvement_batch,  # noqa: E402
-                                  judge_threshold, refit)
+from keylfd.study.beyond.improve import (ReplayPlanner, SampledPlanner, improve_skill,  # noqa: E402
+                                         judge_threshold, refit)
+from keylfd.study.beyond.improve_trials import audit, improvement_batch, improvement_stats  # noqa: E402
 from keylfd.study.report.improve import markdown, plot_before_after  # noqa: E402
-from keylfd.study.beyond.improve_stats import improvement_stats  # noqa: E402
 from keylfd.study.collect.protocol import collect_teacher  # noqa: E402
 from keylfd.study.collect.teachers import teacher  # noqa: E402
 from keylfd.study.trials.trial import learn_skill, run_trial  # noqa: E402
@@ -77,7 +76,8 @@ def test_improvement_never_reads_the_predicate(model, demos, predicate_calls):
     assert len(res.n_states) == 2
     # The audit does read it, once per kept execution, as does any judged trial: the counter sees reads.
     truth = audit(res, model, "close_box")
-    assert len(truth) == len(res.kept) and predicate_calls["world"] == predicate_calls["scene"] == len(res.kept)
+    assert len(truth) == len(res.kept)
+    assert predicate_calls["world"] == predicate_calls["scene"] == len(res.kept)
     run_trial(model, "close_box", 1, seed=7, judge=True)
     assert predicate_calls["world"] == predicate_calls["scene"] == len(res.kept) + 1
 

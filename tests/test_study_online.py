@@ -27,9 +27,8 @@ from keylfd.sim.scenes import make_scene  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
 from keylfd.skill import Skill  # noqa: E402
 from keylfd.study.trials.monitoring import Execution  # noqa: E402
-from keylfd.study.beyond.online import (early_decision, early_stop_stats, executions_from_results,
-                                        retry_batch,  # noqa: E402
-                                 retry_stats)
+from keylfd.study.beyond.online import early_decision, early_stop_stats, executions_from_results  # noqa: E402
+from keylfd.study.beyond.retry import retry_batch, retry_stats  # noqa: E402
 from keylfd.study.report.online import markdown, plot_early, plot_retry  # noqa: E402
 from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, run_trial  # noqa: E402
 from keylfd.study.seeds import derived_seed  # noqa: E402
@@ -201,7 +200,8 @@ def test_early_stop_stats_known_answers(tmp_path):
     assert g["mean_tries"] == 2.5 and g["stopped_early"] == 1
     assert g["physics_success_by_plan_kind"] == {"None": {"successes": 2, "tries": 5}}
     text = markdown(st, rs, tries=3)
-    assert "## Online monitoring with early stop" in text and "## Retry on failure" in text and "| A |" in text
+    assert "## Online monitoring with early stop" in text and "## Retry on failure" in text
+    assert "| A |" in text
     assert plot_early(st, tmp_path / "e.png").stat().st_size > 0
     assert plot_retry(rs, tmp_path / "r.png").stat().st_size > 0
 

@@ -148,7 +148,8 @@ _CLIENT = """
 import functools, json, operator, sys
 from keylfd.study.parallel import RayBackend, map_tasks
 backend = RayBackend(sys.argv[1])
-print(json.dumps([map_tasks(functools.partial(operator.mul, 3), range(4), backend=backend), backend.workers(None)]))
+values = map_tasks(functools.partial(operator.mul, 3), range(4), backend=backend)
+print(json.dumps([values, backend.workers(None)]))
 backend.close()
 """
 

@@ -176,10 +176,11 @@ def test_reading_follows_the_numbers(results):
     text = " ".join(reading(results))
     assert "low execution success (< 50%) for p1 (0/5)" in text
     # close_box: monitoring separates perfectly (100%) against a 50% balance baseline
-    assert "close_box, paper threshold: monitoring accuracy 100.0% (0 false positives, 0 false negatives) exceeds" in text
+    assert ("close_box, paper threshold: monitoring accuracy 100.0% (0 false positives, 0 false negatives) "
+            "exceeds") in text
     # pour: every execution succeeded, so the baseline is 100%; p2's five at -900 are false negatives at -500
-    assert "pour, paper threshold: monitoring accuracy 50.0% (0 false positives, 5 false negatives) does not " \
-           "exceed the class-balance baseline of 100.0%" in text
+    assert ("pour, paper threshold: monitoring accuracy 50.0% (0 false positives, 5 false negatives) "
+            "does not exceed the class-balance baseline of 100.0%") in text
     assert "1 demonstration(s) dropped: p2 (object fully occluded at keyframe 3)" in text
 
 

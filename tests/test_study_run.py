@@ -61,7 +61,8 @@ def test_results_have_every_table_field(study):
         assert entry["execution_planner"][name] == block["overall"]["rate"]
         assert sum(r["trials"] for r in block["per_teacher"].values()) == 4
         for e in block["executions"]:
-            assert (e["failure_cause"] is None) == e["success"] and (e["failure_cause"] in CAUSES or e["success"])
+            assert (e["failure_cause"] is None) == e["success"]
+            assert e["failure_cause"] in CAUSES or e["success"]
         assert sum(entry["failure_causes"][name]["overall"].values()) == 4 - block["overall"]["successes"]
     for e in entry["executions"]:
         assert (e["failure_cause"] is None) == e["success"]

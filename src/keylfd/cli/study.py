@@ -80,9 +80,11 @@ def cmd_study(args: argparse.Namespace) -> int:
     from keylfd.study.run import StudyConfig, quick_config, run_study
 
     ridge = goal_ridge_arg(args.goal_ridge)
-    config = dataclasses.replace(quick_config(args.seed), goal_ridge=ridge) if args.quick else StudyConfig(
-        n_teachers=args.teachers, n_trials=args.trials, seed=args.seed, restarts=args.restarts, goal_ridge=ridge,
-        benchmark=not args.no_benchmark)
+    if args.quick:
+        config = dataclasses.replace(quick_config(args.seed), goal_ridge=ridge)
+    else:
+        config = StudyConfig(n_teachers=args.teachers, n_trials=args.trials, seed=args.seed,
+                             restarts=args.restarts, goal_ridge=ridge, benchmark=not args.no_benchmark)
     beyond = BeyondConfig(rounds=args.rounds, tries=args.tries) if args.improve else None
     console = Console()
     with open_backend(args.ray) as backend:
@@ -108,8 +110,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
 
 def session_table(logs, console) -> None:
-    """One rich table of the demonstrations the teachers dropped (a keyframe unusable) or redid (saw it
-    fail)."""
+    """A rich table of the demonstrations dropped (a keyframe unusable) or redone (seen to fail)."""
     from rich.table import Table
 
     rows = [(d.teacher, d.skill, d.kind or "", "dropped", d.reason)

@@ -53,17 +53,19 @@ def _t3(rate: float, tp: int, tn: int, fp: int, fn: int) -> dict[str, float]:
 
 #: Table 3: execution success (%) and monitoring outcomes of 5 executions per participant.
 TABLE3: dict[str, dict[int, dict[str, float]]] = {
-    "close_box": {1: _t3(100, 5, 0, 0, 0), 2: _t3(0, 0, 5, 0, 0), 3: _t3(60, 2, 2, 0, 1), 4: _t3(40, 2, 3, 0, 0),
-                  5: _t3(40, 2, 1, 2, 0), 6: _t3(100, 5, 0, 0, 0), 7: _t3(40, 2, 2, 1, 0), 8: _t3(80, 4, 1, 0, 0)},
-    "pour": {1: _t3(100, 5, 0, 0, 0), 2: _t3(100, 5, 0, 0, 0), 3: _t3(0, 0, 3, 2, 0), 4: _t3(100, 4, 0, 0, 1),
-             5: _t3(100, 5, 0, 0, 0), 6: _t3(100, 5, 0, 0, 0), 7: _t3(0, 0, 4, 1, 0), 8: _t3(100, 5, 0, 0, 0)},
+    "close_box": {1: _t3(100, 5, 0, 0, 0), 2: _t3(0, 0, 5, 0, 0), 3: _t3(60, 2, 2, 0, 1),
+                  4: _t3(40, 2, 3, 0, 0), 5: _t3(40, 2, 1, 2, 0), 6: _t3(100, 5, 0, 0, 0),
+                  7: _t3(40, 2, 2, 1, 0), 8: _t3(80, 4, 1, 0, 0)},
+    "pour": {1: _t3(100, 5, 0, 0, 0), 2: _t3(100, 5, 0, 0, 0), 3: _t3(0, 0, 3, 2, 0),
+             4: _t3(100, 4, 0, 0, 1), 5: _t3(100, 5, 0, 0, 0), 6: _t3(100, 5, 0, 0, 0),
+             7: _t3(0, 0, 4, 1, 0), 8: _t3(100, 5, 0, 0, 0)},
 }
 #: Sec. 6.2-6.3 (text): aggregate execution success and monitoring accuracy (%).
 TABLE3_OVERALL: dict[str, dict[str, float]] = {"close_box": {"execution": 57.5, "monitoring": 90.0},
                                                "pour": {"execution": 75.0, "monitoring": 90.0}}
 
-_ALIASES = {"close_box": "close_box", "closebox": "close_box", "close_the_box": "close_box", "box": "close_box",
-            "close": "close_box", "pour": "pour", "pouring": "pour"}
+_ALIASES = {"close_box": "close_box", "closebox": "close_box", "close_the_box": "close_box",
+            "box": "close_box", "close": "close_box", "pour": "pour", "pouring": "pour"}
 
 
 def paper_skill(name: str) -> str | None:

@@ -86,8 +86,7 @@ _DEMO_COUNTS = ("successful", "failed_kept", "redone")
 
 
 def demonstration_counts(demos: Iterable[Mapping[str, Any]], skill: str) -> dict[str, Any]:
-    """``skills.<skill>.demonstrations`` from per-demonstration entries (teacher, skill, kind, success,
-    kept)."""
+    """``skills.<skill>.demonstrations`` from entries with teacher, skill, kind, success, kept."""
     def count(rows: list[Mapping[str, Any]]) -> dict[str, int]:
         return {"successful": sum(1 for d in rows if d["kept"] and d["success"]),
                 "failed_kept": sum(1 for d in rows if d["kept"] and not d["success"]),
@@ -99,22 +98,25 @@ def demonstration_counts(demos: Iterable[Mapping[str, Any]], skill: str) -> dict
         if missing:
             raise DataError(f"demonstrations: entry {dict(d)!r} lacks {', '.join(missing)}")
     out: dict[str, Any] = count(mine)
-    out["per_teacher"] = {t: count([d for d in mine if d["teacher"] == t]) for t in sorted({d["teacher"] for d in mine})}
-    out["by_kind"] = {k: count([d for d in mine if d["kind"] == k]) for k in sorted({d["kind"] for d in mine})}
+    out["per_teacher"] = {t: count([d for d in mine if d["teacher"] == t])
+                          for t in sorted({d["teacher"] for d in mine})}
+    out["by_kind"] = {k: count([d for d in mine if d["kind"] == k])
+                      for k in sorted({d["kind"] for d in mine})}
     return out
 
 
 def _empty_trials() -> dict[str, object]:
     return {"execution": {"per_teacher": {}, "overall": {"successes": 0, "trials": 0, "rate": None}},
-            "monitoring": {rule: {"per_teacher": {}, "overall": confusion([], lambda e: 0.0)} for rule in RULES},
+            "monitoring": {rule: {"per_teacher": {}, "overall": confusion([], lambda e: 0.0)}
+                           for rule in RULES},
             "executions": []}
 
 
 def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[Execution] = (), *,
                      calibrations: Mapping[str, Mapping[str, Calibration]] | None = None,
-                     thresholds: Thresholds | None = None, dropped: Iterable[Dropped | Mapping[str, Any]] = (),
-                     seed: int = 0, config: Mapping[str, Any] | None = None,
-                     rule: CalibrationRule | None = None,
+                     thresholds: Thresholds | None = None,
+                     dropped: Iterable[Dropped | Mapping[str, Any]] = (), seed: int = 0,
+                     config: Mapping[str, Any] | None = None, rule: CalibrationRule | None = None,
                      demonstrations: Iterable[Mapping[str, Any]] = ()) -> dict[str, Any]:
     """The study's results dict (layout in the module docstring).
 
@@ -142,7 +144,8 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
     execs = list(executions)
     if thresholds is None:
         thresholds = {"paper": GOAL_THRESHOLD,
-                      "calibrated": {(t, s): c.threshold for s, per in calibrations.items() for t, c in per.items()}}
+                      "calibrated": {(t, s): c.threshold for s, per in calibrations.items()
+                                     for t, c in per.items()}}
     for r in RULES:
         if r not in thresholds:
             raise DataError(f"thresholds: rule {r!r} missing (expected {', '.join(RULES)})")
@@ -150,8 +153,8 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
     drops = [_dropped(d) for d in dropped]
     demo_rows = list(demonstrations)
     skills = sorted(set(cv) | set(trials))
-    teachers = sorted({t for s in cv.values() for v in s.get("table2b", {}).values() for t in v["per_teacher"]}
-                      | {e.teacher for e in execs})
+    in_cv = {t for s in cv.values() for v in s.get("table2b", {}).values() for t in v["per_teacher"]}
+    teachers = sorted(in_cv | {e.teacher for e in execs})
     out_skills: dict[str, Any] = {}
     for skill in skills:
         if skill not in cv or any(a not in cv[skill] for a in ANALYSES):
@@ -225,8 +228,7 @@ def results_schema_check(results: Mapping[str, Any]) -> None:
 
 
 def read_results(path: str | os.PathLike) -> dict[str, Any]:
-    """Load a ``results.json`` written by :func:`keylfd.study.report.write.write_report` and check its
-    layout."""
+    """Load a ``results.json`` of :func:`~keylfd.study.report.write.write_report` and check its layout."""
     try:
         with open(path, encoding="utf-8") as fh:
             results = json.load(fh)

@@ -104,8 +104,7 @@ def _trials(args: tuple) -> TrialBatch:
 
 
 def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
-    """The goal vectors every trial's monitor saw, keyed ``teacher/skill/trial`` (re-scoring without
-    re-running)."""
+    """The goal vectors every trial's monitor saw, keyed ``teacher/skill/trial`` (to re-score, not re-run)."""
     arrays = {f"{b.teacher}/{b.skill}/{e.trial}": np.asarray(o, dtype=np.float64)
               for b in batches for e, o in zip(b.executions, b.observations)}
     _save_npz(path, arrays)
@@ -139,7 +138,8 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     (out / "sessions").mkdir(parents=True, exist_ok=True)
     profiles = tuple(profiles) if profiles is not None else teachers(config.n_teachers)
     if len({p.name for p in profiles}) != len(profiles) or len(profiles) < 2:
-        raise DataError(f"study: needs at least 2 teachers with distinct names, got {[p.name for p in profiles]}")
+        raise DataError("study: needs at least 2 teachers with distinct names, got "
+                        f"{[p.name for p in profiles]}")
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     items = []
@@ -156,8 +156,8 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
             demos.extend(d for d in store.to_demoset(teacher=p.name) if d.skill in config.skills)
     demoset = DemoSet(demos)
     t1 = time.perf_counter()
-    cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed, n_jobs=jobs,
-                        progress=progress, backend=backend, goal_ridge=config.goal_ridge)
+    cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed,
+                        n_jobs=jobs, progress=progress, backend=backend, goal_ridge=config.goal_ridge)
     calibrations = teacher_calibrations(demoset, "all", skills=config.skills, restarts=config.restarts,
                                         seed=config.seed, n_jobs=jobs, progress=progress, backend=backend,
                                         goal_ridge=config.goal_ridge)
@@ -176,8 +176,10 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     add_planner_results(results, batches)
     if config.benchmark:
         t4 = time.perf_counter()
-        scored, runs = run_benchmark(config.skills, config.seed, {(b.teacher, b.skill): b.model for b in batches},
-                                     {(t, s): c.threshold for s, per in calibrations.items() for t, c in per.items()},
+        scored, runs = run_benchmark(config.skills, config.seed, {(b.teacher, b.skill): b.model
+                                                                  for b in batches},
+                                     {(t, s): c.threshold for s, per in calibrations.items()
+                                      for t, c in per.items()},
                                      jobs, progress, backend)
         save_benchmark_observations(out / "benchmark_observations.npz", runs)
         for skill, entry in scored.items():

@@ -1,5 +1,4 @@
-"""Beyond the paper (its Sec. 4.7 and 7.2) on a finished study: early stop, retry, self-improvement,
-pre-condition.
+"""Beyond the paper (Sec. 4.7, 7.2) on a finished study: early stop, retry, self-improvement, pre-condition.
 
 ``keylfd study --improve`` runs these after the paper's study, on the same
 teachers, demonstrations and scenes; every gain comes from the learner:
@@ -7,10 +6,11 @@ teachers, demonstrations and scenes; every gain comes from the learner:
 - *early stop* (:mod:`keylfd.study.beyond.online`): progress thresholds from held-out
   running scores of each teacher's demonstrations, replayed on the Table-3
   executions (the decision after keyframe k needs only observations up to k);
-- *retry* (:mod:`keylfd.study.beyond.online`): each Table-3 scene again, with online
+- *retry* (:mod:`keylfd.study.beyond.retry`): each Table-3 scene again, with online
   early stop and up to ``tries`` plans, the robot deciding from its own monitor;
-- *self-improvement* (:mod:`keylfd.study.beyond.improve`): practice executions judged
-  by the goal model refit the action model; evaluated on the Table-3 scenes;
+- *self-improvement* (:mod:`keylfd.study.beyond.improve`, run by
+  :mod:`keylfd.study.beyond.improve_trials`): practice executions judged by the goal model refit the
+  action model; evaluated on the Table-3 scenes;
 - *pre-condition check* (:mod:`keylfd.study.beyond.precondition_trials`): valid scenes and
   scenes already in their goal state or without the object.
 
@@ -29,9 +29,9 @@ from keylfd.demo import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.planners import DEFAULT_PLANNER
-from keylfd.study.beyond import improve, online
+from keylfd.study.beyond import improve, online, retry
 from keylfd.study.beyond import precondition_trials as precondition
-from keylfd.study.beyond.improve_stats import improvement_stats
+from keylfd.study.beyond.improve_trials import improvement_batch, improvement_stats
 from keylfd.study.parallel import Backend, map_tasks, quiet_worker
 
 
@@ -62,8 +62,8 @@ class BeyondConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise DataError(f"study --improve: {name} must be an integer >= 1, got {value!r}")
-        if self.retry_rule not in online.THRESHOLD_RULES:
-            raise InvalidChoiceError("retry threshold rule", self.retry_rule, online.THRESHOLD_RULES)
+        if self.retry_rule not in retry.THRESHOLD_RULES:
+            raise InvalidChoiceError("retry threshold rule", self.retry_rule, retry.THRESHOLD_RULES)
         if self.judge not in improve.THRESHOLD_RULES:
             raise InvalidChoiceError("self-improvement judge rule", self.judge, improve.THRESHOLD_RULES)
 
@@ -74,15 +74,15 @@ class BeyondConfig:
 def _retry(args: tuple) -> dict:
     quiet_worker()
     teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress, table3 = args
-    return online.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress,
-                              table3)
+    return retry.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final,
+                              progress, table3)
 
 
 def _improve(args: tuple) -> dict:
     quiet_worker()
     teacher, index, skill, demos, n_trials, seed, restarts, cfg, before = args
-    return improve.improvement_batch(teacher, index, skill, demos, n_trials, seed, restarts, rounds=cfg.rounds,
-                                     per_round=cfg.per_round, threshold=cfg.judge, before=before)
+    return improvement_batch(teacher, index, skill, demos, n_trials, seed, restarts, rounds=cfg.rounds,
+                             per_round=cfg.per_round, threshold=cfg.judge, before=before)
 
 
 def _precondition(args: tuple) -> dict:
@@ -97,7 +97,8 @@ def _progress(args: tuple):
 
 
 def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[str], cfg: BeyondConfig,
-               jobs: int | None = None, progress: bool = False, backend: Backend | None = None) -> dict[str, Any]:
+               jobs: int | None = None, progress: bool = False,
+               backend: Backend | None = None) -> dict[str, Any]:
     """All four experiments on a finished study; a JSON-serialisable dict (``results["beyond"]``).
 
     Parameters
@@ -124,17 +125,18 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     fitted = map_tasks(_progress, [(d, restarts, seed, i, s) for t, i, s, d in pairs], jobs,
                        "progress thresholds (teacher x skill)", progress, backend)
     thresholds = {(t, s): p for (t, _, s, _), p in zip(pairs, fitted)}
-    early = online.early_stop_stats(executions, thresholds, {"paper": GOAL_THRESHOLD, "calibrated": calibrated})
+    early = online.early_stop_stats(executions, thresholds,
+                                    {"paper": GOAL_THRESHOLD, "calibrated": calibrated})
     seconds["early_stop"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     final = {key: (GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in thresholds}
     mine = {key: [e for e in planned if (e.teacher, e.skill) == key] for key in thresholds}
-    episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule, final[(t, s)],
-                                   thresholds[(t, s)], mine[(t, s)] if by_planner else [])
+    episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule,
+                                   final[(t, s)], thresholds[(t, s)], mine[(t, s)] if by_planner else [])
                                   for t, i, s, d in pairs], jobs,
                          "retry episodes (teacher x skill)", progress, backend)
-    retry = online.retry_stats(episodes, planned)
+    retried = retry.retry_stats(episodes, planned)
     seconds["retry"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -155,14 +157,16 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     pre = precondition.precondition_stats(records)
     seconds["precondition"] = time.perf_counter() - t0
 
-    return {"settings": cfg.as_dict(), "early_stop": early, "retry": retry, "retry_episodes": episodes,
+    return {"settings": cfg.as_dict(), "early_stop": early, "retry": retried, "retry_episodes": episodes,
             "improvement": improvement, "improvement_batches": batches, "precondition": pre,
             "precondition_records": records, "_seconds": seconds}
 
 
 def split_timings(value: Any) -> tuple[Any, dict[str, Any]]:
-    """(value without any ``*seconds*`` keys, those keys by dotted path): wall-clock figures stay out of
-    results.json."""
+    """(value without any ``*seconds*`` keys, those keys by dotted path).
+
+    Wall-clock figures stay out of results.json (same seed, same bytes).
+    """
     timings: dict[str, Any] = {}
 
     def strip(v: Any, path: str) -> Any:

@@ -75,8 +75,8 @@ from keylfd.errors import DataError, InvalidChoiceError, KeylfdError
 from keylfd.hmm import select_bic
 from keylfd.monitor import GOAL_THRESHOLD
 from keylfd.skill import Skill, prepare_actions
-from keylfd.study.crossval.thresholds import calibrate_threshold, json_float
-from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, TrialOutcome, learn_skill, plan_default, run_trial, trial_pose
+from keylfd.study.crossval.thresholds import calibrate_threshold
+from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, TrialOutcome, run_trial, trial_pose
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.trajectory import Trajectory, spline
 
@@ -159,9 +159,12 @@ class Practice:
     goals: np.ndarray | None = field(default=None, repr=False)
 
     def demonstration(self, teacher: str | None, skill: str) -> Demonstration:
-        """The execution as a kinesthetic demonstration: action = the commanded object-frame keyframes,
-        goal = what the camera saw there (an unobservable keyframe repeats its nearest observation,
-        counted in ``meta["n_unobserved"]``; the goal model never learns from these)."""
+        """The execution as a kinesthetic demonstration.
+
+        Action = the commanded object-frame keyframes, goal = what the camera saw there (an
+        unobservable keyframe repeats its nearest observation, counted in ``meta["n_unobserved"]``;
+        the goal model never learns from these).
+        """
         if self.keyframes is None or self.goals is None or len(self.goals) != len(self.keyframes):
             raise DataError(f"practice execution {self.index}: no observation for each of its keyframes")
         missing = int(self.outcome.quantities.get("n_unobserved", 0))
@@ -233,7 +236,8 @@ class _Observed:
         idx = [i for i, f in enumerate(self.seen) if f is not None]
         if not idx:
             return None
-        return np.stack([self.seen[min(idx, key=lambda i: (abs(i - k), i > k))] for k in range(len(self.seen))])
+        return np.stack([self.seen[min(idx, key=lambda i: (abs(i - k), i > k))]
+                         for k in range(len(self.seen))])
 
 
 def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts: int, seed: int,
@@ -245,7 +249,8 @@ def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts:
     prepared = prepare_actions([np.array(s) for s in seqs])
     model, table = select_bic(prepared, restarts=restarts, covariance=skill.info.get("covariance", "full"),
                               random_state=seed)
-    info = {**skill.info, "n_action_demonstrations": len(demos.action_sequences()), "n_self_demonstrations": len(kept),
+    info = {**skill.info, "n_action_demonstrations": len(demos.action_sequences()),
+            "n_self_demonstrations": len(kept),
             # what the planners read
             "self_weight": int(weight), **planners.action_structure(model, prepared)}
     return dataclasses.replace(skill, action_model=model, action_bic=tuple(table), info=info)
@@ -287,7 +292,8 @@ def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, 
         raise DataError(f"keep_best: expected an integer >= 1, got {keep_best!r}")
     t0 = time.perf_counter()
     code = SKILL_CODES[skill]
-    tau = judge_threshold(threshold, demos, restarts, derived_seed(seed, teacher_index, code, CALIBRATION_SEED))
+    tau = judge_threshold(threshold, demos, restarts,
+                          derived_seed(seed, teacher_index, code, CALIBRATION_SEED))
     teacher = demos.teachers[0] if demos.teachers else None
     result = ImprovementResult(model, tau, n_states=[model.action_model.n_states])
     current = model
@@ -324,76 +330,3 @@ def _practise(model: Skill, skill: str, r: int, j: int, teacher_index: int, seed
         return Practice(r, j, pose, s, -np.inf, False, f"error: {err}", t)
     ok, why = _eligible(t, planner.keyframes_, tau)
     return Practice(r, j, pose, s, t.log_likelihood, ok, why, t, planner.keyframes_, seen.goals())
-
-
-def audit(result: ImprovementResult, model: Skill, skill: str) -> list[bool]:
-    """Physics verdict on every kept execution, by a deterministic replay (after improvement only)."""
-    out = []
-    for p in result.practice:
-        if p.kept:
-            t = run_trial(model, skill, p.pose, p.seed, plan=ReplayPlanner(p.outcome.trajectory), judge=True)
-            out.append(bool(t.success))
-    return out
-
-
-def _trials(model: Skill, skill: str, teacher_index: int, seed: int, n: int, offset: int) -> list[dict]:
-    code = SKILL_CODES[skill]
-    rows = []
-    for k in range(n):
-        t = run_trial(model, skill, trial_pose(k), derived_seed(seed, teacher_index, code, offset + k),
-                      plan=plan_default, judge=True)
-        rows.append({"trial": k, "pose": trial_pose(k), "success": bool(t.success),
-                     "log_likelihood": json_float(t.log_likelihood)})
-    return rows
-
-
-def improvement_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_trials: int, seed: int,
-                      restarts: int = 10, rounds: int = 3, per_round: int = 6, threshold: str | float = "paper",
-                      n_fresh: int = 0, scale: float = 1.0, weight: int = 2, keep_best: int = 2,
-                      before: Sequence[dict] | None = None) -> dict:
-    """Learn as the Table-3 trials do, improve, audit, evaluate; a JSON-serialisable record.
-
-    ``before``: the Table-3 trials' rows (trial, pose, success, log_likelihood) when the caller has
-    them already; otherwise they are executed again (same model, same scenes: the same outcomes).
-
-    Keys: teacher, skill, threshold (log tau), rounds (per round: spent, kept, precision, n_states),
-    spent, kept, precision (None when nothing was kept), before / after (per Table-3 trial: trial, pose,
-    success, log_likelihood), fresh_before / fresh_after (the same on ``n_fresh`` new scenes), seconds.
-    """
-    t0 = time.perf_counter()
-    code = SKILL_CODES[skill]
-    model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99))
-    res = improve_skill(model, skill, demos, teacher_index, seed, rounds, per_round, threshold, restarts, scale, weight,
-                        keep_best)
-    # Everything below reads the predicate: the improvement is over.
-    truth = iter(audit(res, model, skill))
-    verdicts = {p.index: next(truth) for p in res.practice if p.kept}
-    per_round_rows = []
-    for r in range(rounds):
-        ps = [p for p in res.practice if p.round == r]
-        good = [verdicts[p.index] for p in ps if p.kept]
-        per_round_rows.append({"round": r, "spent": len(ps), "kept": len(good), "kept_successful": int(sum(good)),
-                               "precision": sum(good) / len(good) if good else None,
-                               "n_states": res.n_states[r + 1]})
-    good = list(verdicts.values())
-    out = {
-        "teacher": teacher, "skill": skill, "threshold": json_float(res.threshold),
-        "settings": {"rounds": rounds, "per_round": per_round, "threshold_rule": threshold if isinstance(threshold, str)
-                     else "fixed", "scale": scale, "weight": weight, "keep_best": keep_best, "restarts": restarts},
-        "rounds": per_round_rows, "spent": res.spent, "kept": len(good), "kept_successful": int(sum(good)),
-        "precision": sum(good) / len(good) if good else None,
-        "practice": [{"round": p.round, "index": p.index, "pose": p.pose, "kept": p.kept, "why": p.why,
-                      "log_likelihood": json_float(p.log_likelihood),
-                      "success": verdicts.get(p.index)} for p in res.practice],
-        "n_states": res.n_states, "improve_seconds": res.seconds,
-        "before": [dict(r) for r in before] if before is not None else
-        _trials(model, skill, teacher_index, seed, n_trials, TRIAL_SEED),
-        # Nothing kept: the same model on the same scenes gives the same executions as before.
-        "after": [dict(r) for r in before] if before is not None and not res.kept else
-        _trials(res.skill, skill, teacher_index, seed, n_trials, TRIAL_SEED),
-    }
-    if n_fresh:
-        out["fresh_before"] = _trials(model, skill, teacher_index, seed, n_fresh, FRESH_SEED)
-        out["fresh_after"] = _trials(res.skill, skill, teacher_index, seed, n_fresh, FRESH_SEED)
-    out["seconds"] = time.perf_counter() - t0
-    return out

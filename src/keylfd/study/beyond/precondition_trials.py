@@ -23,6 +23,7 @@ Four rules are scored side by side on the same observations (:mod:`keylfd.precon
 
 Seeds: scene k (0..6 in the order above) uses ``derived_seed(seed, teacher_index, code, 700 + k)``;
 the skill 790, the check's cross-validation 791 (same block, no collision with trials' 99 / 100+).
+The report's section is :mod:`keylfd.study.report.precondition`.
 """
 
 from __future__ import annotations
@@ -119,13 +120,15 @@ def precondition_trials(teacher: str, teacher_index: int, skill: str, demos: Dem
                             goal_ridge=PRECONDITION_RIDGE).goal_model
         for rule, options in RULES.items():
             checks[rule] = PreconditionCheck.fit(demos, restarts=restarts, reg_covar=PRECONDITION_RIDGE,
-                                                 random_state=derived_seed(seed, teacher_index, code, 791), **options)
+                                                 random_state=derived_seed(seed, teacher_index, code, 791),
+                                                 **options)
         out["checks"] = {rule: c.as_dict() for rule, c in checks.items()}
     except KeylfdError as err:
         out["error"] = f"learning failed: {err}"
         checks = {}
     for k, (kind, pose, valid) in enumerate(scene_plan(skill)):
-        q, goal_holds, note = observe_scene(skill, kind, pose, derived_seed(seed, teacher_index, code, 700 + k))
+        q, goal_holds, note = observe_scene(skill, kind, pose,
+                                            derived_seed(seed, teacher_index, code, 700 + k))
         rec = {"kind": kind, "pose": pose, "valid": valid, "goal_holds": goal_holds, "found": q is not None,
                "note": note, "rules": {}}
         for rule in RULES:
@@ -146,8 +149,7 @@ def _accuracy(scenes: list[dict], rule: str) -> dict:
 
 
 def precondition_stats(records: list[dict]) -> dict:
-    """Per skill and rule: accuracy on valid scenes, on invalid ones (and per invalid kind), overall, per
-    teacher."""
+    """Per skill and rule: accuracy on valid and invalid scenes (and per kind), overall, per teacher."""
     out: dict = {"rules": list(RULES), "primary": PRIMARY_RULE, "skills": {}}
     for skill in sorted({r["skill"] for r in records}):
         recs = [r for r in records if r["skill"] == skill]
@@ -164,5 +166,6 @@ def precondition_stats(records: list[dict]) -> dict:
             }
         out["skills"][skill] = {"n_teachers": len(recs), "rules": per_rule,
                                 "errors": {r["teacher"]: r["error"] for r in recs if r["error"]},
-                                "goal_holds_in_done": all(s["goal_holds"] for s in allsc if s["kind"] == "done")}
+                                "goal_holds_in_done": all(s["goal_holds"] for s in allsc
+                                                          if s["kind"] == "done")}
     return out

@@ -1,5 +1,4 @@
-"""A retry episode's first try taken from the Table-3 execution of the same scene and plan, when that is
-exact.
+"""A retry episode's first try taken from the Table-3 execution of the same scene and plan, when exact.
 
 Try 1 of a retry episode is the Table-3 scene (same seed) with the same plan (the default
 planner's path, the trajectory :meth:`keylfd.skill.Skill.plan` gives).  Online early stop only
@@ -25,8 +24,7 @@ from keylfd.study.crossval.thresholds import json_float
 
 def first_try(model: Skill, execution: Execution | None, seed: int, progress: ProgressThreshold,
               threshold: float, tries: int, plan_seed: int) -> dict | None:
-    """The try-1 record of :func:`keylfd.study.beyond.online.retry_episode` from ``execution``, or None to
-    execute it.
+    """The try-1 record of :func:`~keylfd.study.beyond.retry.retry_episode` from ``execution`` (None: run it).
 
     None when there is no execution, it did not run (nothing perceived or planned, unreachable),
     or its running scores raise an alarm (online, the arm would have stopped there).

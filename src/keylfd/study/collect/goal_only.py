@@ -58,7 +58,8 @@ def _place_goal_hand(world, profile: TeacherProfile, skill: str, value: float, l
     if skill == "close_box":
         where = _lid_edge(world, value) + [0.0, 0.0, profile.hand_height]
     else:  # touch: the fingertip goes over the red block, down, over to the blue block, down
-        ends = poses.object_to_robot(obj, np.array([[-SPACING / 2, 0, 0, 1, 0, 0, 0], [SPACING / 2, 0, 0, 1, 0, 0, 0]]))
+        ends = poses.object_to_robot(obj, np.array([[-SPACING / 2, 0, 0, 1, 0, 0, 0],
+                                                    [SPACING / 2, 0, 0, 1, 0, 0, 0]]))
         x = np.clip(value * 2.0 - 0.25, 0.0, 1.0)
         down = 1.0 - min(1.0, abs((value % 0.5) - 0.25) / 0.1)
         where = ends[0, :3] + x * (ends[1, :3] - ends[0, :3]) + [0.0, 0.0, BLOCK + 0.1 - 0.08 * down]
@@ -105,8 +106,7 @@ def give_goal_only(session, world, profile: TeacherProfile, skill: str, schedule
 
 
 def _mark_moment(session, world, schedule: GoalSchedule, i: int, last: int, n: int) -> str:
-    """Say the command for marked moment ``i`` (keyframe ``n``); the reason if it failed (hand parked), else
-    ""."""
+    """Say the command for marked moment ``i`` (keyframe ``n``); why it failed (hand parked), else ""."""
     text = "start here" if i == 0 else "end here" if i == last else "go here"
     if text == "end here":
         wait_for_result(world)  # the result there to see: lid resting, beans landed

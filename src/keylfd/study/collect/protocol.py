@@ -237,23 +237,25 @@ def collect_teacher(profile: TeacherProfile, index: int, store_path: str | Path,
     return out
 
 
-def teach_until_satisfied(session: Session, perceiver: TrackingPerceiver, out: TeacherLog, profile: TeacherProfile,
-                          skill: str, pose: int, kind: str, n: int, seed_parts: tuple[int, ...],
-                          max_redos: int = MAX_REDOS) -> None:
-    """One planned demonstration, redone (fresh scene, seeds ``seed_parts + (attempt,)``) while the teacher
-    sees it fail.
+def teach_until_satisfied(session: Session, perceiver: TrackingPerceiver, out: TeacherLog,
+                          profile: TeacherProfile, skill: str, pose: int, kind: str, n: int,
+                          seed_parts: tuple[int, ...], max_redos: int = MAX_REDOS) -> None:
+    """One planned demonstration, redone while the teacher sees it fail (fresh scene each time).
+
+    Attempt ``a`` is seeded by ``seed_parts + (a,)``.
 
     The first try's seed is ``derived_seed(*seed_parts)``; at most ``max_redos`` redos, the last try is kept.
     """
     for attempt in range(max_redos + 1):
         parts = tuple(seed_parts) + ((attempt,) if attempt else ())
-        if not _demonstrate(session, perceiver, out, profile, skill, pose, kind, n, attempt, derived_seed(*parts),
-                            redo_allowed=attempt < max_redos):
+        if not _demonstrate(session, perceiver, out, profile, skill, pose, kind, n, attempt,
+                            derived_seed(*parts), redo_allowed=attempt < max_redos):
             return
 
 
 def _demonstrate(session: Session, perceiver: TrackingPerceiver, out: TeacherLog, profile: TeacherProfile,
-                 skill: str, pose: int, kind: str, n: int, attempt: int, seed: int, redo_allowed: bool) -> bool:
+                 skill: str, pose: int, kind: str, n: int, attempt: int, seed: int,
+                 redo_allowed: bool) -> bool:
     """One demonstration in a fresh world; True when the teacher saw it fail and will redo it."""
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
@@ -263,9 +265,11 @@ def _demonstrate(session: Session, perceiver: TrackingPerceiver, out: TeacherLog
         perceiver.expect_placement(skill, pose)
         glance = Glance(world)
         if kind == "kinesthetic":
-            ok, why, k = give_kinesthetic(session, world, profile, skill, kinesthetic_path(profile, skill, rng))
+            ok, why, k = give_kinesthetic(session, world, profile, skill,
+                                          kinesthetic_path(profile, skill, rng))
         else:
-            ok, why, k = give_goal_only(session, world, profile, skill, goal_schedule(profile, skill, pose, rng))
+            ok, why, k = give_goal_only(session, world, profile, skill,
+                                        goal_schedule(profile, skill, pose, rng))
         out.timings.append({"skill": skill, "pose": pose, "kind": kind, "keyframes": k, "attempt": attempt,
                             "seconds": time.perf_counter() - t0, "sim_seconds": world.time})
         if not ok:

@@ -139,7 +139,8 @@ PROFILES: tuple[TeacherProfile, ...] = (
     TeacherProfile("T6", (5, 6), (4, 5), _CB, behind_z=0.22, clearance=0.12, position_noise=0.004,
                    retreat_x=0.22),
     TeacherProfile("T7", (4, 5), (3, 5), ("over", "behind", "press", "apex"), behind_z=0.10, clearance=0.09,
-                   pitch=10.0, retreat_x=0.10, tilt_deg=110.0, pour_salience=("over", "tilting", "upright", "tilted")),
+                   pitch=10.0, retreat_x=0.10, tilt_deg=110.0,
+                   pour_salience=("over", "tilting", "upright", "tilted")),
     TeacherProfile("T8", (4, 6), (4, 6), ("apex", "over", "behind", "press"), behind_z=0.17, clearance=0.09,
                    position_noise=0.009, hand_size=(0.07, 0.04)),
 )
@@ -199,8 +200,7 @@ def _jitter(profile: TeacherProfile, rng: np.random.Generator, n: int) -> tuple[
 
 
 def close_box_path(profile: TeacherProfile, rng: np.random.Generator) -> TeacherPath:
-    """High behind the lid, down behind it, an arc over the back wall pushing the lid, over the box, press,
-    up."""
+    """Behind the lid high, then low, an arc over the back wall pushing the lid, over the box, press, up."""
     top = close_box.SIZE[2]
     side = float(rng.choice([-1.0, 1.0])) * 0.04
     moments = [
@@ -223,16 +223,17 @@ def touch_path(profile: TeacherProfile, rng: np.random.Generator) -> TeacherPath
     """Above the red block, down onto it, up, over to the blue block, down onto it, up."""
     top = BLOCK / 2
     x0, x1 = -SPACING / 2, SPACING / 2
-    moments = [("start", (x0, 0, top + 0.10)), ("touch1", (x0, 0, top + 0.002)), ("up1", (x0, 0, top + profile.lift)),
-               ("above2", (x1, 0, top + profile.lift)), ("touch2", (x1, 0, top + 0.002)),
-               ("end", (x1, 0, top + 0.10))]
+    moments = [("start", (x0, 0, top + 0.10)), ("touch1", (x0, 0, top + 0.002)),
+               ("up1", (x0, 0, top + profile.lift)), ("above2", (x1, 0, top + profile.lift)),
+               ("touch2", (x1, 0, top + 0.002)), ("end", (x1, 0, top + 0.10))]
     dp, _ = _jitter(profile, rng, len(moments))
     dp[:, 2] = np.abs(dp[:, 2]) * np.array([1, -1, 1, 1, -1, 1])  # touches press a little deeper, never float
     out = [poses.pose_from_parts(np.add(p, dp[i]), DOWN) for i, (_, p) in enumerate(moments)]
     names = tuple(m[0] for m in moments)
     # Touching is what the practice is about: everyone marks the two touches.
     salience = ("touch1", "touch2", "up1", "above2")
-    return TeacherPath(names, np.array(out), choose_marks(names, salience, (4, max(4, profile.n_marks[1])), rng))
+    return TeacherPath(names, np.array(out),
+                       choose_marks(names, salience, (4, max(4, profile.n_marks[1])), rng))
 
 
 #: pour: the motion turns about the bowl's z by this much (as the expert's), tool point this high over the
@@ -249,7 +250,8 @@ def pour_path(profile: TeacherProfile, rng: np.random.Generator) -> TeacherPath:
     over = np.array([0.0, 0.0, POUR_HEIGHT])
     above = behind * 0.08 + [0.0, 0.0, POUR_HEIGHT + 0.10]
     up = pour.upright_hand(yaw)
-    moments = [("start", above, up), ("over", over, up), ("tilting", over, pour.pour_orientation(0.55 * tilt, yaw)),
+    moments = [("start", above, up), ("over", over, up),
+               ("tilting", over, pour.pour_orientation(0.55 * tilt, yaw)),
                ("tilted", over, pour.pour_orientation(tilt, yaw)), ("upright", over, up), ("end", above, up)]
     dp, _ = _jitter(profile, rng, len(moments))
     out = [poses.pose_from_parts(p + dp[i], r) for i, (_, p, r) in enumerate(moments)]

@@ -58,8 +58,7 @@ class TrackingPerceiver:
         self._most = 0
 
     def expect(self, xy) -> None:
-        """Where (robot-frame x, y) the object was placed: the first keyframe takes the candidate nearest
-        it."""
+        """Where (robot-frame x, y) the object was placed: the first keyframe takes the nearest candidate."""
         self.expected_xy = np.asarray(xy, dtype=float)[:2]
 
     def expect_placement(self, skill: str, pose: int) -> None:
@@ -85,8 +84,9 @@ class TrackingPerceiver:
         origin = first or self._origin is None
         p = perceive(cloud, target, reference_yaw=ref, expected_points=self._most or None, params=self.params)
         if not first and np.linalg.norm(p.box_pose[:3] - target) > self.max_jump:
-            raise ObjectNotFound(f"object not found where it was: the nearest candidate is "
-                                 f"{np.linalg.norm(p.box_pose[:3] - target):.2f} m away (at most {self.max_jump} m)")
+            raise ObjectNotFound("object not found where it was: the nearest candidate is "
+                                 f"{np.linalg.norm(p.box_pose[:3] - target):.2f} m away (at most "
+                                 f"{self.max_jump} m)")
         if not first and p.visible_fraction < self.min_visible:
             raise ObjectNotFound(f"object occluded: {p.n_points} points, {p.visible_fraction:.0%} of the "
                                  f"{self._most} seen before (need {self.min_visible:.0%})")

@@ -50,7 +50,8 @@ def _by_skill(demoset: DemoSet, skills: Iterable[str] | None) -> dict[str, dict[
         raise DataError(f"expected a DemoSet, got {type(demoset).__name__}")
     for i, d in enumerate(demoset):
         if d.teacher is None or d.skill is None:
-            raise DataError(f"demonstration {i}: the study needs a teacher and a skill name on every demonstration")
+            raise DataError(f"demonstration {i}: the study needs a teacher and a skill name on every "
+                            "demonstration")
     wanted = demoset.skills if skills is None else list(skills)
     out: dict[str, dict[str, Items]] = {}
     for skill in wanted:
@@ -140,7 +141,8 @@ def _summarise(analysis: str, results: Sequence[FoldResult], skipped: list) -> d
                    for rule in RULES}
         summary[variant] = {"per_teacher": per_teacher, "average": average,
                             "folds": [r.as_dict() for r in mine],
-                            "skipped": [s for s in skipped if s["analysis"] == analysis and s["variant"] == variant]}
+                            "skipped": [s for s in skipped if s["analysis"] == analysis
+                                        and s["variant"] == variant]}
     return summary
 
 
@@ -148,10 +150,11 @@ def _only(fold: FoldResult, teacher: str) -> FoldResult:
     return dataclasses.replace(fold, tests=tuple(t for t in fold.tests if t.teacher == teacher))
 
 
-def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skills: Iterable[str] | None = None,
-                   restarts: int = 10, seed: int = 0, n_jobs: int | None = None, progress: bool = False,
-                   covariance: str = "full", rule: CalibrationRule | None = None,
-                   backend: Backend | None = None, goal_ridge: float | str = "auto") -> dict[str, dict[str, object]]:
+def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *,
+                   skills: Iterable[str] | None = None, restarts: int = 10, seed: int = 0,
+                   n_jobs: int | None = None, progress: bool = False, covariance: str = "full",
+                   rule: CalibrationRule | None = None, backend: Backend | None = None,
+                   goal_ridge: float | str = "auto") -> dict[str, dict[str, object]]:
     """Run the named analyses for every skill, all folds in one parallel map.
 
     Parameters
@@ -178,13 +181,15 @@ def cross_validate(demoset: DemoSet, analyses: Sequence[str] = ANALYSES, *, skil
     for a in analyses:
         if a not in ANALYSES:
             raise InvalidChoiceError("analysis", a, ANALYSES)
-    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule(), goal_ridge=goal_ridge)
+    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule(),
+                      goal_ridge=goal_ridge)
     grouped = _by_skill(demoset, skills)
     tasks: list[FoldTask] = []
     skipped: list[dict] = []
     for skill, teachers in grouped.items():
         if len(teachers) < 2 and any(a in ("aggregate", "table2a") for a in analyses):
-            raise DataError(f"skill {skill!r}: between-teacher analyses need at least 2 teachers, got {len(teachers)}")
+            raise DataError(f"skill {skill!r}: between-teacher analyses need at least 2 teachers, got "
+                            f"{len(teachers)}")
         for a in analyses:
             tasks.extend(_BUILDERS[a](skill, teachers, seed, skipped))
     results = run_folds(tasks, config, n_jobs=n_jobs, progress=progress, backend=backend)
@@ -212,7 +217,8 @@ def within_teacher_loo(demoset: DemoSet, **kwargs) -> dict[str, dict[str, object
 def teacher_calibrations(demoset: DemoSet, variant: str = "all", *, skills: Iterable[str] | None = None,
                          restarts: int = 10, seed: int = 0, n_jobs: int | None = None, progress: bool = False,
                          covariance: str = "full", rule: CalibrationRule | None = None,
-                         backend: Backend | None = None, goal_ridge: float | str = "auto") -> dict[str, dict[str, Calibration]]:
+                         backend: Backend | None = None,
+                         goal_ridge: float | str = "auto") -> dict[str, dict[str, Calibration]]:
     """The calibrated goal threshold of each teacher's own model (the one monitoring the robot trials).
 
     ``variant`` "all" (goal-only + kinesthetic, like ``Skill.learn(goal_from="all")``) or
@@ -220,10 +226,12 @@ def teacher_calibrations(demoset: DemoSet, variant: str = "all", *, skills: Iter
     """
     if variant not in ("all", "reduced"):
         raise InvalidChoiceError("variant", variant, ("all", "reduced"))
-    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule(), goal_ridge=goal_ridge)
+    config = CVConfig(restarts=restarts, covariance=covariance, rule=rule or CalibrationRule(),
+                      goal_ridge=goal_ridge)
     tasks = [make_task("teacher", skill, variant, t, 0, sequences(own, variant), [], seed)
              for skill, teachers in _by_skill(demoset, skills).items() for t, own in teachers.items()]
     out: dict[str, dict[str, Calibration]] = {}
-    for r in run_folds(tasks, config, n_jobs=n_jobs, progress=progress, description="calibration", backend=backend):
+    for r in run_folds(tasks, config, n_jobs=n_jobs, progress=progress, description="calibration",
+                       backend=backend):
         out.setdefault(r.skill, {})[r.teacher] = r.calibration
     return out

@@ -74,7 +74,8 @@ class FoldResult:
     ridge: float = 1e-3
 
     def as_dict(self) -> dict[str, object]:
-        return {"teacher": self.teacher, "fold": self.fold, "n_train": self.n_train, "n_states": self.n_states,
+        return {"teacher": self.teacher, "fold": self.fold, "n_train": self.n_train,
+                "n_states": self.n_states,
                 "ridge": self.ridge,
                 "thresholds": dict(self.thresholds), "calibration": self.calibration.as_dict(),
                 "tests": [{"index": t.index, "teacher": t.teacher, "kind": t.kind,
@@ -120,8 +121,8 @@ def data_of(demo, variant: str) -> np.ndarray:
     return demo.actions() if VARIANTS[variant][0] == "action" else demo.goals()
 
 
-def make_task(analysis: str, skill: str, variant: str, teacher: str, fold: int, train: Sequence[tuple[int, object]],
-              test: Sequence[tuple[int, object]], seed: int) -> FoldTask:
+def make_task(analysis: str, skill: str, variant: str, teacher: str, fold: int,
+              train: Sequence[tuple[int, object]], test: Sequence[tuple[int, object]], seed: int) -> FoldTask:
     return FoldTask(analysis, skill, variant, teacher, fold,
                     tuple(data_of(d, variant) for _, d in train), tuple(data_of(d, variant) for _, d in test),
                     tuple((int(i), str(d.teacher), str(d.kind)) for i, d in test),
@@ -133,8 +134,11 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
     model_seed, cal_seed = (int(s) for s in np.random.SeedSequence(task.seed).generate_state(2))
     where = f"{task.analysis} {task.skill!r} teacher {task.teacher!r} {task.variant} fold {task.fold}"
     try:
-        ridge = {} if task.kind == "action" or config.goal_ridge == "auto" else {"reg_covar": config.goal_ridge}
-        model = thresholds.fit_model(task.train, task.kind, config.restarts, model_seed, config.covariance, **ridge)
+        # a goal model takes the configured ridge unless it is chosen from the data ("auto")
+        default = task.kind == "action" or config.goal_ridge == "auto"
+        ridge = {} if default else {"reg_covar": config.goal_ridge}
+        model = thresholds.fit_model(task.train, task.kind, config.restarts, model_seed, config.covariance,
+                                     **ridge)
         tests = tuple(TestScore(i, t, k, thresholds.score(model, x, task.kind))
                       for (i, t, k), x in zip(task.test_ids, task.test))
         # Only the training sequences are handed to the calibration (tests check this); its inner
@@ -153,7 +157,6 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
 def run_folds(tasks: Sequence[FoldTask], config: CVConfig, n_jobs: int | None = None,
               progress: bool = False, description: str = "cross-validation",
               backend: Backend | None = None) -> list[FoldResult]:
-    """Run every fold over ``n_jobs`` workers of ``backend`` (default processes); results in the order of
-    ``tasks``."""
+    """Run every fold over ``n_jobs`` workers of ``backend`` (default: processes); results in task order."""
     return map_tasks(functools.partial(run_fold, config=config), tasks, jobs=n_jobs, label=description,
                      progress=progress, backend=backend)

@@ -110,7 +110,8 @@ def fit_model(sequences: Sequence[np.ndarray], kind: ModelKind, restarts: int, r
         seqs = prepare_actions([s.copy() for s in seqs])
     else:  # the goal model's ridge as Skill.learn has it: chosen from these sequences unless given
         hmm_kwargs = with_goal_ridge(seqs, hmm_kwargs, covariance)
-    model, _ = select_bic(seqs, restarts=restarts, covariance=covariance, random_state=random_state, **hmm_kwargs)
+    model, _ = select_bic(seqs, restarts=restarts, covariance=covariance, random_state=random_state,
+                          **hmm_kwargs)
     return model
 
 

@@ -19,8 +19,8 @@ import numpy as np
 from keylfd.study.report.plots import RULE_STYLES, _empty, _save, plt
 
 FIGURE = "benchmark.png"
-CAPTION = ("Monitoring benchmark: per-teacher ROC AUC (top) and goal log-likelihood of the benchmark's expert and "
-           "failure executions, labelled by physics, with both thresholds (bottom).")
+CAPTION = ("Monitoring benchmark: per-teacher ROC AUC (top) and goal log-likelihood of the benchmark's "
+           "expert and failure executions, labelled by physics, with both thresholds (bottom).")
 
 
 def has_benchmark(results: Mapping[str, Any]) -> bool:
@@ -39,9 +39,9 @@ def benchmark_lines(results: Mapping[str, Any]) -> list[str]:
         variants = ", ".join(f"{v} {c['successes']}/{c['executions']}" for v, c in b["per_variant"].items())
         acc = b["accuracy"]
         med = _auc(b["median_auc"])
-        out.append(f"{skill}: {b['n_executions']} executions ({b['n_success']} successes, {b['n_failure']} failures "
-                   f"by physics; successes per variant: {variants}); median per-teacher AUC {med} ({aucs}); "
-                   f"accuracy {_pct(acc['paper'])} (τp) / {_pct(acc['calibrated'])} (τc).")
+        out.append(f"{skill}: {b['n_executions']} executions ({b['n_success']} successes, {b['n_failure']} "
+                   f"failures by physics; successes per variant: {variants}); median per-teacher AUC {med} "
+                   f"({aucs}); accuracy {_pct(acc['paper'])} (τp) / {_pct(acc['calibrated'])} (τc).")
     return out
 
 
@@ -87,8 +87,8 @@ def plot_benchmark(results: Mapping[str, Any], path: str | os.PathLike) -> Path:
                 ax.scatter(x, y, marker=marker, color=colour, label=label, s=14, zorder=3)
         for rule, (colour, style) in RULE_STYLES.items():
             for k, t in enumerate(names):
-                ax.hlines(b["per_teacher"][t]["thresholds"][rule], k - 0.4, k + 0.4, colors=colour, linestyles=style,
-                          label=f"{rule} log τ" if k == 0 else None)
+                ax.hlines(b["per_teacher"][t]["thresholds"][rule], k - 0.4, k + 0.4, colors=colour,
+                          linestyles=style, label=f"{rule} log τ" if k == 0 else None)
         ax.set_yscale("symlog", linthresh=100.0)
         ax.set_xticks(range(len(names)), names)
         ax.set_ylabel("log P(Q; M_G) (symlog)")

@@ -29,11 +29,12 @@ def beyond_markdown(beyond: Mapping[str, Any]) -> str:
     """All four sections, in the issue's order."""
     s = beyond["settings"]
     head = ["# Beyond the paper", "",
-            f"Same teachers, demonstrations and scenes as above; every change is in the learner. Retry: at most "
-            f"{s['tries']} plans, done when the `{s['retry_rule']}` log tau accepts. Self-improvement: "
+            "Same teachers, demonstrations and scenes as above; every change is in the learner. Retry: at "
+            f"most {s['tries']} plans, done when the `{s['retry_rule']}` log tau accepts. Self-improvement: "
             f"{s['rounds']} rounds x {s['per_round']} practice executions, judge rule `{s['judge']}`.", ""]
-    return "\n".join(head) + "\n" + online_report.markdown(beyond["early_stop"], beyond["retry"], s["tries"]) + \
-        "\n\n" + improve_report.markdown(beyond["improvement"]) + "\n" + precondition.markdown(beyond["precondition"])
+    return ("\n".join(head) + "\n" + online_report.markdown(beyond["early_stop"], beyond["retry"], s["tries"])
+            + "\n\n" + improve_report.markdown(beyond["improvement"]) + "\n"
+            + precondition.markdown(beyond["precondition"]))
 
 
 def write_beyond(beyond: Mapping[str, Any], out: Path) -> tuple[str, dict[str, Path]]:
@@ -77,8 +78,9 @@ def md_to_html(text: str) -> str:
                 if not all(re.fullmatch(r":?-+:?", c) for c in cells):
                     rows.append(cells)
                 i += 1
-            body = "".join("<tr>" + "".join(f"<{'th' if r == 0 else 'td'}>{_inline(c)}</{'th' if r == 0 else 'td'}>"
-                                            for c in cells) + "</tr>" for r, cells in enumerate(rows))
+            tags = ["th" if r == 0 else "td" for r in range(len(rows))]
+            body = "".join("<tr>" + "".join(f"<{tag}>{_inline(c)}</{tag}>" for c in cells) + "</tr>"
+                           for tag, cells in zip(tags, rows))
             parts.append(f"<table>{body}</table>")
         elif line.startswith("- "):
             items = []

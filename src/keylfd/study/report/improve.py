@@ -1,6 +1,6 @@
 """Self-improvement in the report: the section and the before/after plot.
 
-Input: the statistics of :func:`keylfd.study.beyond.improve_stats.improvement_stats`
+Input: the statistics of :func:`keylfd.study.beyond.improve_trials.improvement_stats`
 (``results["beyond"]["improvement"]``).
 """
 
@@ -19,19 +19,21 @@ def _pct(block: dict | None) -> str:
 
 
 def _prec(s: dict) -> str:
-    return "-" if s["precision"] is None else f"{100 * s['precision']:.0f}% ({s['kept_successful']}/{s['kept']})"
+    if s["precision"] is None:
+        return "-"
+    return f"{100 * s['precision']:.0f}% ({s['kept_successful']}/{s['kept']})"
 
 
 def markdown(stats: dict) -> str:
-    """The report section: per skill and teacher, success before/after, spent and kept executions,
-    precision."""
+    """The report section: per skill and teacher, success before/after, executions spent, kept, precision."""
     st = stats.get("settings", {})
     lines = ["## Self-improvement (goal model as the objective)", "",
              f"Settings: {st.get('rounds', '?')} rounds x {st.get('per_round', '?')} practice executions, "
-             f"judge log tau rule `{st.get('threshold_rule', '?')}`, at most {st.get('keep_best', '?')} per round "
-             f"kept (the highest goal log-likelihoods above log tau), each kept execution weighted x{st.get('weight', '?')} in the refit. "
-             "The physics predicate is read only after improvement: for the evaluation trials and to audit the "
-             "kept executions (precision = kept executions the physics calls successful).", ""]
+             f"judge log tau rule `{st.get('threshold_rule', '?')}`, at most {st.get('keep_best', '?')} per "
+             "round kept (the highest goal log-likelihoods above log tau), each kept execution weighted "
+             f"x{st.get('weight', '?')} in the refit. The physics predicate is read only after improvement: "
+             "for the evaluation trials and to audit the kept executions (precision = kept executions the "
+             "physics calls successful).", ""]
     fresh = "fresh_before" in stats["overall"]
     head = "| skill | teacher | before | after |" + (" fresh before | fresh after |" if fresh else "") + \
         " spent | kept | precision |"
@@ -44,8 +46,8 @@ def markdown(stats: dict) -> str:
             lines.append(row + f" {s['spent']} | {s['kept']} | {_prec(s)} |")
     o = stats["overall"]
     lines += ["", f"Average execution success: {_pct(o.get('before'))} before, {_pct(o.get('after'))} after "
-              f"self-improvement (paper's action models: 66.25% without it); {o['spent']} practice executions, "
-              f"goal-model precision on the kept ones {_prec(o)}.", ""]
+              f"self-improvement (paper's action models: 66.25% without it); {o['spent']} practice "
+              f"executions, goal-model precision on the kept ones {_prec(o)}.", ""]
     return "\n".join(lines)
 
 

@@ -1,5 +1,7 @@
-"""Report sections and figures of :mod:`keylfd.study.beyond.online` (early stop, retry): markdown tables and
-PNGs (Agg)."""
+"""The report's sections and figures of early stop and retry: markdown tables and PNGs (Agg).
+
+Inputs: the statistics of :mod:`keylfd.study.beyond.online` and :mod:`keylfd.study.beyond.retry`.
+"""
 
 from __future__ import annotations
 
@@ -62,19 +64,20 @@ def early_markdown(early: Mapping[str, Any]) -> str:
 
 def _retry_row(name: str, g: Mapping[str, Any]) -> str:
     return "| " + " | ".join([name, str(g["episodes"]), pct(g["one_try_table3"]), pct(g["first_try_online"]),
-                              pct(g["success_within_k"]), pct(g["any_try_succeeded"]), _num(g["mean_tries"], 2),
-                              str(g["stopped_early"])]) + " |"
+                              pct(g["success_within_k"]), pct(g["any_try_succeeded"]),
+                              _num(g["mean_tries"], 2), str(g["stopped_early"])]) + " |"
 
 
 def retry_markdown(retry: Mapping[str, Any], tries: int | None = None) -> str:
     """The retry section: success in one try against within k tries, per skill and teacher."""
     k = "k" if tries is None else str(tries)
     lines = ["## Retry on failure", "",
-             f"After a failure the robot's own monitoring reports (alarm, or end verdict below log tau), the "
-             f"scene is reset as a person would and the next plan is tried (the default planner's path first, "
-             f"then the other planners' complete paths, then keyframes sampled from the emission Gaussians), at "
-             f"most {k} tries.  *1 try*: the Table-3 result of the same scene with the default planner; *try 1 online*: try 1 as executed with early stop; *within {k}*: "
-             f"physics success of the try the robot stopped at; *any*: some try succeeded.", ""]
+             "After a failure the robot's own monitoring reports (alarm, or end verdict below log tau), the "
+             "scene is reset as a person would and the next plan is tried (the default planner's path "
+             "first, then the other planners' complete paths, then keyframes sampled from the emission "
+             f"Gaussians), at most {k} tries.  *1 try*: the Table-3 result of the same scene with the "
+             f"default planner; *try 1 online*: try 1 as executed with early stop; *within {k}*: physics "
+             "success of the try the robot stopped at; *any*: some try succeeded.", ""]
     head = ["teacher", "episodes", "1 try", "try 1 online", f"within {k}", "any try", "mean tries",
             "try 1 stopped early"]
     for skill, entry in retry.items():
@@ -84,7 +87,8 @@ def retry_markdown(retry: Mapping[str, Any], tries: int | None = None) -> str:
     return "\n".join(lines)
 
 
-def markdown(early: Mapping[str, Any] | None, retry: Mapping[str, Any] | None, tries: int | None = None) -> str:
+def markdown(early: Mapping[str, Any] | None, retry: Mapping[str, Any] | None,
+             tries: int | None = None) -> str:
     """Both sections (either may be None)."""
     parts = [early_markdown(early)] if early else []
     if retry:
@@ -131,7 +135,8 @@ def plot_retry(retry: Mapping[str, Any], path: str | os.PathLike) -> Path:
         rows = dict(retry[skill]["per_teacher"])
         rows["All"] = retry[skill]["overall"]
         x = np.arange(len(rows))
-        one = [100 * (g["one_try_table3"] if g["one_try_table3"] is not None else np.nan) for g in rows.values()]
+        one = [100 * (g["one_try_table3"] if g["one_try_table3"] is not None else np.nan)
+               for g in rows.values()]
         k = [100 * (g["success_within_k"] or 0.0) for g in rows.values()]
         ax.bar(x - 0.2, one, 0.4, label="1 try (Table 3)", color="#8ab17d")
         ax.bar(x + 0.2, k, 0.4, label="within k tries", color="#264653")

@@ -121,8 +121,7 @@ def plot_loglik(results: Mapping[str, Any], path: str | os.PathLike) -> Path:
 
 
 def plot_running(results: Mapping[str, Any], path: str | os.PathLike) -> Path:
-    """Running goal log-likelihood after each observation keyframe, every execution (colour = physics
-    outcome)."""
+    """Running goal log-likelihood after each observed keyframe, all executions (colour: physics outcome)."""
     skills = list(results["skills"])
     fig, axes = plt.subplots(1, max(1, len(skills)), figsize=(5 * max(1, len(skills)), 3.6), squeeze=False)
     for ax, skill in zip(axes[0], skills):

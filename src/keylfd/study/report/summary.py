@@ -76,16 +76,16 @@ def summary_lines(summary: Mapping[str, Any]) -> list[str]:
         b, m = s["monitoring_benchmark"], s["monitoring"]
         auc = "n/a" if b["median_auc"] is None else f"{b['median_auc']:.2f}"
         text = (f"{skill}: execution {pct(s['execution'])}; Table 3 monitoring {pct(m['paper'])} (τp) / "
-                f"{pct(m['calibrated'])} (τc), baseline {pct(m['baseline'])}; monitoring benchmark median AUC "
-                f"{auc}, accuracy {pct(b['paper'])} (τp) / "
-                f"{pct(b['calibrated'])} (τc); Table 2 All 1-vs-rest {pct(s['table2a_all']['paper'])} / "
-                f"{pct(s['table2a_all']['calibrated'])}, within-teacher {pct(s['table2b_all']['paper'])} / "
-                f"{pct(s['table2b_all']['calibrated'])}")
+                f"{pct(m['calibrated'])} (τc), baseline {pct(m['baseline'])}; monitoring benchmark median "
+                f"AUC {auc}, accuracy {pct(b['paper'])} (τp) / {pct(b['calibrated'])} (τc); Table 2 All "
+                f"1-vs-rest {pct(s['table2a_all']['paper'])} / {pct(s['table2a_all']['calibrated'])}, "
+                f"within-teacher {pct(s['table2b_all']['paper'])} / {pct(s['table2b_all']['calibrated'])}")
         if s.get("execution_planner"):
-            text += "; execution by planner " + ", ".join(f"{n} {pct(r)}" for n, r in s["execution_planner"].items())
+            text += "; execution by planner " + ", ".join(f"{n} {pct(r)}"
+                                                          for n, r in s["execution_planner"].items())
         if "early_stop" in s:
-            text += (f"; early stop caught {pct(s['early_stop']['caught_before_end'])} of failures before the end, "
-                     f"false alarms on {pct(s['early_stop']['false_alarms'])} of successes")
+            text += (f"; early stop caught {pct(s['early_stop']['caught_before_end'])} of failures before "
+                     f"the end, false alarms on {pct(s['early_stop']['false_alarms'])} of successes")
         if "retry" in s:
             text += f"; retry {pct(s['retry'])} within the tries"
         if "improvement" in s:

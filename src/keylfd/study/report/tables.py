@@ -1,5 +1,4 @@
-"""Tables 2 and 3, the aggregate analysis, the planners and the failure causes: rows of strings beside the
-paper.
+"""Tables 2 and 3, the aggregate analysis, planners and failure causes: rows of strings beside the paper.
 
 One builder feeds the terminal (rich), report.md and report.html, so the three
 never disagree.  Ours are given under both threshold rules (τp = the paper's
@@ -17,8 +16,9 @@ from keylfd.study import paper
 from keylfd.study.trials.monitoring import CAUSES
 
 Row = tuple[str, ...]
-LEGEND = ("τp: the paper's fixed log τ (-500 goal, -1000 action); τc: calibrated from each fold's training set; "
-          "paper: the published number of the participant paired with our teacher (layout only; compare averages).")
+LEGEND = ("τp: the paper's fixed log τ (-500 goal, -1000 action); τc: calibrated from each fold's training "
+          "set; paper: the published number of the participant paired with our teacher (layout only; compare "
+          "averages).")
 
 
 @dataclass(frozen=True)
@@ -86,8 +86,10 @@ def aggregate_table(results: Mapping[str, Any], skill: str) -> TextTable:
     if pub:
         rows.append(("Avg. (paper)", _paper_pct(pub["all"]), "", _paper_pct(pub["reduced"]), "",
                      _paper_pct(pub["action"]), ""))
-    header = ("teacher", "goal All τp", "goal All τc", "goal Red. τp", "goal Red. τc", "action τp", "action τc")
-    return TextTable(f"Aggregate leave-one-teacher-out: {skill} (recognition accuracy, %)", header, tuple(rows))
+    header = ("teacher", "goal All τp", "goal All τc", "goal Red. τp", "goal Red. τc", "action τp",
+              "action τc")
+    return TextTable(f"Aggregate leave-one-teacher-out: {skill} (recognition accuracy, %)", header,
+                     tuple(rows))
 
 
 def _pn(row: Mapping[str, Any] | None, a: str, b: str) -> str:
@@ -117,8 +119,8 @@ def table3(results: Mapping[str, Any], skill: str) -> TextTable:
                  f"{pct(mon['paper']['overall']['accuracy'])}%", "",
                  f"{pct(mon['calibrated']['overall']['accuracy'])}%", "",
                  "–" if not pub_all else f"{pub_all['monitoring']:.1f}%", ""))
-    header = ("teacher", "exec. %", "exec. paper", "True P:N τp", "False P:N τp", "True P:N τc", "False P:N τc",
-              "True P:N paper", "False P:N paper")
+    header = ("teacher", "exec. %", "exec. paper", "True P:N τp", "False P:N τp", "True P:N τc",
+              "False P:N τc", "True P:N paper", "False P:N paper")
     return TextTable(f"Table 3 execution success and monitoring (last row: accuracy): {skill}", header,
                      tuple(rows))
 
@@ -164,8 +166,8 @@ def cause_text_table(results: Mapping[str, Any], skill: str, planner: str) -> Te
     used = [c for c in CAUSES if c in table["overall"]]
     rows = [(t, *(str(per.get(c, 0)) for c in used)) for t, per in table["per_teacher"].items()]
     rows.append(("All", *(str(table["overall"][c]) for c in used)))
-    return TextTable(f"Why executions failed ({planner}; first cause by precedence): {skill}", ("teacher", *used),
-                     tuple(rows))
+    return TextTable(f"Why executions failed ({planner}; first cause by precedence): {skill}",
+                     ("teacher", *used), tuple(rows))
 
 
 def planner_tables(results: Mapping[str, Any], skill: str) -> list[TextTable]:
@@ -181,14 +183,13 @@ def all_tables(results: Mapping[str, Any]) -> list[TextTable]:
     for skill in results["skills"]:
         demos = demonstrations_table(results, skill)
         out += [aggregate_table(results, skill), table2(results, skill, "table2a"),
-                table2(results, skill, "table2b"), table3(results, skill), *planner_tables(results, skill)] + (
-                    [demos] if demos else [])
+                table2(results, skill, "table2b"), table3(results, skill), *planner_tables(results, skill)]
+        out += [demos] if demos else []
     return out
 
 
 def print_tables(results: Mapping[str, Any], console=None) -> None:
-    """Print the aggregate analysis and Tables 2 and 3 to the terminal with rich, beside the paper's
-    numbers."""
+    """Print the aggregate analysis and Tables 2 and 3 with rich, beside the paper's numbers."""
     from rich.console import Console
     from rich.table import Table
 

@@ -79,10 +79,12 @@ def write_tables(results: Mapping[str, Any], out: Path) -> list[Path]:
         for e in entry["executions"]:
             rows_e.append([skill, e["teacher"], e["trial"], json.dumps(e["pose"]), e["success"],
                            e["log_likelihood"], *(e["judged"].get(r) for r in RULES)])
-    paths.append(_write_csv(out / "table3.csv", ["skill", "teacher", "successes", "trials", "rate", "rule", "tp",
-                                                  "tn", "fp", "fn", "accuracy", "baseline", "threshold"], rows3))
-    paths.append(_write_csv(out / "executions.csv", ["skill", "teacher", "trial", "pose", "success",
-                                                      "log_likelihood", *(f"judged_{r}" for r in RULES)], rows_e))
+    header3 = ["skill", "teacher", "successes", "trials", "rate", "rule", "tp", "tn", "fp", "fn", "accuracy",
+               "baseline", "threshold"]
+    paths.append(_write_csv(out / "table3.csv", header3, rows3))
+    header_e = ["skill", "teacher", "trial", "pose", "success", "log_likelihood",
+                *(f"judged_{r}" for r in RULES)]
+    paths.append(_write_csv(out / "executions.csv", header_e, rows_e))
     return paths
 
 
@@ -95,7 +97,8 @@ def reading(results: Mapping[str, Any]) -> list[str]:
             low = [f"{t} ({r['successes']}/{r['trials']})" for t, r in ex["per_teacher"].items()
                    if r["rate"] < LOW_SUCCESS]
             full = [t for t, r in ex["per_teacher"].items() if r["rate"] == 1.0]
-            s = f"{skill}: executions succeeded in {pct(ex['overall']['rate'])}% of {ex['overall']['trials']} trials"
+            s = (f"{skill}: executions succeeded in {pct(ex['overall']['rate'])}% of "
+                 f"{ex['overall']['trials']} trials")
             s += (f"; low execution success (< {LOW_SUCCESS:.0%}) for {', '.join(low)}" if low
                   else "; no teacher had low execution success")
             s += f"; {len(full)} of {len(ex['per_teacher'])} teachers succeeded every time."
@@ -103,8 +106,8 @@ def reading(results: Mapping[str, Any]) -> list[str]:
             for rule in RULES:
                 o = entry["monitoring"][rule]["overall"]
                 verdict = "exceeds" if o["accuracy"] > o["baseline"] else "does not exceed"
-                out.append(f"{skill}, {rule} threshold: monitoring accuracy {pct(o['accuracy'])}% "
-                           f"({o['fp']} false positives, {o['fn']} false negatives) {verdict} the class-balance "
+                out.append(f"{skill}, {rule} threshold: monitoring accuracy {pct(o['accuracy'])}% ({o['fp']} "
+                           f"false positives, {o['fn']} false negatives) {verdict} the class-balance "
                            f"baseline of {pct(o['baseline'])}% (always answering the majority outcome).")
         else:
             out.append(f"{skill}: no robot executions in these results.")
@@ -118,11 +121,12 @@ def reading(results: Mapping[str, Any]) -> list[str]:
         poor = [t for t, r in entry["table2a"]["all"]["per_teacher"].items()
                 if r["paper"] is not None and r["paper"] < 0.5]
         if poor:
-            out.append(f"{skill}: the goal models of {', '.join(poor)} recognised fewer than half of the other "
-                       "teachers' demonstrations (τp), i.e. their demonstrations differ from the rest.")
+            out.append(f"{skill}: the goal models of {', '.join(poor)} recognised fewer than half of the "
+                       "other teachers' demonstrations (τp), i.e. their demonstrations differ from the rest.")
         fallbacks = [t for t, c in entry.get("calibrations", {}).items() if c["fallback"]]
         if fallbacks:
-            out.append(f"{skill}: the calibrated threshold fell back to the paper's for {', '.join(fallbacks)}.")
+            out.append(f"{skill}: the calibrated threshold fell back to the paper's for "
+                       f"{', '.join(fallbacks)}.")
         if entry["dropped"]:
             out.append(f"{skill}: {len(entry['dropped'])} demonstration(s) dropped: " + "; ".join(
                 f"{d['teacher']} ({d['reason']})" for d in entry["dropped"]) + ".")
@@ -133,20 +137,21 @@ def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> l
     meta = results["meta"]
     blocks: list[tuple] = [
         ("h1", "keylfd study report"),
-        ("p", f"Seed {meta['seed']}; keylfd {meta['versions'].get('keylfd')}, numpy {meta['versions'].get('numpy')}, "
-              f"scipy {meta['versions'].get('scipy')}, Python {meta['versions'].get('python')}. "
-              f"Thresholds: τp (paper) is log τ = {meta['threshold_rules']['paper']['goal']:g} (goal) / "
+        ("p", f"Seed {meta['seed']}; keylfd {meta['versions'].get('keylfd')}, numpy "
+              f"{meta['versions'].get('numpy')}, scipy {meta['versions'].get('scipy')}, Python "
+              f"{meta['versions'].get('python')}. Thresholds: τp (paper) is log τ = "
+              f"{meta['threshold_rules']['paper']['goal']:g} (goal) / "
               f"{meta['threshold_rules']['paper']['action']:g} (action); τc (calibrated) is "
-              f"{meta['threshold_rules']['calibrated'].get('formula', '')}. Accuracies in %; the paper's columns are "
-              "the published numbers of the participant paired by position with our teacher (for layout only; "
-              "only averages compare)."),
+              f"{meta['threshold_rules']['calibrated'].get('formula', '')}. Accuracies in %; the paper's "
+              "columns are the published numbers of the participant paired by position with our teacher "
+              "(for layout only; only averages compare)."),
         ("h2", "Headline"), ("ul", summary_lines(results.get("summary") or build_summary(results))),
         ("h2", "Reading"), ("ul", reading(results))]
     if has_benchmark(results):
         blocks += [("h2", "Monitoring benchmark"),
-                   ("p", "Every teacher's goal model judges the same robot executions at every pose: the scripted "
-                         "expert and failure variants of its keyframes, executed and observed as a Table-3 trial, "
-                         "labelled by physics (keylfd.study.trials.benchmark)."),
+                   ("p", "Every teacher's goal model judges the same robot executions at every pose: the "
+                         "scripted expert and failure variants of its keyframes, executed and observed as a "
+                         "Table-3 trial, labelled by physics (keylfd.study.trials.benchmark)."),
                    ("ul", benchmark_lines(results))]
     blocks.append(("h2", "Tables"))
     for t in all_tables(results):
@@ -198,8 +203,8 @@ def _html(blocks: list[tuple]) -> str:
                          + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in t.rows)
                          + "</table>")
         elif b[0] == "img":
-            parts.append(f"<figure><img src=\"{e(b[1])}\" alt=\"{e(b[2])}\"><figcaption>{e(b[2])}</figcaption>"
-                         "</figure>")
+            parts.append(f"<figure><img src=\"{e(b[1])}\" "
+                         f"alt=\"{e(b[2])}\"><figcaption>{e(b[2])}</figcaption></figure>")
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
 
@@ -229,7 +234,8 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
     for p in write_tables(results, out):
         files[p.name] = p
     figures = [("execution.png", report_plots.plot_execution, "Execution success per teacher."),
-               ("monitoring.png", report_plots.plot_monitoring, "Monitoring outcomes per teacher, both thresholds."),
+               ("monitoring.png", report_plots.plot_monitoring,
+                "Monitoring outcomes per teacher, both thresholds."),
                ("loglik.png", report_plots.plot_loglik,
                 "Goal log-likelihood of successful and failed executions with both thresholds."),
                ("running.png", report_plots.plot_running,

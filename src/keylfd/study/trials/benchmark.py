@@ -1,5 +1,4 @@
-"""The monitoring benchmark (issue 11): every teacher's goal model judges the same executions, labelled by
-physics.
+"""The monitoring benchmark (issue 11): every goal model judges the same executions, labelled by physics.
 
 Table 3's monitoring figure depends on how often a teacher's own plan happens
 to work.  The benchmark does not: for each skill and object pose it executes
@@ -73,8 +72,7 @@ SEED_OFFSET = 700
 
 
 def close_box_stopped(stop_x: float, hold: bool = False) -> np.ndarray:
-    """The expert's close_box keyframes up to pushing the lid, the push ending at box x = ``stop_x`` (m), then
-    up.
+    """The expert's close_box keyframes up to the lid push, which ends at box x = ``stop_x`` (m), then up.
 
     Object frame.  The expert pushes forward to x = -0.08 and then over the box; stopping
     the push earlier leaves the lid short of vertical.  ``hold``: the hand stays where the
@@ -134,7 +132,8 @@ def benchmark_items(skills: Sequence[str], seed: int) -> list[tuple[str, int, in
         plan = ["expert"] * len(failures) + failures
         for pose in TRIAL_POSES:
             for i, variant in enumerate(plan):
-                items.append((skill, pose, i, variant, derived_seed(seed, SKILL_CODES[skill], pose, SEED_OFFSET + i)))
+                items.append((skill, pose, i, variant,
+                              derived_seed(seed, SKILL_CODES[skill], pose, SEED_OFFSET + i)))
     return items
 
 
@@ -142,7 +141,8 @@ def _start_pose(skill: str, pose: int, seed: int) -> np.ndarray:
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
 
-    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2), camera=False)
+    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2),
+                  camera=False)
     try:
         return world.ee_pose()
     finally:
@@ -220,8 +220,7 @@ def score_benchmark(runs: Sequence[BenchmarkRun], models: Mapping[str, Any],
 def run_benchmark(skills: Sequence[str], seed: int, models: Mapping[tuple[str, str], Any],
                   calibrated: Mapping[tuple[str, str], float], jobs: int, progress: bool,
                   backend: Any) -> tuple[dict[str, Any], list[BenchmarkRun]]:
-    """Execute the benchmark over ``backend`` and score it; ``models`` / ``calibrated`` keyed (teacher,
-    skill).
+    """Execute the benchmark over ``backend`` and score it; ``models``, ``calibrated`` keyed (teacher, skill).
 
     Returns ({skill: results}, the executions).
     """

@@ -1,5 +1,4 @@
-"""Why a robot execution failed: a short fixed set of causes, from physics and from the plan (issue 12 item
-2).
+"""Why a robot execution failed: a short fixed set of causes, from physics and the plan (issue 12 item 2).
 
 Computed after the fact, for the report, from what a trial recorded in its
 ``quantities`` (the learner never reads them).  Causes
@@ -62,8 +61,10 @@ def _wrap(angle: np.ndarray | float, period: float) -> np.ndarray:
 
 
 def pose_offsets(executions: Iterable[Mapping[str, Any]], skill: str) -> tuple[np.ndarray, float]:
-    """The skill's median perception offset: xy (m), shape (2,), and yaw (degrees, circular median modulo
-    symmetry)."""
+    """The skill's median perception offset: xy (m), shape (2,), and yaw (degrees).
+
+    The yaw is a circular median modulo the object's symmetry (:data:`YAW_PERIOD`).
+    """
     period = YAW_PERIOD.get(skill, 360.0)
     rows = [e["quantities"] for e in executions if "pose_error_yaw_deg" in e.get("quantities", {})]
     if not rows:
@@ -77,8 +78,7 @@ def pose_offsets(executions: Iterable[Mapping[str, Any]], skill: str) -> tuple[n
 
 def causes_of(skill: str, success: bool | None, q: Mapping[str, float], offset_xy: np.ndarray = np.zeros(2),
               offset_yaw: float = 0.0) -> list[str]:
-    """Every cause (in precedence order) that applies to a failed execution; [] on success or without a
-    verdict."""
+    """Every cause (in precedence order) of a failed execution; [] on success or without a verdict."""
     if success is None or success:
         return []
     found: list[str] = []
@@ -102,7 +102,9 @@ def causes_of(skill: str, success: bool | None, q: Mapping[str, float], offset_x
         elif q.get("lid_angle_deg", 0.0) >= CLOSED_DEG:
             found.append("lid not closed")
     elif skill == "pour" and "beans_in_cup" in q:
-        found.append("tilt too small" if q["beans_in_cup"] >= q.get("beans_spilled", 0.0) else "poured beside the bowl")
+        found.append("tilt too small" if q["beans_in_cup"] >= q.get("beans_spilled", 0.0) else "poured "
+                                                                                               "beside the "
+                                                                                               "bowl")
     return found or ["other"]
 
 

@@ -106,7 +106,8 @@ def threshold_for(thresholds: Thresholds, rule: str, teacher: str, skill: str) -
         value = value[(teacher, skill)]
     value = float(value)
     if not math.isfinite(value):
-        raise DataError(f"thresholds[{rule!r}] for {teacher!r}/{skill!r}: got {value}, expected a finite log tau")
+        raise DataError(f"thresholds[{rule!r}] for {teacher!r}/{skill!r}: got {value}, expected a finite log "
+                        "tau")
     return value
 
 
@@ -171,7 +172,8 @@ def monitoring_stats(executions: Iterable[Execution], thresholds: Thresholds | N
             "execution": {"per_teacher": {t: _execution(es) for t, es in by_teacher.items()},
                           "overall": _execution(mine)},
             "monitoring": monitoring,
-            "executions": [{**e.as_dict(), "judged": {r: e.judged(threshold_for(thresholds, r, e.teacher, e.skill))
+            "executions": [{**e.as_dict(), "judged": {r: e.judged(threshold_for(thresholds, r, e.teacher,
+                                                                                e.skill))
                                                       for r in thresholds}} for e in mine],
         }
     return out

@@ -53,8 +53,7 @@ def add_planner_results(results: MutableMapping[str, Any], batches: Iterable[Tri
 
 
 def add_beyond_figures(results: MutableMapping[str, Any]) -> None:
-    """``skills.<skill>.planned_beyond`` from ``results["beyond"]`` (after ``keylfd study --improve``), in
-    place.
+    """``skills.<skill>.planned_beyond`` from ``results["beyond"]`` (``keylfd study --improve``), in place.
 
     ``{"planner": the default planner retry and self-improvement start from, "tries": k,
     "retry": success within k tries (the try the robot's own monitor stopped at; a fraction),
@@ -70,5 +69,6 @@ def add_beyond_figures(results: MutableMapping[str, Any]) -> None:
         entry["planned_beyond"] = {
             "planner": DEFAULT_PLANNER, "tries": beyond.get("settings", {}).get("tries"),
             "retry": retry.get("success_within_k"),
-            "improvement": {"before": imp.get("before", {}).get("rate"), "after": imp.get("after", {}).get("rate")},
+            "improvement": {"before": imp.get("before", {}).get("rate"),
+                            "after": imp.get("after", {}).get("rate")},
         }

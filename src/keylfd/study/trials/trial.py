@@ -1,5 +1,4 @@
-"""Robot trials (paper Sec. 6.2-6.3, Table 3): execute a teacher's learned skill, monitor it, judge by
-physics.
+"""Robot trials (paper Sec. 6.2-6.3, Table 3): execute a teacher's learned skill, monitor it, judge physics.
 
 Each trial builds a fresh world with the skill's scene at the trial's object
 pose (poses cycle 1, 2, 3, 1, 2, ... with seeded jitter), perceives the object
@@ -98,8 +97,7 @@ def plan_most_likely(model: Skill, object_pose: np.ndarray) -> Trajectory:
 
 
 def planner_named(name: str) -> Planner:
-    """``plan(model, object_pose)`` with :mod:`keylfd.planners`' ``name`` over every prior state, at trial
-    speeds."""
+    """``plan(model, object_pose)`` with planner ``name`` over every prior state, at trial speeds."""
     planners.check_planner(name)
 
     def plan(model: Skill, object_pose: np.ndarray) -> Trajectory:
@@ -216,7 +214,8 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
         if truth is not None and object_pose is not None:
             q.update(pose_error_quantities(object_pose, truth))
         return TrialOutcome(None if outcome is None else bool(outcome.success), ll, running, q,
-                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped, truth,
+                            np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped,
+                            truth,
                             None if seen else NOT_OBSERVED if (object_pose is None or obs) else NOT_EXECUTED)
     finally:
         world.close()
@@ -230,8 +229,7 @@ def pose_error_quantities(perceived: np.ndarray, true: np.ndarray) -> dict[str, 
 
 
 def plan_quantities(model: Skill, states: tuple[int, ...]) -> dict[str, float]:
-    """How a plan relates to the demonstrations: common states it skips, its length (for the failure
-    causes)."""
+    """How a plan relates to the demonstrations: common states it skips, its length (for failure causes)."""
     n = model.action_model.n_states
     common = planners.common_states(model.info, n)
     return {"plan_n_keyframes": float(len(states)),
@@ -247,8 +245,7 @@ STUDY_PLANNERS: tuple[str, ...] = tuple(dict.fromkeys(("alg1", planners.DEFAULT_
 def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: int, teacher_index: int,
                restarts: int = 10, planner_names: tuple[str, ...] = STUDY_PLANNERS,
                goal_ridge: float | str = "auto") -> TrialBatch:
-    """Learn ``teacher``'s ``skill`` from ``demos`` and execute it ``n_trials`` times with each of
-    ``planner_names``.
+    """Learn ``teacher``'s ``skill`` from ``demos``; execute it ``n_trials`` times with each planner.
 
     ``executions`` are Alg. 1's (the paper's Table 3); ``by_planner`` holds every planner's, each trial k
     in the same scene (seed) for all planners.  Planners whose state paths coincide share one execution:
@@ -301,7 +298,8 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
 
 
 def _untouched(skill: str, pose: int, seed: int) -> tuple[bool, float, tuple[float, ...], dict]:
-    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2), camera=False)
+    world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2),
+                  camera=False)
     try:
         out = world.outcome()
         return bool(out.success), -math.inf, (), {**out.quantities, "executed": 0.0}
