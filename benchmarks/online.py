@@ -27,10 +27,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from keylfd.monitoring.monitor import GOAL_THRESHOLD, ProgressThreshold
 from keylfd.monitoring.progress import heldout_running
-from keylfd.study.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,
-                                 executions_from_results, retry_batch, retry_stats)
-from keylfd.study.trials import SKILL_CODES, derived_seed
-from keylfd.study.online_report import markdown, plot_early, plot_retry
+from keylfd.study.beyond.online import (ABS_MARGIN, PROGRESS_SEED, REL_MARGIN, early_stop_stats,
+                                        executions_from_results)
+from keylfd.study.beyond.retry import retry_batch, retry_stats
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.report.online import markdown, plot_early, plot_retry
 from keylfd.study.results import read_results
 from keylfd.teach.store import Store
 

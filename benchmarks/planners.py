@@ -1,9 +1,9 @@
 """Execution success of every planner on a finished study's demonstrations (run by hand).
 
 Re-learns each teacher's skills from ``DIR/sessions/*.sqlite`` exactly as the study does and executes the
-Table-3 scenes with every planner of :data:`keylfd.execution.planning.PLANNERS` (:func:`keylfd.study.trials.run_trials`;
-the study itself runs Alg. 1 and the default only),
-then prints success per planner and skill and the failure causes.  Usage::
+Table-3 scenes with every planner of :data:`keylfd.execution.planning.PLANNERS`
+(:func:`keylfd.study.trials.trial.run_trials`; the study itself runs Alg. 1 and the default only), then
+prints success per planner and skill and the failure causes.  Usage::
 
     MUJOCO_GL=egl python benchmarks/planners.py DIR [--trials 3] [--seed 0] [--restarts 10] [--jobs 2]
 """
@@ -16,9 +16,9 @@ from pathlib import Path
 
 from keylfd.data.demonstration import DemoSet
 from keylfd.execution.planning import PLANNERS
-from keylfd.study.parallel import map_tasks
-from keylfd.study.planner_results import planner_block
-from keylfd.study.trials import TrialBatch, quiet_worker, run_trials
+from keylfd.study.parallel import map_tasks, quiet_worker
+from keylfd.study.trials.planner_results import planner_block
+from keylfd.study.trials.trial import TrialBatch, run_trials
 from keylfd.teach.store import Store
 
 

@@ -1,0 +1,78 @@
+"""Self-improvement in the report: the section and the before/after plot.
+
+Input: the statistics of :func:`keylfd.study.beyond.improve_trials.improvement_stats`
+(``results["beyond"]["improvement"]``).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def _pct(block: dict | None) -> str:
+    if not block or block.get("rate") is None:
+        return "-"
+    return f"{100 * block['rate']:.1f}% ({block['successes']}/{block['trials']})"
+
+
+def _prec(s: dict) -> str:
+    if s["precision"] is None:
+        return "-"
+    return f"{100 * s['precision']:.0f}% ({s['kept_successful']}/{s['kept']})"
+
+
+def markdown(stats: dict) -> str:
+    """The report section: per skill and teacher, success before/after, executions spent, kept, precision."""
+    st = stats.get("settings", {})
+    lines = ["## Self-improvement (goal model as the objective)", "",
+             f"Settings: {st.get('rounds', '?')} rounds x {st.get('per_round', '?')} practice executions, "
+             f"judge log tau rule `{st.get('threshold_rule', '?')}`, at most {st.get('keep_best', '?')} per "
+             "round kept (the highest goal log-likelihoods above log tau), each kept execution weighted "
+             f"x{st.get('weight', '?')} in the refit. The physics predicate is read only after improvement: "
+             "for the evaluation trials and to audit the kept executions (precision = kept executions the "
+             "physics calls successful).", ""]
+    fresh = "fresh_before" in stats["overall"]
+    head = "| skill | teacher | before | after |" + (" fresh before | fresh after |" if fresh else "") + \
+        " spent | kept | precision |"
+    lines += [head, "|" + "---|" * (head.count("|") - 1)]
+    for skill, block in stats["skills"].items():
+        for name, s in [*block["teachers"].items(), ("all", block["overall"])]:
+            row = f"| {skill} | {name} | {_pct(s.get('before'))} | {_pct(s.get('after'))} |"
+            if fresh:
+                row += f" {_pct(s.get('fresh_before'))} | {_pct(s.get('fresh_after'))} |"
+            lines.append(row + f" {s['spent']} | {s['kept']} | {_prec(s)} |")
+    o = stats["overall"]
+    lines += ["", f"Average execution success: {_pct(o.get('before'))} before, {_pct(o.get('after'))} after "
+              f"self-improvement (paper's action models: 66.25% without it); {o['spent']} practice "
+              f"executions, goal-model precision on the kept ones {_prec(o)}.", ""]
+    return "\n".join(lines)
+
+
+def plot_before_after(stats: dict, path: str | os.PathLike) -> Path:
+    """Per skill, per teacher bars of execution success before and after self-improvement (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    skills = list(stats["skills"])
+    fig, axes = plt.subplots(1, len(skills), figsize=(5 * len(skills), 3.5), squeeze=False)
+    for ax, skill in zip(axes[0], skills):
+        teachers = stats["skills"][skill]["teachers"]
+        names = list(teachers)
+        x = np.arange(len(names))
+        for off, key, label in ((-0.2, "before", "before"), (0.2, "after", "after")):
+            ax.bar(x + off, [100 * (teachers[n][key]["rate"] or 0.0) for n in names], 0.4, label=label)
+        ax.set_xticks(x, names)
+        ax.set_ylim(0, 120)
+        ax.set_ylabel("execution success (%)")
+        ax.set_title(skill)
+        ax.legend(loc="upper center", ncols=2, frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
