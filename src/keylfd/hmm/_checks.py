@@ -6,7 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from keylfd.errors import DataError
+from keylfd.errors import DataError, FormatError
 
 
 def check_random_state(random_state: object) -> None:
@@ -94,3 +94,30 @@ def check_params(startprob, transmat, endprob, means: np.ndarray, covars: np.nda
     if np.any(asym > 1e-10 * np.abs(covars).max(axis=(1, 2))):
         raise DataError("covars: every covariance matrix must be symmetric")
     return pi, T, zeta, has, means, covars
+
+
+def check_array_names(arrays: dict, names: tuple[str, ...]) -> None:
+    """FormatError unless every one of ``names`` is among a saved model's ``arrays``."""
+    missing = [k for k in names if k not in arrays]
+    if missing:
+        raise FormatError(f"GaussianHMM arrays: missing {missing}, expected {list(names)}")
+
+
+def check_saved_arrays(arrays: dict, names: tuple[str, ...], n_states: int) -> dict[str, np.ndarray]:
+    """A saved model's arrays as float64, their shapes checked against ``n_states`` (FormatError).
+
+    ``means`` (N, D), ``covars`` (N, D, D), ``feature_mean`` / ``feature_scale`` (D,) and finite,
+    ``has_endprob`` a 0-d flag; π, T and ζ are checked by :func:`check_params`.
+    """
+    a = {k: np.array(arrays[k], dtype=np.float64) for k in names}
+    means = a["means"]
+    if means.ndim != 2 or means.shape[0] != n_states:
+        raise FormatError(f"GaussianHMM arrays: means has shape {means.shape}, expected ({n_states}, D)")
+    D = means.shape[1]
+    for k, shape in (("covars", (n_states, D, D)), ("feature_mean", (D,)), ("feature_scale", (D,)),
+                     ("has_endprob", ())):
+        if a[k].shape != shape:
+            raise FormatError(f"GaussianHMM arrays: {k} has shape {a[k].shape}, expected {shape}")
+    if not np.isfinite(a["feature_mean"]).all() or not np.isfinite(a["feature_scale"]).all():
+        raise DataError("GaussianHMM arrays: feature_mean/feature_scale contain NaN or infinite values")
+    return a

@@ -37,7 +37,8 @@ from keylfd.hmm import _em as hmm_em
 from keylfd.hmm import _init as hmm_init
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, NotFittedError
 from keylfd.hmm._cache import Cache, build_cache
-from keylfd.hmm._checks import check_frames, check_params, check_random_state, check_sequences
+from keylfd.hmm._checks import (check_array_names, check_frames, check_params, check_random_state,
+                                check_saved_arrays, check_sequences)
 from keylfd.ranges import check_float, check_int
 
 COVARIANCES = ("full", "diag")
@@ -370,29 +371,15 @@ class GaussianHMM:
         """Inverse of (:meth:`get_hyperparams`, :meth:`get_params_arrays`); scores are bit-identical."""
         if not isinstance(hyperparams, dict) or not isinstance(arrays, dict):
             raise FormatError("GaussianHMM.from_arrays: expected two dicts (hyperparams, arrays)")
-        missing = [k for k in _PARAM_NAMES if k not in arrays]
-        if missing:
-            raise FormatError(f"GaussianHMM arrays: missing {missing}, expected {list(_PARAM_NAMES)}")
+        check_array_names(arrays, _PARAM_NAMES)
         try:
             model = cls(**hyperparams)
         except TypeError as exc:
             raise FormatError(f"GaussianHMM hyperparameters: {exc}") from None
-        a = {k: np.array(arrays[k], dtype=np.float64) for k in _PARAM_NAMES}
-        means = a["means"]
-        if means.ndim != 2 or means.shape[0] != model.n_states:
-            raise FormatError(f"GaussianHMM arrays: means has shape {means.shape}, "
-                              f"expected ({model.n_states}, D)")
-        D = means.shape[1]
-        for k, shape in (("covars", (model.n_states, D, D)), ("feature_mean", (D,)), ("feature_scale", (D,)),
-                         ("has_endprob", ())):
-            if a[k].shape != shape:
-                raise FormatError(f"GaussianHMM arrays: {k} has shape {a[k].shape}, expected {shape}")
-        has = bool(a["has_endprob"])
-        endprob = a["endprob"] if has else None
-        params = check_params(a["startprob"], a["transmat"], endprob, means, a["covars"])
-        if not np.isfinite(a["feature_mean"]).all() or not np.isfinite(a["feature_scale"]).all():
-            raise DataError("GaussianHMM arrays: feature_mean/feature_scale contain NaN or infinite values")
-        pi, T, zeta, has, means, covars = params
+        a = check_saved_arrays(arrays, _PARAM_NAMES, model.n_states)
+        endprob = a["endprob"] if bool(a["has_endprob"]) else None
+        pi, T, zeta, has, means, covars = check_params(a["startprob"], a["transmat"], endprob, a["means"],
+                                                       a["covars"])
         model._set_params(pi, T, zeta, has, means, covars, a["feature_mean"], a["feature_scale"])
         model._prepare()
         return model
