@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 from keylfd.perception import perceive
 from keylfd.sim.layout import OBJECT_CENTRE_XY
 from keylfd.sim.scenes import make_scene
-from keylfd.sim.scenes.poses import JITTER_XY, TablePlacement
+from keylfd.sim.scenes.placements import JITTER_XY, TablePlacement
 from keylfd.sim.world import World
 
 #: Quarter-turn symmetry of the object of attention's shape, per scene (None: no symmetry).

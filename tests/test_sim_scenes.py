@@ -15,7 +15,7 @@ from keylfd.execution import poses as P
 from keylfd.errors import InvalidChoiceError
 from keylfd.sim.scene import CONTACT_LOOSE, EmptyScene, Outcome, Scene, tilt_deg
 from keylfd.sim.scenes import SCENES, close_box, make_scene, pour
-from keylfd.sim.scenes.poses import JITTER_XY, JITTER_YAW_DEG, POSES
+from keylfd.sim.scenes.placements import JITTER_XY, JITTER_YAW_DEG, POSES
 from keylfd.sim.world import World
 
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from keylfd.data.container import atomic_write
 from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.ridge import resolve_ridge
@@ -111,9 +112,7 @@ def save_observations(path: Path, batches: Sequence[TrialBatch]) -> None:
 
 
 def _save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
 def save_benchmark_observations(path: Path, runs: Sequence[BenchmarkRun]) -> None:

@@ -35,6 +35,7 @@ from keylfd.execution import action
 from keylfd.execution import poses
 from keylfd.execution.planning import retry_plans
 from keylfd.errors import DataError, KeylfdError, ObjectNotFound
+from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import EarlyMonitor, ProgressThreshold
 from keylfd.perception.features import FEATURE_NAMES
 from keylfd.perception.sequence import relative_features
@@ -291,8 +292,7 @@ def try_skill(skill: Any, robot: Robot, camera: Camera, perceive: Any, *, near: 
 
     Raises ObjectNotFound when the object cannot be perceived before the first try.
     """
-    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
-        raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    check_int(tries, "tries", 1)
     home = poses.check_pose(robot.ee_pose(), "end-effector pose")
     object_pose = _perceive_object(perceive, camera, near)
     start = poses.robot_to_object(object_pose, home)

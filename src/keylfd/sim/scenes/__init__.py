@@ -1,7 +1,7 @@
 """The task scenes: ``touch`` (practice), ``close_box`` and ``pour`` (the paper's two skills).
 
 ``make_scene(name, pose, seed)`` builds one; ``SCENES`` maps the names to their classes.
-:mod:`~keylfd.sim.scenes.poses` holds the three placements of every skill, and
+:mod:`~keylfd.sim.scenes.placements` holds the three placements of every skill, and
 :mod:`~keylfd.sim.scenes.teacher_hand` wraps a scene to add the simulated teacher's hand,
 upper body and cup (imported explicitly: it is no scene of its own).
 
@@ -25,7 +25,7 @@ import numpy as np
 from keylfd.errors import InvalidChoiceError
 from keylfd.sim.scene import EmptyScene, Scene
 from keylfd.sim.scenes.close_box import CloseBoxScene
-from keylfd.sim.scenes.poses import POSES
+from keylfd.sim.scenes.placements import POSES
 from keylfd.sim.scenes.pour import PourScene
 from keylfd.sim.scenes.touch import TouchScene
 

@@ -32,7 +32,7 @@ import numpy as np
 from keylfd.sim.handle import Physics
 from keylfd.sim.layout import TABLE_TOP_Z
 from keylfd.sim.scene import Outcome, body_pose, box_geom_corners, tilt_deg, upright_box_pose, yaw_quat
-from keylfd.sim.scenes.poses import PlacedScene
+from keylfd.sim.scenes.placements import PlacedScene
 
 SIZE = np.array([0.25, 0.25, 0.15])  # outer x (depth), y (width), z (height)
 WALL = 0.006
@@ -85,7 +85,7 @@ class CloseBoxScene(PlacedScene):
     ----------
     pose : int
         1 horizontal (hinge on the robot's side), 2 vertical (turned 90 deg),
-        3 rotated (45 deg); see :mod:`keylfd.sim.scenes.poses`.
+        3 rotated (45 deg); see :mod:`keylfd.sim.scenes.placements`.
     seed : int or None
         If given, the pose jitter comes from this seed instead of the World's generator.
     jitter : bool

@@ -32,7 +32,7 @@ from scipy.spatial.transform import Rotation
 from keylfd.sim.handle import Physics
 from keylfd.sim.layout import TABLE_CENTRE_XY, TABLE_HALF_XY, TABLE_TOP_Z
 from keylfd.sim.scene import CONTACT_DEFAULT, CONTACT_LOOSE, Outcome, yaw_quat
-from keylfd.sim.scenes.poses import PlacedScene
+from keylfd.sim.scenes.placements import PlacedScene
 
 BOWL_SIZE = np.array([0.22, 0.22, 0.07])
 BOWL_WALL = 0.006
@@ -93,7 +93,7 @@ class PourScene(PlacedScene):
     Parameters
     ----------
     pose : int
-        1 straight, 2 rotated (30 deg), 3 moved; see :mod:`keylfd.sim.scenes.poses`.
+        1 straight, 2 rotated (30 deg), 3 moved; see :mod:`keylfd.sim.scenes.placements`.
     seed : int or None
         If given, the pose jitter comes from this seed instead of the World's generator.
     jitter : bool

@@ -22,7 +22,7 @@ import numpy as np
 from keylfd.sim.handle import Physics
 from keylfd.sim.layout import TABLE_TOP_Z
 from keylfd.sim.scene import Outcome, box_geom_corners, subtree_geoms, upright_box_pose, yaw_quat
-from keylfd.sim.scenes.poses import PlacedScene, TablePlacement
+from keylfd.sim.scenes.placements import PlacedScene, TablePlacement
 
 BLOCK = 0.04
 SPACING = 0.20

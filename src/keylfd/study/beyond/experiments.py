@@ -26,7 +26,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from keylfd.data.demonstration import DemoSet
-from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.errors import InvalidChoiceError
+from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
 from keylfd.execution.planning import DEFAULT_PLANNER
 from keylfd.study.beyond import improve, online, retry
@@ -60,8 +61,7 @@ class BeyondConfig:
     def __post_init__(self) -> None:
         for name in ("rounds", "per_round", "tries"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise DataError(f"study --improve: {name} must be an integer >= 1, got {value!r}")
+            check_int(value, f"study --improve: {name}", 1)
         if self.retry_rule not in retry.THRESHOLD_RULES:
             raise InvalidChoiceError("retry threshold rule", self.retry_rule, retry.THRESHOLD_RULES)
         if self.judge not in improve.THRESHOLD_RULES:

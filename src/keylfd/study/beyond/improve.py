@@ -74,6 +74,7 @@ from keylfd.execution import planning as planners
 from keylfd.execution import poses
 from keylfd.data.demonstration import Demonstration, DemoSet
 from keylfd.errors import DataError, InvalidChoiceError, KeylfdError
+from keylfd.ranges import check_int
 from keylfd.hmm import select_bic
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
 from keylfd.skill import Skill, prepare_actions
@@ -245,8 +246,7 @@ class _Observed:
 def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts: int, seed: int,
           weight: int = 1) -> Skill:
     """``skill`` with its action model refit on the demonstrations plus ``kept`` (each ``weight`` times)."""
-    if isinstance(weight, bool) or not isinstance(weight, (int, np.integer)) or weight < 1:
-        raise DataError(f"weight: expected an integer >= 1, got {weight!r}")
+    check_int(weight, "weight", 1)
     seqs = demos.action_sequences() + [d.actions() for d in kept for _ in range(int(weight))]
     prepared = prepare_actions([np.array(s) for s in seqs])
     model, table = select_bic(prepared, restarts=restarts, covariance=skill.info.get("covariance", "full"),
@@ -288,10 +288,8 @@ def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, 
         highest goal log-likelihood (the goal model ranks better than it separates).
     """
     for name, value in (("rounds", rounds), ("per_round", per_round)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise DataError(f"{name}: expected an integer >= 1, got {value!r}")
-    if isinstance(keep_best, bool) or not isinstance(keep_best, (int, np.integer)) or keep_best < 1:
-        raise DataError(f"keep_best: expected an integer >= 1, got {keep_best!r}")
+        check_int(value, name, 1)
+    check_int(keep_best, "keep_best", 1)
     t0 = time.perf_counter()
     code = SKILL_CODES[skill]
     tau = judge_threshold(threshold, demos, restarts,

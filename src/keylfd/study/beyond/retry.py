@@ -22,6 +22,7 @@ import numpy as np
 from keylfd.data.demonstration import DemoSet
 from keylfd.execution.planning import Plan, retry_plans
 from keylfd.errors import DataError, InvalidChoiceError
+from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import GOAL_THRESHOLD, EarlyMonitor, ProgressThreshold
 from keylfd.skill import Skill
 from keylfd.study.beyond.online import progress_threshold, rate
@@ -82,8 +83,7 @@ def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int
     unobservable); ``kind`` is None when the object was not found and nothing was planned.
     ``first``: try 1's record when it is known without executing (:mod:`keylfd.study.beyond.retry_first`).
     """
-    if isinstance(tries, bool) or not isinstance(tries, (int, np.integer)) or tries < 1:
-        raise DataError(f"tries: expected an integer >= 1, got {tries!r}")
+    check_int(tries, "tries", 1)
     if len(scene_seeds) < tries:
         raise DataError(f"scene_seeds: expected {tries} seeds (one per try), got {len(scene_seeds)}")
     records: list[dict[str, object]] = [] if first is None else [dict(first)]

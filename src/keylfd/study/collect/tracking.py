@@ -18,7 +18,7 @@ from keylfd.perception import perceive
 from keylfd.perception.box import wrap_turn
 from keylfd.perception.features import CENTROID, YAW
 from keylfd.perception.percept import Percept, PerceptionParams
-from keylfd.sim.scenes.poses import placement
+from keylfd.sim.scenes.placements import placement
 
 #: Fewest object points at a keyframe, as a fraction of the most seen before in the demonstration:
 #: below it the object counts as hidden (the arm or the teacher's hand over it) and the keyframe as unusable.

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from keylfd.errors import DataError
+from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
 from keylfd.study.crossval.thresholds import json_float
 
@@ -65,9 +66,7 @@ class Execution:
         for name in ("teacher", "skill"):
             if not isinstance(getattr(self, name), str) or not getattr(self, name):
                 raise DataError(f"{where}: {name} must be a non-empty string")
-        if isinstance(self.trial, bool) or not isinstance(self.trial, (int, np.integer)):
-            raise DataError(f"{where}: trial must be an integer")
-        object.__setattr__(self, "trial", int(self.trial))
+        object.__setattr__(self, "trial", check_int(self.trial, f"{where}: trial"))
         if not isinstance(self.pose, (int, str)):
             object.__setattr__(self, "pose", tuple(float(v) for v in np.ravel(self.pose)))
         ll = float(self.log_likelihood)
