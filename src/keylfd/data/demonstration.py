@@ -34,6 +34,15 @@ DEMOSET_FORMAT = "keylfd.demoset"
 DEMOSET_VERSION = 1
 
 
+def _one_pose(value: np.ndarray, name: str) -> np.ndarray:
+    """One checked pose, shape (7,), read-only (a frozen keyframe or demonstration keeps it)."""
+    pose = poses.check_pose(value, name)
+    if pose.ndim != 1:
+        raise DataError(f"{name}: expected one pose of shape (7,), got {pose.shape}")
+    pose.setflags(write=False)
+    return pose
+
+
 @dataclass(frozen=True, eq=False)
 class Keyframe:
     """One keyframe: the action part (or ``None``) and the goal part.
@@ -60,11 +69,7 @@ class Keyframe:
         goal.setflags(write=False)
         object.__setattr__(self, "goal", goal)
         if self.action is not None:
-            action = poses.check_pose(self.action, "action")
-            if action.ndim != 1:
-                raise DataError(f"action: expected one pose of shape (7,), got {action.shape}")
-            action.setflags(write=False)
-            object.__setattr__(self, "action", action)
+            object.__setattr__(self, "action", _one_pose(self.action, "action"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,11 +119,7 @@ class Demonstration:
             if value is not None and not isinstance(value, str):
                 object.__setattr__(self, name, str(value))
         if self.object_pose is not None:
-            op = poses.check_pose(self.object_pose, "object_pose")
-            if op.ndim != 1:
-                raise DataError(f"object_pose: expected shape (7,), got {op.shape}")
-            op.setflags(write=False)
-            object.__setattr__(self, "object_pose", op)
+            object.__setattr__(self, "object_pose", _one_pose(self.object_pose, "object_pose"))
         meta = dict(self.meta or {})
         try:
             json.dumps(meta)
