@@ -38,12 +38,12 @@ from keylfd.ros.importer import ImportOptions, import_bags
 def recording(n_keyframes: int, rate: float, spacing: float = 1.0, seed: int = 0) -> Recording:
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
-    from keylfd.teach.frontends.terminal import Frontend
+    from keylfd.teach.frontends.simulation import set_lid
 
     world = World(make_scene("close_box", 1, seed=seed), seed=seed)
     captures = []
     for angle in (100.0, 70.0, 40.0, 0.0):
-        Frontend._set_lid(world, angle)
+        set_lid(world, angle)
         captures.append(world.capture())
     ee = world.ee_pose()
     world.close()
