@@ -1,7 +1,7 @@
 """Calibrate the speech recogniser's garbage weight (keylfd.teach.speech.recognizer.GARBAGE_WEIGHT);
 run by hand.
 
-Synthesises the 11 commands and 24 non-command sentences with espeak-ng in the
+Synthesises the 11 commands and 27 non-command sentences with espeak-ng in the
 calibration voices (other voices and sentences than tests/test_teach_speech.py),
 decodes them with several garbage weights and prints, per weight, the fraction
 of commands recognised exactly and of non-commands rejected, and the real-time
