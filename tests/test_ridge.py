@@ -62,3 +62,12 @@ def test_fallback_fixed_ridge_and_bad_settings():
         RidgeSearch(grid=(1.0, 0.1))
     with pytest.raises(DataError, match="reg_covar"):
         choose_ridge(gaussian_sequences(3, 2, 3, seed=0), reg_covar=0.1)
+
+
+def test_ridge_search_from_dict_inverts_as_dict():
+    from keylfd.ridge import RidgeSearch
+
+    search = RidgeSearch((0.01, 1.0), 3, 1, 5)
+    assert RidgeSearch.from_dict(search.as_dict()) == search  # the "rule" text is ignored
+    with pytest.raises(DataError, match="ridge search"):
+        RidgeSearch.from_dict([0.01, 1.0])

@@ -12,12 +12,17 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.hmm import COVARIANCES
 from keylfd.ranges import check_int
 from keylfd.ridge import RidgeSearch, check_ridge
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from keylfd.data.demonstration import DemoSet
 
 #: Which demonstrations' goal keyframes the goal model learns from: all of them, or the
 #: kinesthetic ones only (the paper's "Reduced").
@@ -72,6 +77,20 @@ class LearnConfig:
             raise InvalidChoiceError("hmm_kwargs", unknown[0], HMM_KWARGS)
         object.__setattr__(self, "hmm_kwargs", dict(self.hmm_kwargs))
 
+    def goal_sequences(self, demoset: DemoSet) -> list[np.ndarray]:
+        """The goal keyframe sequences of ``demoset`` the goal model learns from (``goal_from``)."""
+        return demoset.goal_sequences(include_goal_only=self.goal_from == "all")
+
+    def refit_kwargs(self, goal_reg_covar: float) -> dict[str, Any]:
+        """Settings of a later held-out fit of the goal model (progress thresholds, pre-condition).
+
+        The config's restarts and covariance, its seed (0 when learning had none) and the goal
+        model's own ridge ``goal_reg_covar``.
+        """
+        seed = 0 if self.random_state is None else self.random_state
+        return {"restarts": self.restarts, "random_state": seed, "covariance": self.covariance,
+                "reg_covar": float(goal_reg_covar)}
+
     @property
     def goal_kwargs(self) -> dict[str, Any]:
         """``hmm_kwargs`` of the goal model (its ridge is ``goal_ridge``, not ``reg_covar``)."""
@@ -79,12 +98,10 @@ class LearnConfig:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready form (what :meth:`keylfd.skill.Skill.save` writes)."""
-        search = {k: v for k, v in self.ridge_search.as_dict().items() if k != "rule"}
         return {"goal_from": self.goal_from, "restarts": int(self.restarts),
                 "random_state": None if self.random_state is None else int(self.random_state),
-                "covariance": self.covariance,
-                "goal_ridge": self.goal_ridge if isinstance(self.goal_ridge, str) else float(self.goal_ridge),
-                "ridge_search": search, "hmm_kwargs": dict(self.hmm_kwargs)}
+                "covariance": self.covariance, "goal_ridge": self.goal_ridge,
+                "ridge_search": self.ridge_search.as_dict(), "hmm_kwargs": dict(self.hmm_kwargs)}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "config") -> LearnConfig:
@@ -92,13 +109,10 @@ class LearnConfig:
         if not isinstance(d, Mapping):
             raise FormatError(f"{where}: expected an object, got {type(d).__name__}")
         try:
-            search = d.get("ridge_search", {})
-            if not isinstance(search, Mapping):
-                raise DataError(f"ridge_search: expected an object, got {type(search).__name__}")
             return cls(goal_from=d.get("goal_from", "all"), restarts=d.get("restarts", 10),
                        random_state=d.get("random_state"), covariance=d.get("covariance", "full"),
                        goal_ridge=d.get("goal_ridge", "auto"),
-                       ridge_search=RidgeSearch(**_search_kwargs(search)),
+                       ridge_search=RidgeSearch.from_dict(d.get("ridge_search", {})),
                        hmm_kwargs=dict(d.get("hmm_kwargs", {})))
         except (DataError, TypeError, ValueError) as err:
             raise FormatError(f"{where}: {err}") from None
@@ -113,15 +127,8 @@ class LearnConfig:
         """
         ridge = info.get("goal_ridge")
         ridge = ridge if isinstance(ridge, Mapping) else {}
-        search = ridge.get("search", {})
-        search = {k: v for k, v in search.items() if k != "rule"} if isinstance(search, Mapping) else {}
         return cls.from_dict({"goal_from": info.get("goal_from", "all"), "restarts": info.get("restarts", 10),
                               "random_state": info.get("random_state"),
                               "covariance": info.get("covariance", "full"),
                               "goal_ridge": ridge.get("setting", float(goal_reg_covar)),
-                              "ridge_search": search}, where="info")
-
-
-def _search_kwargs(search: Mapping[str, Any]) -> dict[str, Any]:
-    """RidgeSearch keywords from its JSON form (the grid back to a tuple)."""
-    return {k: tuple(v) if k == "grid" else v for k, v in search.items()}
+                              "ridge_search": ridge.get("search", {})}, where="info")

@@ -26,7 +26,7 @@ skill monitoring a trial and its calibrated threshold agree).  With fewer than
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -83,6 +83,13 @@ class RidgeSearch:
                 "random_state": int(self.random_state),
                 "rule": "argmax over the grid of the mean held-out log-likelihood of an inner K-fold CV "
                         "(K = min(n, max_folds)); ties: the larger ridge"}
+
+    @classmethod
+    def from_dict(cls, d: object) -> RidgeSearch:
+        """Inverse of :meth:`as_dict` (its ``rule`` text is ignored); DataError if ``d`` is not one."""
+        if not isinstance(d, Mapping):
+            raise DataError(f"ridge search: expected an object, got {type(d).__name__}")
+        return cls(**{k: v for k, v in d.items() if k != "rule"})
 
 
 @dataclass(frozen=True)

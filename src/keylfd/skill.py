@@ -110,7 +110,7 @@ class Skill:
         config = LearnConfig(goal_from, restarts, random_state, covariance, goal_ridge, ridge_search,
                              hmm_kwargs)
         actions = demoset.action_sequences()
-        goals = demoset.goal_sequences(include_goal_only=goal_from == "all")
+        goals = config.goal_sequences(demoset)
         if len(actions) < 2:
             raise DataError("Skill.learn: the action model needs at least 2 kinesthetic demonstrations, "
                             f"got {len(actions)}")
@@ -133,14 +133,14 @@ class Skill:
             "goal_from": goal_from, "restarts": restarts, "covariance": covariance,
             "random_state": random_state, "keylfd_version": __version__,
             **planners.action_structure(action_model, prepared),
-            "goal_ridge": {"setting": config.as_dict()["goal_ridge"], **choice.as_dict(), **search},
+            "goal_ridge": {"setting": config.goal_ridge, **choice.as_dict(), **search},
         }
         return cls(action_model, goal_model, tuple(action_bic), tuple(goal_bic),
                    float(goal_threshold), float(action_threshold), info, config)
 
     def goal_sequences(self, demoset: DemoSet) -> list[np.ndarray]:
         """The goal keyframe sequences of ``demoset`` this skill's goal model learns from (``goal_from``)."""
-        return demoset.goal_sequences(include_goal_only=self.config.goal_from == "all")
+        return self.config.goal_sequences(demoset)
 
     def fit_progress(self, demoset: DemoSet, **rule: Any) -> Skill:
         """A copy with early stop's progress thresholds, from held-out running scores of ``demoset``.
@@ -149,11 +149,8 @@ class Skill:
         config (restarts, covariance, seed) and the goal model's ridge
         (:func:`keylfd.monitoring.progress.fit_progress_threshold`; ``rule``: its margins, folds).
         """
-        seed = self.config.random_state
-        progress = fit_progress_threshold(self.goal_sequences(demoset), restarts=self.config.restarts,
-                                          random_state=0 if seed is None else seed,
-                                          covariance=self.config.covariance,
-                                          reg_covar=float(self.goal_model.reg_covar), **rule)
+        progress = fit_progress_threshold(self.goal_sequences(demoset),
+                                          **self.config.refit_kwargs(self.goal_model.reg_covar), **rule)
         return dataclasses.replace(self, progress=progress)
 
     def fit_precondition(self, demoset: DemoSet, **options: Any) -> Skill:
@@ -163,9 +160,7 @@ class Skill:
         covariance, seed and goal ridge; ``options`` are the check's own (``versus_goal``,
         ``features``, margins, ...).
         """
-        seed = self.config.random_state
-        kw = {"restarts": self.config.restarts, "random_state": 0 if seed is None else seed,
-              "covariance": self.config.covariance, "reg_covar": float(self.goal_model.reg_covar), **options}
+        kw = {**self.config.refit_kwargs(self.goal_model.reg_covar), **options}
         return dataclasses.replace(self, precondition=PreconditionCheck.fit(demoset, **kw))
 
     def plan(self, object_pose: np.ndarray | None = None, v_avg: float = 0.1, dt: float = 0.01,
