@@ -92,10 +92,7 @@ def _log_emission(model: GaussianScoringModel, q: np.ndarray, features: tuple[in
     start_score(model, q)  # shape / finiteness checks of the whole observation
     if features is None:
         return model.log_emission(q.reshape(1, -1))[0]
-    f = list(features)
-    if max(f) >= int(model.n_features_):
-        raise DataError(f"features: indices must be below the model's {model.n_features_} features, "
-                        f"got {max(f)}")
+    f = list(features)  # marginal() rejects an index the model does not have
     return model.marginal(f).log_emission(q[f].reshape(1, -1))[0]
 
 
