@@ -91,20 +91,21 @@ Planner = Callable[[Skill, np.ndarray], Trajectory]
 Watcher = Callable[[int, "np.ndarray | None"], bool]
 
 
-def plan_most_likely(model: Skill, object_pose: np.ndarray) -> Trajectory:
-    """Alg. 1 over every prior state: where the arm waits does not matter for these skills
-    (the paper's optional nearest-prior-state rule picks a final state for some poses)."""
-    return model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, planner="alg1")
-
-
 def planner_named(name: str) -> Planner:
-    """``plan(model, object_pose)`` with planner ``name`` over every prior state, at trial speeds."""
+    """``plan(model, object_pose)`` with planner ``name`` over every prior state, at trial speeds.
+
+    Over every prior state: where the arm waits does not matter for these skills (the paper's
+    optional nearest-prior-state rule picks a final state for some poses).
+    """
     planners.check_planner(name)
 
     def plan(model: Skill, object_pose: np.ndarray) -> Trajectory:
         return model.plan(object_pose, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, planner=name)
     return plan
 
+
+#: Alg. 1 (the paper's Table 3 column).
+plan_most_likely = planner_named("alg1")
 
 #: The study's robot plans with the library's default planner (Table 3's paper column keeps Alg. 1).
 plan_default = planner_named(planners.DEFAULT_PLANNER)
