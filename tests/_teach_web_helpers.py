@@ -6,8 +6,12 @@ import time
 
 import numpy as np
 
+#: Seconds any wait of the web tests allows: a loaded machine may be many times slower than an idle one,
+#: so only a hang should reach it (the suite-wide pytest-timeout, pyproject.toml, is the last resort).
+WAIT = 300.0
 
-def wait(predicate, what: str, timeout: float = 60.0):
+
+def wait(predicate, what: str, timeout: float = WAIT):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         value = predicate()

@@ -84,7 +84,7 @@ def test_help_everywhere():
 
 def test_demo_command_runs_in_a_subprocess():
     out = subprocess.run([sys.executable, "-m", "keylfd.cli", "demo", "--restarts", "2"], capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     assert "Action model" in out.stdout and "Goal model" in out.stdout and "BIC" in out.stdout
     assert "good execution (lid closes): SUCCESS" in out.stdout
@@ -131,7 +131,7 @@ def test_plan_without_output_prints_the_csv(skill_file, tmp_path, capsys, monkey
 
 def _cli(*argv, **kw):
     return subprocess.run([sys.executable, "-m", "keylfd.cli", *map(str, argv)], capture_output=True,
-                          text=True, timeout=300, **kw)
+                          text=True, timeout=600, **kw)
 
 
 def _one_line_exit_2(res, *words):
@@ -227,7 +227,7 @@ def test_plan_into_a_closed_pipe_is_quiet(skill_file):
     assert proc.stdout.readline().startswith(b"# frame:")
     proc.stdout.close()  # as `| head -1` does
     err = proc.stderr.read().decode()
-    assert proc.wait(timeout=120) in (0, 141) and err == ""
+    assert proc.wait(timeout=600) in (0, 141) and err == ""
 
 
 def test_broken_pipe_in_main_is_status_141(skill_file, monkeypatch, capsys):

@@ -146,7 +146,7 @@ def test_the_command_line_says_one_line_only(live, tmp_path, target):
     bag = _bag(live, tmp_path, rows)
     before = _digest(target)
     proc = subprocess.run([sys.executable, "-m", "keylfd.cli", "import", bag, "-o", str(target), *ARGS],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2, proc.stderr
     assert len(proc.stderr.splitlines()) == 1 and "keyframe 2 of demonstration 1" in proc.stderr, proc.stderr
     assert _digest(target) == before

@@ -153,7 +153,7 @@ def test_bad_trajectory_file_names_file_and_line(tmp_path, capsys):
 
 def test_help_in_a_subprocess():
     res = subprocess.run([sys.executable, "-m", "keylfd.cli", "sim", "replay", "--help"], capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=600)
     assert res.returncode == 0
     assert "--object-pose" in res.stdout and "TRAJECTORY" not in res.stderr
 

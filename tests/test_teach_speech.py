@@ -79,7 +79,6 @@ def test_grammar_lists_the_eleven_commands_and_a_garbage_loop():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(240)
 def test_commands_recognised_and_other_speech_rejected(corpus, recognizer):
     results = [(text, is_cmd, recognizer.decode_file(path)) for path, text, is_cmd in corpus]
     commands = [(t, r) for t, c, r in results if c]

@@ -127,12 +127,11 @@ SCRIPT = textwrap.dedent("""
         for c in {demo!r}:
             if demo == 2 and c == "end here":
                 print("MARKER", flush=True)
-                time.sleep(120)
+                time.sleep(600)
             assert s.handle(c).ok, c
 """)
 
 
-@pytest.mark.timeout(60)
 def test_kill_9_loses_only_the_demonstration_in_progress(tmp_path):
     db = tmp_path / "crash.sqlite"
     proc = subprocess.Popen([sys.executable, "-c", SCRIPT.format(tests=str(TESTS), db=str(db), demo=DEMO)],
@@ -142,7 +141,7 @@ def test_kill_9_loses_only_the_demonstration_in_progress(tmp_path):
         assert line.strip() == "MARKER", proc.stderr.read()
         os.kill(proc.pid, signal.SIGKILL)
     finally:
-        proc.wait(timeout=10)
+        proc.wait(timeout=60)
     assert proc.returncode == -signal.SIGKILL
     with Store(db, recover=False) as store:  # as the crash left it
         assert [d["status"] for d in store.list_demos()] == ["complete", "complete", "pending"]

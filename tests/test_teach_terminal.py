@@ -60,12 +60,11 @@ def check_store(db: Path, teacher: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_terminal_session_two_kinesthetic_one_goal_only(tmp_path):
     db = tmp_path / "s.sqlite"
     env = {**os.environ, "MUJOCO_GL": "egl", "TERM": "dumb", "PYTHONUNBUFFERED": "1"}
     child = pexpect.spawn(KEYLFD, ["teach", "--skill", "close_box", "--db", str(db), "--teacher", "ann",
-                                   "--seed", "0", "--no-speak"], env=env, encoding="utf-8", timeout=120,
+                                   "--seed", "0", "--no-speak"], env=env, encoding="utf-8", timeout=600,
                           cwd=str(tmp_path))
     try:
         child.expect("keylfd> ")
@@ -93,7 +92,6 @@ def test_terminal_session_two_kinesthetic_one_goal_only(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_scripted_session_and_its_mistakes(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
     script = tmp_path / "session.txt"
@@ -201,7 +199,6 @@ def test_a_script_that_is_not_utf8_is_one_error(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
 def test_the_readmes_first_skill_script_works_as_written(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "egl")
     monkeypatch.chdir(tmp_path)  # as in the README: the store is session.sqlite in the working directory

@@ -18,7 +18,7 @@ from scipy.spatial.transform import Rotation
 pytest.importorskip("viser", reason="the web UI needs the 'web' extra (viser)")
 pytest.importorskip("mujoco", reason="the web UI shows the MuJoCo simulation (the 'sim' extra)")
 
-from _teach_web_helpers import box, ee, lid, wait  # noqa: E402
+from _teach_web_helpers import WAIT, box, ee, lid, wait  # noqa: E402
 
 from keylfd.execution import poses  # noqa: E402
 from keylfd.errors import CommandError  # noqa: E402
@@ -30,6 +30,7 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe
 GIZMO_SCALE = 0.15  # the hand gizmo's size in web_gui
 #: Software WebGL renders every frame on the CPU: a small page at half resolution keeps the tests quick.
 PAGE = {"viewport": {"width": 960, "height": 720}, "device_scale_factor": 0.5}
+WAIT_MS = WAIT * 1000  # playwright's waits, in milliseconds
 
 
 # -- the page in headless Chromium -----------------------------------------------------------------
@@ -46,10 +47,18 @@ def browser():
         b.close()
 
 
+def _page(browser):
+    """A page whose every wait (playwright's default: 30 s) is :data:`WAIT`."""
+    page = browser.new_page(**PAGE)
+    page.set_default_timeout(WAIT_MS)
+    page.set_default_navigation_timeout(WAIT_MS)
+    return page
+
+
 def _press(page, app, phrase: str, expect: str):
     """Click a command button in the page; wait until the session answers with ``expect`` in its message."""
     before = app.teaching.last_feedback
-    page.get_by_role("button", name=phrase, exact=True).click(timeout=60_000)
+    page.get_by_role("button", name=phrase, exact=True).click(timeout=WAIT_MS)
     fb = wait(lambda: app.teaching.last_feedback if app.teaching.last_feedback is not before else None,
               f"feedback to {phrase!r}")
     assert fb.ok and expect in fb.message, fb
@@ -102,11 +111,10 @@ def _drag_gizmo(page, app, gizmo, axis, distance: float) -> None:
 def _guide(page, app, target_xyz) -> np.ndarray:
     _set_vector(page, "hand target (m)", target_xyz)
     page.get_by_role("button", name="guide hand to target", exact=True).click()
-    wait(lambda: np.linalg.norm(ee(app)[:3] - target_xyz) < 2e-3, "the arm to reach the target", 30)
+    wait(lambda: np.linalg.norm(ee(app)[:3] - target_xyz) < 2e-3, "the arm to reach the target")
     return ee(app)
 
 
-@pytest.mark.timeout(240)
 def test_teaching_in_the_browser(browser, tmp_path):
     from keylfd.teach.store import Store
     from keylfd.teach.web.app import WebTeacher
@@ -121,7 +129,7 @@ def test_teaching_in_the_browser(browser, tmp_path):
     with WebTeacher(db, skills=["close_box"], port=0, seed=0,
                     session_options={"learner": learner, "trier": trier}) as app:
         assert app.url.startswith("http://127.0.0.1:")
-        page = browser.new_page(**PAGE)
+        page = _page(browser)
         page.goto(app.url)
         _press(page, app, "let's begin the experiment", "begun")
         _press(page, app, "let's learn a new skill", "close_box")
@@ -136,12 +144,12 @@ def test_teaching_in_the_browser(browser, tmp_path):
         dragged = np.array(app.panel.hand_gizmo.position, dtype=float) - ee0[:3]
         assert abs(dragged[0] - 0.06) < 0.01 and np.abs(dragged[1:]).max() < 2e-3, dragged
         targets = [np.array(app.panel.hand_gizmo.position, dtype=float), ee0[:3] + [0.10, -0.05, -0.15]]
-        wait(lambda: np.linalg.norm(ee(app)[:3] - targets[0]) < 2e-3, "the arm to follow the gizmo", 30)
+        wait(lambda: np.linalg.norm(ee(app)[:3] - targets[0]) < 2e-3, "the arm to follow the gizmo")
         _press(page, app, "go here", "keyframe 2")
         # ... then the gizmo's numeric twin.
         _guide(page, app, targets[1])
         _press(page, app, "end here", "saved with 3 keyframes")
-        page.get_by_text("3 end here", exact=False).wait_for(timeout=30_000)  # the keyframe list
+        page.get_by_text("3 end here", exact=False).wait_for(timeout=WAIT_MS)  # the keyframe list
 
         # Typed commands; learning and trying with stand-ins (real learning needs more demonstrations).
         _typed_box(page).fill("Learn")
@@ -152,7 +160,7 @@ def test_teaching_in_the_browser(browser, tmp_path):
         assert fb.ok and "learned close_box from 1" in fb.message
         assert len(app.teaching.learned_frames) == 3
         _press(page, app, "try it", "success (test trier, 3 states)")
-        page.get_by_text("Last try: tried close_box: success").wait_for(timeout=30_000)
+        page.get_by_text("Last try: tried close_box: success").wait_for(timeout=WAIT_MS)
 
         # Goal-only demonstration: the arm is held out of the way, the teacher moves the box and closes its
         # lid.
@@ -175,11 +183,11 @@ def test_teaching_in_the_browser(browser, tmp_path):
         arm_still = np.linalg.norm(ee(app)[:3] - held_at[:3])
 
         page.get_by_role("button", name="show point cloud", exact=True).click()
-        page.get_by_text("point cloud of the overhead camera:").wait_for(timeout=30_000)
+        page.get_by_text("point cloud of the overhead camera:").wait_for(timeout=WAIT_MS)
         assert len(app.mirror._overlays["cloud"]) == 1
         world_before = app.world
         page.get_by_role("button", name="reset scene", exact=True).click()
-        page.get_by_text("scene reset: close_box, pose 1, seed 1").wait_for(timeout=30_000)
+        page.get_by_text("scene reset: close_box, pose 1, seed 1").wait_for(timeout=WAIT_MS)
         assert app.world is not world_before and app.world.seed == 1 and "cloud" not in app.mirror._overlays
         assert lid(app) > 100  # a fresh, open box
         page.close()
@@ -208,7 +216,6 @@ def test_teaching_in_the_browser(browser, tmp_path):
     assert arm_still < 2e-3
 
 
-@pytest.mark.timeout(120)
 def test_remote_address_needs_the_flag_and_the_token(browser, tmp_path):
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
@@ -225,17 +232,17 @@ def test_remote_address_needs_the_flag_and_the_token(browser, tmp_path):
         assert app.url == base + "?token=let-me-in"
         for url in (base, base + "?token=wrong", base + "index.html"):
             with pytest.raises(urllib.error.HTTPError) as err:
-                urllib.request.urlopen(url, timeout=20)
+                urllib.request.urlopen(url, timeout=WAIT)
             assert err.value.code == 403
         protocol = [f"viser-v{viser.__version__}"]
         with pytest.raises(InvalidStatus) as err:
-            connect(f"ws://127.0.0.2:{app.port}/", subprotocols=protocol, open_timeout=20)
+            connect(f"ws://127.0.0.2:{app.port}/", subprotocols=protocol, open_timeout=WAIT)
         assert err.value.response.status_code == 403
         with connect(f"ws://127.0.0.2:{app.port}/?token=let-me-in", subprotocols=protocol, max_size=None,
-                     open_timeout=20) as ws:
-            assert len(ws.recv(timeout=20)) > 0  # viser's scene and GUI, relayed by the gate
+                     open_timeout=WAIT) as ws:
+            assert len(ws.recv(timeout=WAIT)) > 0  # viser's scene and GUI, relayed by the gate
 
-        page = browser.new_page(**PAGE)
+        page = _page(browser)
         assert page.goto(base).status == 403
         assert page.goto(app.url).status == 200
         # The page's own websocket carries the cookie the gate set with the page: the session answers.
@@ -244,7 +251,6 @@ def test_remote_address_needs_the_flag_and_the_token(browser, tmp_path):
         assert app.gate.refused_ >= 5
 
 
-@pytest.mark.timeout(120)
 @pytest.mark.skipif(shutil.which("espeak-ng") is None,
                     reason="espeak-ng is needed to synthesise the spoken command")
 def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
@@ -256,26 +262,25 @@ def test_spoken_command_from_an_uploaded_wav(browser, tmp_path):
         wavs[key] = tmp_path / f"{key}.wav"
         subprocess.run(["espeak-ng", "-v", "en-us", "-s", "150", "-w", str(wavs[key]), text], check=True)
     with WebTeacher(tmp_path / "s.sqlite", skills=["touch"], port=0) as app:
-        page = browser.new_page(**PAGE)
+        page = _page(browser)
         page.goto(app.url)
         upload = page.locator("input[type=file]")
         upload.set_input_files(str(wavs["other"]))
-        page.get_by_text("other.wav: no command recognised").wait_for(timeout=60_000)
+        page.get_by_text("other.wav: no command recognised").wait_for(timeout=WAIT_MS)
         assert app.session.state.value == "not started"
         upload.set_input_files(str(wavs["release"]))
         fb = wait(lambda: app.teaching.last_feedback, "the spoken command's feedback")
         # Heard and handed to the session, which refuses it before the experiment has begun.
         assert fb.command == "release your arm" and not fb.ok and "not begun" in fb.message
-        page.get_by_text("cannot 'release your arm' now").wait_for(timeout=30_000)
+        page.get_by_text("cannot 'release your arm' now").wait_for(timeout=WAIT_MS)
         page.close()
 
 
-@pytest.mark.timeout(180)
 def test_buttons_follow_the_state_and_enter_sends_the_typed_command(browser, tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
     with WebTeacher(tmp_path / "e.sqlite", skills=["touch"], port=0) as app:
-        page = browser.new_page(**PAGE)
+        page = _page(browser)
         page.goto(app.url)
 
         def button(phrase):

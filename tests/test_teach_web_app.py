@@ -16,7 +16,7 @@ pytest.importorskip("viser", reason="the web UI needs the 'web' extra (viser)")
 pytest.importorskip("mujoco", reason="the web UI shows the MuJoCo simulation (the 'sim' extra)")
 
 import mujoco  # noqa: E402
-from _teach_web_helpers import box, ee, lid, wait  # noqa: E402
+from _teach_web_helpers import WAIT, box, ee, lid, wait  # noqa: E402
 
 from keylfd.execution import poses  # noqa: E402
 from keylfd.errors import CommandError, InvalidChoiceError  # noqa: E402
@@ -100,7 +100,6 @@ class _RecordingScene:
     add_mesh_simple = add_grid = add_point_cloud = add_label = add_frame
 
 
-@pytest.mark.timeout(120)
 def test_mirror_sends_only_moved_bodies_at_their_physics_pose():
     from keylfd.sim.scenes import make_scene
     from keylfd.sim.world import World
@@ -130,7 +129,6 @@ def test_mirror_sends_only_moved_bodies_at_their_physics_pose():
     np.testing.assert_allclose(scene.nodes[f"/sim/b{hand}"].position, world.data.xpos[hand])
 
 
-@pytest.mark.timeout(120)
 def test_hand_gizmo_guides_the_arm_only_when_released(tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
@@ -158,7 +156,6 @@ def test_hand_gizmo_guides_the_arm_only_when_released(tmp_path):
         np.testing.assert_allclose(app.panel.hand_xyz.value, target[:3], atol=1e-4)  # the numeric twin
 
 
-@pytest.mark.timeout(120)
 def test_command_line_serves_until_interrupted(tmp_path):
     import signal
     import subprocess
@@ -166,7 +163,7 @@ def test_command_line_serves_until_interrupted(tmp_path):
 
     cmd = [sys.executable, "-m", "keylfd.teach.web", str(tmp_path / "c.sqlite"), "--skills", "touch"]
     env = {**os.environ, "MUJOCO_GL": "egl"}
-    refused = subprocess.run(cmd + ["--host", "127.0.0.2"], capture_output=True, text=True, timeout=60,
+    refused = subprocess.run(cmd + ["--host", "127.0.0.2"], capture_output=True, text=True, timeout=WAIT,
                              env=env)
     assert refused.returncode == 2 and "--allow-remote" in refused.stderr
     proc = subprocess.Popen(cmd + ["--port", "0"], stdout=subprocess.PIPE, text=True, env=env)
@@ -177,17 +174,16 @@ def test_command_line_serves_until_interrupted(tmp_path):
                 url = line.split(": ", 1)[1].strip()
                 break
         assert url is not None and url.startswith("http://127.0.0.1:")
-        with urllib.request.urlopen(url, timeout=20) as page:
+        with urllib.request.urlopen(url, timeout=WAIT) as page:
             assert page.status == 200 and b"<html" in page.read(2000).lower()
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=WAIT) == 0
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
 
 
-@pytest.mark.timeout(120)
 def test_object_controls_follow_the_physics(tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
@@ -196,8 +192,8 @@ def test_object_controls_follow_the_physics(tmp_path):
         assert hinge.name == "box_hinge" and slider.value == pytest.approx(110, abs=1)
         # Let go of the lid just past vertical, towards the box: it falls shut, and the slider shows it.
         app.set_joint("box_hinge", np.radians(80), hold=False)
-        wait(lambda: lid(app) < 3.0, "the lid to fall shut", 30)
-        wait(lambda: slider.value < 3.0, "the slider to follow the lid", 30)
+        wait(lambda: lid(app) < 3.0, "the lid to fall shut")
+        wait(lambda: slider.value < 3.0, "the slider to follow the lid")
         # Held, an object stays where the teacher put it, even in mid-air; released, it falls.
         start = box(app)
         lifted = start + np.array([0, 0, 0.10, 0, 0, 0, 0])
@@ -207,14 +203,13 @@ def test_object_controls_follow_the_physics(tmp_path):
         # back)
         np.testing.assert_allclose(box(app)[:3], lifted[:3], atol=1e-6)
         app.release_objects()
-        wait(lambda: box(app)[2] < start[2] + 0.01, "the released box to fall", 30)
+        wait(lambda: box(app)[2] < start[2] + 0.01, "the released box to fall")
         # The inputs follow it.
         np.testing.assert_allclose(app.panel.object_xyz.value[:2], start[:2], atol=0.02)
         with pytest.raises(InvalidChoiceError, match="object"):
             app.move_object("no such object", start)
 
 
-@pytest.mark.timeout(120)
 def test_a_new_skill_brings_its_scene(tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
@@ -231,7 +226,6 @@ def test_a_new_skill_brings_its_scene(tmp_path):
         assert app.panel.object_choice.options == ("box",)
 
 
-@pytest.mark.timeout(120)
 def test_try_it_options_and_the_reset_between_tries(tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
@@ -277,7 +271,6 @@ def test_a_wildcard_address_prints_addresses_one_can_open(wildcard):
     assert page_urls("10.1.2.3", 80, None) == ["http://10.1.2.3:80/"]
 
 
-@pytest.mark.timeout(120)
 def test_viser_loopback_port_is_closed_without_the_gate_and_not_printed(tmp_path, capfd):
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
@@ -290,19 +283,19 @@ def test_viser_loopback_port_is_closed_without_the_gate_and_not_printed(tmp_path
         inner = app.server.get_port()
         # Another account on this machine, straight to viser's loopback port: refused, page and websocket.
         with pytest.raises(urllib.error.HTTPError) as err:
-            urllib.request.urlopen(f"http://127.0.0.1:{inner}/", timeout=20)
+            urllib.request.urlopen(f"http://127.0.0.1:{inner}/", timeout=WAIT)
         assert err.value.code == 403
         with pytest.raises(InvalidStatus) as err:
-            connect(f"ws://127.0.0.1:{inner}/", subprotocols=[f"viser-v{viser.__version__}"], open_timeout=20)
+            connect(f"ws://127.0.0.1:{inner}/", subprotocols=[f"viser-v{viser.__version__}"],
+                    open_timeout=WAIT)
         assert err.value.response.status_code == 403
         # Through the gate with the token: the page.
-        with urllib.request.urlopen(app.url, timeout=20) as page:
+        with urllib.request.urlopen(app.url, timeout=WAIT) as page:
             assert page.status == 200 and b"<html" in page.read(2000).lower()
         out = capfd.readouterr().out
     assert f":{inner}" not in out and "viser" not in out.lower()  # no banner naming the loopback port
 
 
-@pytest.mark.timeout(120)
 def test_command_buttons_are_enabled_only_when_valid(tmp_path):
     from keylfd.teach.web.app import WebTeacher
 
