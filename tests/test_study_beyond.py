@@ -50,8 +50,13 @@ def test_every_section_is_in_results_and_report(improved):
         assert title.lower() in md.lower()
     page = (out / "report.html").read_text()
     assert "<h1>Beyond the paper</h1>" in page and page.rstrip().endswith("</body></html>")
-    for name in ("early_stop.png", "retry.png", "improvement.png"):
+    for name in ("early_stop.png", "retry.png", "improvement.png", "benchmark.png"):
         assert files[name].is_file() and files[name].stat().st_size > 1000
+    # The one end-to-end study of the suite with the monitoring benchmark on (StudyConfig's default): its
+    # figures reach results.json and the report (the Ray check of its tasks: test_study_parallel.py).
+    bench = read_results(out / "results.json")["skills"]["close_box"]["monitoring_benchmark"]
+    assert bench["n_success"] + bench["n_failure"] == 18 and set(bench["per_teacher"]) == {"T1", "T2"}
+    assert "Monitoring benchmark" in md and (out / "benchmark_observations.npz").is_file()
 
 
 def test_no_wall_clock_figure_reaches_results_json(improved):

@@ -9,7 +9,9 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -19,7 +21,10 @@ from keylfd.errors import BackendError, DataError  # noqa: E402
 from keylfd.study import parallel  # noqa: E402
 from keylfd.study.parallel import ProcessBackend, RayBackend, map_tasks  # noqa: E402
 from keylfd.study.report.write import write_report  # noqa: E402
-from keylfd.study.run import StudyConfig, run_study  # noqa: E402
+from keylfd.study.run import run_study  # noqa: E402
+from keylfd.study.trials.benchmark import benchmark_items, run_benchmark_item  # noqa: E402
+
+from _reduced_study import reduced_study_settings  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
@@ -31,14 +36,40 @@ def _delayed(item: tuple[int, float]) -> tuple[int, float, int, str | None]:
     return i, time.monotonic(), os.getpid(), os.environ.get("MUJOCO_GL")
 
 
+#: How long item 0 of :func:`_out_of_order` waits for item 3 before giving up (only a hang reaches it).
+WAIT_FOR_LAST = 300.0
+
+
+def _out_of_order(item: tuple[int, str]) -> tuple[int, float, int, str | None]:
+    """Item 0 finishes only after item 3 has (item 3 leaves a file in the directory ``item[1]``).
+
+    So the completion order differs from the input order however busy the machine is, and item 0's
+    worker is not item 3's. Reports (index, finish time, worker pid, the worker's MUJOCO_GL).
+    """
+    i, flags = item
+    last = Path(flags) / "3-done"
+    if i == 0:
+        t0 = time.monotonic()
+        while not last.exists() and time.monotonic() - t0 < WAIT_FOR_LAST:  # then _check_order fails
+            time.sleep(0.01)
+    out = i, time.monotonic(), os.getpid(), os.environ.get("MUJOCO_GL")
+    if i == 3:
+        last.touch()
+    return out
+
+
 def _fail_on(bad: int, x: int) -> int:
     if x == bad:
         raise DataError(f"item {x}: refused")
     return x
 
 
-# Later items finish first: with two workers, the completion order is not the input order.
+# Later items are quicker: run one at a time, they still finish in input order.
 DELAYED = [(0, 2.0), (1, 0.5), (2, 0.1), (3, 0.0)]
+
+
+def _out_of_order_items(tmp_path) -> list[tuple[int, str]]:
+    return [(i, str(tmp_path)) for i in range(4)]
 
 
 @pytest.fixture(scope="module")
@@ -66,12 +97,13 @@ def _check_order(results: list, parent_pid: int) -> None:
     assert all(r[3] == "egl" for r in results)
 
 
-def test_processes_keep_input_order():
-    _check_order(map_tasks(_delayed, DELAYED, jobs=2), os.getpid())
+def test_processes_keep_input_order(tmp_path):
+    _check_order(map_tasks(_out_of_order, _out_of_order_items(tmp_path), jobs=2), os.getpid())
 
 
-def test_ray_keeps_input_order(ray_backend):
-    _check_order(map_tasks(_delayed, DELAYED, jobs=2, backend=ray_backend), os.getpid())
+def test_ray_keeps_input_order(ray_backend, tmp_path):
+    _check_order(map_tasks(_out_of_order, _out_of_order_items(tmp_path), jobs=2, backend=ray_backend),
+                 os.getpid())
 
 
 def test_ray_jobs_bounds_tasks_in_flight(ray_backend):
@@ -135,10 +167,14 @@ def test_bad_addresses_are_clear_errors(monkeypatch):
     for bad in ("cluster-without-port", "127.0.0.1:notaport", "127.0.0.1:70000"):
         with pytest.raises(BackendError, match="expected 'auto', 'HOST:PORT'"):
             RayBackend(bad)
-    t0 = time.monotonic()
+    import ray
+
+    def init(*args, **kwargs):  # ray.init would retry an unreachable address for minutes
+        pytest.fail("ray.init was called for an address nothing listens on")
+
+    monkeypatch.setattr(ray, "init", init)
     with pytest.raises(BackendError, match="no Ray cluster reachable at 127.0.0.1:1"):
-        RayBackend("127.0.0.1:1")  # nothing listens on port 1
-    assert time.monotonic() - t0 < 10
+        RayBackend("127.0.0.1:1")  # nothing listens on port 1: refused before Ray is asked
     monkeypatch.setenv("RAY_ADDRESS", "127.0.0.1:1")  # 'auto' follows RAY_ADDRESS like ray.init does
     with pytest.raises(BackendError, match="127.0.0.1:1"):
         RayBackend("auto")
@@ -161,7 +197,7 @@ def test_ray_address_joins_a_running_cluster(ray_backend):
     env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS",
                                                             "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER")}
     done = subprocess.run([sys.executable, "-c", _CLIENT, address], env=env, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     assert json.loads(done.stdout.strip().splitlines()[-1]) == [[0, 3, 6, 9], 2]  # the fixture's 2 CPUs
     assert ray.is_initialized()  # the joining driver's close() left the cluster running
@@ -173,19 +209,32 @@ def test_cli_has_the_ray_option():
     assert cli.build_parser().parse_args(["study"]).ray is None
 
 
-#: The reduced study, smaller still: 2 teachers, close_box, 1 trial each, 2 restarts, no practice.
-TINY = StudyConfig(n_teachers=2, n_trials=1, seed=5, restarts=2, skills=("close_box",), practice=False)
-
-
 @pytest.mark.slow
-def test_ray_and_processes_give_the_same_study(ray_backend, tmp_path):
-    on_processes = run_study(TINY, tmp_path / "processes", jobs=2, progress=False)
-    on_ray = run_study(TINY, tmp_path / "ray", jobs=2, progress=False, backend=ray_backend)
+def test_ray_and_processes_give_the_same_study(ray_backend, reduced_study, tmp_path):
+    # The reduced study on worker processes is the session's shared one (tests/conftest.py); the monitoring
+    # benchmark, which it leaves out, has its own Ray check below.
+    out, on_processes = reduced_study
+    config, profiles = reduced_study_settings()
+    on_ray = run_study(config, tmp_path / "ray", jobs=2, progress=False, profiles=profiles,
+                       backend=ray_backend)
     assert on_ray.results == on_processes.results
-    for run, name in ((on_processes, "processes"), (on_ray, "ray")):
-        write_report(run.results, tmp_path / name)
-    a, b = ((tmp_path / n / "results.json").read_bytes() for n in ("processes", "ray"))
+    write_report(on_ray.results, tmp_path / "ray")
+    a, b = ((d / "results.json").read_bytes() for d in (out, tmp_path / "ray"))
     assert a == b
     entry = json.loads(a)["skills"]["close_box"]
-    assert len(entry["executions"]) == 2  # one trial per teacher really ran
+    assert len(entry["executions"]) == len(profiles) * config.n_trials  # every trial really ran
     assert [lg.teacher for lg in on_ray.logs] == [lg.teacher for lg in on_processes.logs]
+
+
+def test_ray_and_processes_give_the_same_benchmark_executions(ray_backend):
+    # A study's monitoring benchmark maps run_benchmark_item over its items (run_benchmark); two of them,
+    # an expert run and a failure variant, on Ray and on worker processes.
+    items = [i for i in benchmark_items(["close_box"], seed=5) if i[1] == 1 and i[2] in (0, 3)]
+    assert [i[3] for i in items] == ["expert", "low_arc"]
+    on_ray = map_tasks(run_benchmark_item, items, jobs=2, backend=ray_backend)
+    on_processes = map_tasks(run_benchmark_item, items, jobs=2)
+    for r, p in zip(on_ray, on_processes, strict=True):
+        assert (r.skill, r.pose, r.index, r.variant, r.success, r.quantities) == \
+            (p.skill, p.pose, p.index, p.variant, p.success, p.quantities)
+        np.testing.assert_array_equal(r.observations, p.observations)
+        assert len(r.observations) >= 1

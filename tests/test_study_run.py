@@ -14,21 +14,17 @@ from keylfd import cli  # noqa: E402
 from keylfd.study.report.write import write_report  # noqa: E402
 from keylfd.study.results import read_results, results_schema_check  # noqa: E402
 from keylfd.study.run import StudyConfig, quick_config, run_study  # noqa: E402
-from keylfd.study.collect.teachers import teacher, with_profile  # noqa: E402
 from keylfd.teach.store import Store  # noqa: E402
+
+from _reduced_study import reduced_study_settings  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
 
-#: T1 as it is, and a T2 who leans over the box at pose 1's goal-only demonstration.
-PROFILES = (teacher("T1"), with_profile(teacher("T2"), lean_over=1))
-
 
 @pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("study")
-    run = run_study(quick_config(seed=3), out, jobs=2, progress=False, profiles=PROFILES)
-    write_report(run.results, out)
-    return out, run
+def study(reduced_study):
+    """quick_config(seed=3) on 2 worker processes (tests/conftest.py: shared with the Ray equivalence)."""
+    return reduced_study
 
 
 def test_results_have_every_table_field(study):
@@ -84,7 +80,9 @@ def test_dropped_demonstration_is_reported(study):
 
 def test_same_seed_same_results(study, tmp_path):
     out, _ = study
-    again = run_study(quick_config(seed=3), tmp_path, jobs=1, progress=False, profiles=PROFILES)
+    config, profiles = reduced_study_settings()
+    assert config == quick_config(seed=3)
+    again = run_study(config, tmp_path, jobs=1, progress=False, profiles=profiles)  # in-process
     write_report(again.results, tmp_path)
     assert (tmp_path / "results.json").read_bytes() == (out / "results.json").read_bytes()
 
