@@ -42,9 +42,29 @@ class Constant:
     def __init__(self, offset):
         self.offset = offset
 
+    judge = None
+
     def monitor(self, obs):
         class Verdict:
             log_likelihood = float(obs[:, 0].sum()) + self.offset
+            monitor = "paper"
+        return Verdict()
+
+
+class Judged(Constant):
+    """A stand-in skill with a judge: margin = the mean of feature 1 minus 0.5 (accepted when >= 0)."""
+
+    judge = object()
+
+    def monitor(self, obs):
+        margin = float(obs[:, 1].mean()) - 0.5
+        ll = float(obs[:, 0].sum()) + self.offset
+
+        class Verdict:
+            log_likelihood = ll
+            monitor = "judge"
+        Verdict.margin = margin
+        Verdict.success = margin >= 0
         return Verdict()
 
 
@@ -53,23 +73,35 @@ def test_scores_auc_against_sklearn_and_accuracy_by_hand():
     runs = [BenchmarkRun("pour", 1, k, "expert" if k % 2 else "no_tilt", bool(k % 3),
                          rng.normal(size=(2, 43)) + (k % 3)) for k in range(12)]
     runs.append(BenchmarkRun("pour", 2, 12, "beside", False, np.zeros((0, 43))))  # never observed: -inf
-    out = score_benchmark(runs, {"A": Constant(0.0), "B": Constant(-600.0)}, {"A": 1.0})
+    out = score_benchmark(runs, {"A": Judged(0.0), "B": Judged(-600.0), "C": Constant(0.0)}, {"A": 1.0})
     labels = np.array([r.success for r in runs])
-    for name, off in (("A", 0.0), ("B", -600.0)):
+    margin = np.array([r.observations[:, 1].mean() - 0.5 if len(r.observations) else -np.inf for r in runs])
+    for name, off in (("A", 0.0), ("B", -600.0), ("C", 0.0)):
         ll = np.array([r.observations[:, 0].sum() + off if len(r.observations) else -np.inf for r in runs])
         finite = np.where(np.isfinite(ll), ll, -1e300)
-        assert out["per_teacher"][name]["auc"] == pytest.approx(roc_auc_score(labels, finite))
+        paper = out["per_teacher"][name]["paper_monitor"]
+        assert paper["auc"] == pytest.approx(roc_auc_score(labels, finite))
         n_obs = np.array([max(len(r.observations), 1) for r in runs])
-        assert out["per_teacher"][name]["auc_per_keyframe"] == pytest.approx(roc_auc_score(labels,
-                                                                                           finite / n_obs))
+        assert paper["auc_per_keyframe"] == pytest.approx(roc_auc_score(labels, finite / n_obs))
+        acc = out["per_teacher"][name]["accuracy"]
+        assert acc["paper"] == pytest.approx(np.mean((ll >= -500.0) == labels))
         tau_c = 1.0 if name == "A" else -500.0
-        for rule, tau in (("paper", -500.0), ("calibrated", tau_c)):
-            assert out["per_teacher"][name]["accuracy"][rule] == pytest.approx(np.mean((ll >= tau) == labels))
+        assert acc["sequence_calibrated"] == pytest.approx(np.mean((ll >= tau_c) == labels))
+        if name == "C":  # no judge: nothing accepted, no judge AUC
+            assert out["per_teacher"][name]["auc"] is None
+            assert acc["calibrated"] == pytest.approx(np.mean(~labels))
+        else:  # the judge's AUC is that of its margin, its accuracy that of its verdicts
+            assert out["per_teacher"][name]["auc"] == pytest.approx(
+                roc_auc_score(labels, np.where(np.isfinite(margin), margin, -1e300)))
+            assert acc["calibrated"] == pytest.approx(np.mean((margin >= 0) == labels))
     assert out["median_auc"] == pytest.approx(np.median([out["per_teacher"][t]["auc"] for t in "AB"]))
+    assert out["paper_monitor"]["median_auc"] == pytest.approx(
+        np.median([out["per_teacher"][t]["paper_monitor"]["auc"] for t in "ABC"]))
     assert out["accuracy"]["paper"] == pytest.approx(np.mean([out["per_teacher"][t]["accuracy"]["paper"]
-                                                              for t in "AB"]))
+                                                              for t in "ABC"]))
     assert out["n_success"] + out["n_failure"] == 13 and out["n_unobserved"] == 1
-    assert out["executions"][-1]["log_likelihood"] == {"A": None, "B": None}
+    assert out["executions"][-1]["log_likelihood"] == {"A": None, "B": None, "C": None}
+    assert out["executions"][-1]["judge_margin"] == {"A": None, "B": None, "C": None}
     assert roc_auc([1.0, 2.0], [True, True]) is None
     assert roc_auc([1.0, 1.0], [True, False]) == 0.5
 
@@ -80,7 +112,9 @@ def test_summary_takes_the_headline_figures_as_fractions():
                             "calibrated": {"overall": {"accuracy": 0.7, "baseline": 0.6}}},
              "table2a": {"all": {"average": {"paper": 0.1, "calibrated": 0.9}}},
              "table2b": {"all": {"average": {"paper": 0.2, "calibrated": 0.8}}},
-             "monitoring_benchmark": {"median_auc": 0.75, "accuracy": {"paper": 0.55, "calibrated": 0.65}},
+             "monitoring_benchmark": {"median_auc": 0.75, "accuracy": {"paper": 0.55, "calibrated": 0.65},
+                                      "paper_monitor": {"median_auc": 0.3}},
+             "judge": {"per_teacher": {"T1": {"features": ["mean_b", "centroid_z"]}}},
              "execution_planner": {"alg1": 0.4, "coverage": 0.6},
              "planned_beyond": {"retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}}
     results = {"skills": {"pour": entry, "close_box": {k: v for k, v in entry.items()
@@ -90,13 +124,17 @@ def test_summary_takes_the_headline_figures_as_fractions():
                                                               "false_alarm_rate": 0.1}}}}}
     s = build_summary(results)
     assert s["pour"] == {"execution": 0.4, "monitoring": {"paper": 0.5, "calibrated": 0.7, "baseline": 0.6},
-                         "monitoring_benchmark": {"median_auc": 0.75, "paper": 0.55, "calibrated": 0.65},
+                         "monitoring_benchmark": {"median_auc": 0.75, "paper": 0.55, "calibrated": 0.65,
+                                                  "paper_monitor": {"median_auc": 0.3}},
+                         "judge": {"features": {"T1": ["mean_b", "centroid_z"]}},
                          "table2a_all": {"paper": 0.1, "calibrated": 0.9},
                          "table2b_all": {"paper": 0.2, "calibrated": 0.8},
                          "execution_planner": {"alg1": 0.4, "coverage": 0.6},
                          "early_stop": {"caught_before_end": 0.25, "false_alarms": 0.1},
                          "retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}
-    assert s["close_box"]["monitoring_benchmark"] == {"median_auc": None, "paper": None, "calibrated": None}
+    assert s["close_box"]["monitoring_benchmark"] == {"median_auc": None, "paper": None, "calibrated": None,
+                                                      "paper_monitor": {"median_auc": None}}
+    assert s["close_box"]["judge"] == {"features": {"T1": ["mean_b", "centroid_z"]}}
     assert "early_stop" not in s["close_box"] and "retry" not in s["close_box"]
     lines = summary_lines(s)
     assert len(lines) == 2 and "median AUC 0.75" in lines[0] and "55.0 %" in lines[0]

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.hmm import COVARIANCES
+from keylfd.monitoring.judge import GoalJudge, JudgeRule
 from keylfd.ranges import check_int
 from keylfd.ridge import RidgeSearch, check_ridge
 
@@ -51,6 +52,8 @@ class LearnConfig:
     hmm_kwargs : dict
         Further GaussianHMM hyperparameters of both models; ``reg_covar`` here is the action
         model's ridge only.
+    judge : JudgeRule
+        How the goal judge is learned (:mod:`keylfd.monitoring.judge`).
     """
 
     goal_from: str = "all"
@@ -60,6 +63,7 @@ class LearnConfig:
     goal_ridge: float | str = "auto"
     ridge_search: RidgeSearch = RidgeSearch()
     hmm_kwargs: Mapping[str, Any] = field(default_factory=dict)
+    judge: JudgeRule = JudgeRule()
 
     def __post_init__(self) -> None:
         if self.goal_from not in GOAL_FROM:
@@ -76,6 +80,20 @@ class LearnConfig:
         if unknown:
             raise InvalidChoiceError("hmm_kwargs", unknown[0], HMM_KWARGS)
         object.__setattr__(self, "hmm_kwargs", dict(self.hmm_kwargs))
+        if not isinstance(self.judge, JudgeRule):
+            raise DataError(f"judge: expected a JudgeRule, got {type(self.judge).__name__}")
+
+    def fit_judge(self, goals: list[np.ndarray], random_state: int,
+                  goal_reg_covar: float) -> GoalJudge | None:
+        """The goal judge of goal keyframe sequences ``goals``, or None with fewer than 3 of them.
+
+        Its HMM is selected with this config's restarts and covariance and the goal model's ridge
+        ``goal_reg_covar`` (the same standardised units, on the chosen features).
+        """
+        if len(goals) < 3:
+            return None
+        return GoalJudge.fit(goals, self.restarts, random_state, self.covariance, float(goal_reg_covar),
+                             self.judge, **self.goal_kwargs)
 
     def goal_sequences(self, demoset: DemoSet) -> list[np.ndarray]:
         """The goal keyframe sequences of ``demoset`` the goal model learns from (``goal_from``)."""
@@ -101,7 +119,8 @@ class LearnConfig:
         return {"goal_from": self.goal_from, "restarts": int(self.restarts),
                 "random_state": None if self.random_state is None else int(self.random_state),
                 "covariance": self.covariance, "goal_ridge": self.goal_ridge,
-                "ridge_search": self.ridge_search.as_dict(), "hmm_kwargs": dict(self.hmm_kwargs)}
+                "ridge_search": self.ridge_search.as_dict(), "hmm_kwargs": dict(self.hmm_kwargs),
+                "judge": self.judge.as_dict()}
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], where: str = "config") -> LearnConfig:
@@ -113,7 +132,8 @@ class LearnConfig:
                        random_state=d.get("random_state"), covariance=d.get("covariance", "full"),
                        goal_ridge=d.get("goal_ridge", "auto"),
                        ridge_search=RidgeSearch.from_dict(d.get("ridge_search", {})),
-                       hmm_kwargs=dict(d.get("hmm_kwargs", {})))
+                       hmm_kwargs=dict(d.get("hmm_kwargs", {})),
+                       judge=JudgeRule.from_dict(d.get("judge", {})))
         except (DataError, TypeError, ValueError) as err:
             raise FormatError(f"{where}: {err}") from None
 

@@ -39,7 +39,9 @@ from keylfd.execution import action, poses
 from keylfd.execution import planning as planners
 from keylfd.execution.trajectory import Trajectory
 from keylfd.hmm import BicRow, GaussianHMM, select_bic
-from keylfd.monitoring.monitor import ACTION_THRESHOLD, GOAL_THRESHOLD, ProgressThreshold, Verdict, monitor
+from keylfd.monitoring.judge import GoalJudge
+from keylfd.monitoring.monitor import (ACTION_THRESHOLD, GOAL_THRESHOLD, ProgressThreshold, Verdict,
+                                       check_monitor, monitor)
 from keylfd.monitoring.precondition import PreconditionCheck
 from keylfd.monitoring.progress import fit_progress_threshold
 from keylfd.ridge import RidgeSearch, resolve_ridge
@@ -77,6 +79,9 @@ class Skill:
         Early stop's progress-dependent thresholds (:meth:`fit_progress`).
     precondition : PreconditionCheck or None
         Whether a scene is one the skill starts from (:meth:`fit_precondition`).
+    judge : GoalJudge or None
+        The goal judge (:mod:`keylfd.monitoring.judge`), fitted by :meth:`learn` from 3 goal
+        demonstrations on; :meth:`monitor` uses it unless asked for the paper's monitor.
     """
 
     action_model: GaussianHMM
@@ -89,6 +94,7 @@ class Skill:
     config: LearnConfig = LearnConfig()
     progress: ProgressThreshold | None = None
     precondition: PreconditionCheck | None = None
+    judge: GoalJudge | None = None
 
     @classmethod
     def learn(cls, demoset: DemoSet, goal_from: str = "all", restarts: int = 10,
@@ -117,7 +123,7 @@ class Skill:
         if len(goals) < 2:
             raise DataError("Skill.learn: the goal model needs at least 2 goal demonstrations, "
                             f"got {len(goals)}")
-        seeds = np.random.SeedSequence(random_state).generate_state(2)
+        seeds = np.random.SeedSequence(random_state).generate_state(3)  # action, goal, judge
         prepared = prepare_actions(actions)
         action_model, action_bic = select_bic(prepared, restarts=restarts, covariance=covariance,
                                               random_state=int(seeds[0]), progress=progress, **hmm_kwargs)
@@ -126,6 +132,7 @@ class Skill:
         goal_model, goal_bic = select_bic(goals, restarts=restarts, covariance=covariance,
                                           random_state=int(seeds[1]), progress=progress,
                                           reg_covar=choice.ridge, **goal_kwargs)
+        judge = config.fit_judge(goals, int(seeds[2]), goal_model.reg_covar)
         search = {"search": ridge_search.as_dict()} if goal_ridge == "auto" else {}
         info = {
             "skills": demoset.skills, "teachers": demoset.teachers,
@@ -136,7 +143,7 @@ class Skill:
             "goal_ridge": {"setting": config.goal_ridge, **choice.as_dict(), **search},
         }
         return cls(action_model, goal_model, tuple(action_bic), tuple(goal_bic),
-                   float(goal_threshold), float(action_threshold), info, config)
+                   float(goal_threshold), float(action_threshold), info, config, judge=judge)
 
     def goal_sequences(self, demoset: DemoSet) -> list[np.ndarray]:
         """The goal keyframe sequences of ``demoset`` this skill's goal model learns from (``goal_from``)."""
@@ -192,9 +199,20 @@ class Skill:
         start = None if start_pose is None else action.nearest_prior_state(self.action_model, start_pose)
         return planners.plan_path(self.action_model, self.info, planner, start)
 
-    def monitor(self, observations: np.ndarray, threshold: float | None = None) -> Verdict:
-        """The goal model's verdict on observation keyframes, shape (p, D)."""
-        return monitor(self.goal_model, observations, self.goal_threshold if threshold is None else threshold)
+    def monitor(self, observations: np.ndarray, threshold: float | None = None,
+                monitor_: str | None = None) -> Verdict:
+        """The verdict on observation keyframes, shape (p, D).
+
+        ``monitor_`` "judge" (the default when the skill has a judge) or "paper" (the paper's
+        whole-sequence likelihood against ``threshold``, default ``goal_threshold``; the default
+        of a skill without a judge).  Either way the verdict carries the paper's log-likelihood.
+        """
+        chosen = check_monitor(monitor_ or ("judge" if self.judge is not None else "paper"))
+        if chosen == "judge" and self.judge is None:
+            raise DataError("monitor: this skill has no goal judge (learned from fewer than 3 goal "
+                            "demonstrations, or saved before judges); use monitor 'paper'")
+        return monitor(self.goal_model, observations, self.goal_threshold if threshold is None else threshold,
+                       self.judge if chosen == "judge" else None)
 
     def recognize_actions(self, actions: np.ndarray, threshold: float | None = None) -> Verdict:
         """The action model's verdict on a sequence of action keyframes, shape (p, 7), object frame."""
@@ -217,6 +235,8 @@ class Skill:
         arrays = {}
         for prefix, model in (("action", self.action_model), ("goal", self.goal_model)):
             arrays.update({f"{prefix}__{k}": np.asarray(v) for k, v in model.get_params_arrays().items()})
+        if self.judge is not None:
+            arrays.update({f"judge__{k}": v for k, v in self.judge.arrays().items()})
         manifest = {
             "info": self.info, "config": self.config.as_dict(),
             "goal_threshold": self.goal_threshold, "action_threshold": self.action_threshold,
@@ -226,6 +246,7 @@ class Skill:
             "goal_bic": [dataclasses.asdict(r) for r in self.goal_bic],
             "progress": None if self.progress is None else self.progress.as_dict(),
             "precondition": None if self.precondition is None else self.precondition.as_dict(),
+            "judge": None if self.judge is None else self.judge.as_dict(),
         }
         return write_container(path, SKILL_FORMAT, SKILL_VERSION, manifest, arrays)
 
@@ -257,8 +278,13 @@ class Skill:
             config = LearnConfig.from_info(info, models["goal"].reg_covar)
         progress = manifest.get("progress")
         precondition = manifest.get("precondition")
+        judge = manifest.get("judge")
+        if judge is not None:
+            judge = GoalJudge.from_saved(judge, {k.split("__", 1)[1]: v for k, v in arrays.items()
+                                                 if k.startswith("judge__")}, f"{path}: judge")
         return cls(models["action"], models["goal"], bic["action"], bic["goal"], goal_threshold,
                    action_threshold, info, config,
                    None if progress is None else ProgressThreshold.from_dict(progress, f"{path}: progress"),
                    None if precondition is None else PreconditionCheck.from_dict(precondition,
-                                                                                 f"{path}: precondition"))
+                                                                                 f"{path}: precondition"),
+                   judge)

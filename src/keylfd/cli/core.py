@@ -17,7 +17,7 @@ from rich.table import Table
 from keylfd.data.container import check_numpy_file, refuse_overwriting_input
 from keylfd.errors import DataError, FormatError
 from keylfd.execution.planning import DEFAULT_PLANNER, PLANNERS
-from keylfd.monitoring.monitor import Verdict
+from keylfd.monitoring.monitor import MONITORS, Verdict
 from keylfd.ranges import float_arg, int_arg, seed_arg
 
 #: Valid ranges of the numeric options (documented in the README's "Valid ranges").
@@ -92,7 +92,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("skill", help="skill file (.npz)")
     p.add_argument("observations", help="observation keyframes, shape (p, D)")
     p.add_argument("--threshold", type=THRESHOLD,
-                   help="log tau, -1e12..0 (default: the skill's, -500 unless changed)")
+                   help="the paper monitor's log tau, -1e12..0 (default: the skill's, -500 unless changed)")
+    p.add_argument("--monitor", choices=MONITORS, default=None,
+                   help="judge: the goal judge (end state and course in the features the demonstrations "
+                        "change; the default when the skill has one); paper: the whole-sequence "
+                        "likelihood against log tau")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_monitor)
 
@@ -199,7 +203,7 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     skill = _skill_cls().load(args.skill)
     observations = load_observations(args.observations)
     try:
-        verdict = skill.monitor(observations, threshold=args.threshold)
+        verdict = skill.monitor(observations, threshold=args.threshold, monitor_=args.monitor)
     except DataError as err:  # e.g. the width: say which file does not fit the skill
         raise DataError(f"{args.observations}: {err} (skill {args.skill})") from None
     if args.json:
@@ -260,11 +264,33 @@ def print_skill(skill) -> None:
         _console.print(f"early stop: progress thresholds {_fmt(skill.progress.thresholds)}")
     if skill.precondition is not None:
         _console.print(f"pre-condition: start score >= {skill.precondition.threshold:.2f}")
+    if skill.judge is not None:
+        j = skill.judge
+        _console.print(f"goal judge: watches {', '.join(judge_feature_names(j))} "
+                       f"(effect sizes {_fmt(j.features.effects)}); {j.model.n_states} states; end state "
+                       f">= {j.end:.2f}, course >= {j.course:.2f} per keyframe")
+    else:
+        _console.print("goal judge: none (fewer than 3 goal demonstrations, or an older file): the "
+                       "paper's monitor judges")
     _console.print(f"learned with: {json.dumps(skill.config.as_dict())}")
+
+
+def judge_feature_names(judge) -> list[str]:
+    """The judge's features by name when the goal space is perception's 43 features."""
+    from keylfd.perception.features import FEATURE_NAMES
+
+    return judge.features.names(FEATURE_NAMES)
 
 
 def print_verdict(label: str, verdict: Verdict) -> None:
     word = "[green]SUCCESS[/green]" if verdict.success else "[red]FAILURE[/red]"
+    if verdict.monitor == "judge":
+        parts = "; ".join(f"{name} {p.score:.2f} vs {p.threshold:.2f} ({'passed' if p.passed else 'FAILED'})"
+                          for name, p in verdict.parts.items())
+        _console.print(f"{label}: {word} by the goal judge: {parts}; the paper's monitor: log P(Q; M_G) = "
+                       f"{verdict.log_likelihood:.2f} vs log tau = {verdict.threshold:g} "
+                       f"({'accepts' if verdict.paper_success else 'rejects'})")
+        return
     _console.print(f"{label}: {word}  log P(Q; M_G) = {verdict.log_likelihood:.2f} vs log tau = "
                    f"{verdict.threshold:g}; running {_fmt(verdict.running)}")
 
@@ -283,4 +309,6 @@ def skill_summary(skill) -> dict[str, Any]:
             "config": skill.config.as_dict(),
             "progress": None if skill.progress is None else skill.progress.as_dict(),
             "precondition": None if skill.precondition is None else skill.precondition.as_dict(),
+            "judge": None if skill.judge is None else {**skill.judge.as_dict(),
+                                                       "feature_names": judge_feature_names(skill.judge)},
             "info": skill.info}

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
 from scipy.special import logsumexp
 
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.heldout import min_minus_margin
 from keylfd.hmm.protocols import MarkovChain
 from keylfd.ranges import check_int
@@ -28,6 +29,30 @@ from keylfd.ranges import check_int
 #: The paper's fixed thresholds (log tau).
 GOAL_THRESHOLD = -500.0
 ACTION_THRESHOLD = -1000.0
+#: Who judges an execution: the goal judge (:mod:`keylfd.monitoring.judge`, the default wherever a
+#: skill has one) or the paper's whole-sequence likelihood against log tau.
+MONITORS: tuple[str, ...] = ("judge", "paper")
+
+
+def check_monitor(name: str) -> str:
+    """``name`` if it is one of :data:`MONITORS`; InvalidChoiceError otherwise."""
+    if name not in MONITORS:
+        raise InvalidChoiceError("monitor", name, MONITORS)
+    return name
+
+
+class Judge(Protocol):
+    """What monitoring needs of a goal judge (:class:`keylfd.monitoring.judge.GoalJudge` is one)."""
+
+    @property
+    def progress(self) -> ProgressThreshold | None: ...
+
+    def parts(self, observations: np.ndarray) -> dict[str, Part]: ...
+    def accepts(self, parts: Mapping[str, Part]) -> bool: ...
+    def running(self, observations: np.ndarray) -> np.ndarray: ...
+
+    @property
+    def rule(self) -> Any: ...
 
 
 class ScoringModel(MarkovChain, Protocol):
@@ -39,6 +64,26 @@ class ScoringModel(MarkovChain, Protocol):
     def score(self, X: np.ndarray) -> float: ...
     def forward(self, X: np.ndarray) -> np.ndarray: ...
     def log_emission(self, X: np.ndarray) -> np.ndarray: ...
+
+
+def json_score(value: float) -> float | None:
+    """A score for JSON: a non-finite one (zero probability) becomes None."""
+    return float(value) if np.isfinite(value) else None
+
+
+@dataclass(frozen=True)
+class Part:
+    """One part of a judge's verdict (:mod:`keylfd.monitoring.judge`): a score against its threshold."""
+
+    score: float
+    threshold: float
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.score >= self.threshold)
+
+    def as_dict(self) -> dict[str, object]:
+        return {"score": json_score(self.score), "threshold": float(self.threshold), "passed": self.passed}
 
 
 @dataclass(frozen=True)
@@ -55,21 +100,52 @@ class Verdict:
         ``log_likelihood >= threshold``.
     running : tuple of float
         Running log-likelihood after each observation keyframe (no terminal term).
+    monitor : {"paper", "judge"}
+        Which monitor decided ``success``: the paper's (``log_likelihood >= threshold``) or the
+        goal judge (:mod:`keylfd.monitoring.judge`: every deciding part of ``parts`` passed).
+    parts : dict of str -> Part
+        The judge's parts ("end", "course"), empty for the paper's monitor.
     """
 
     log_likelihood: float
     threshold: float
     success: bool
     running: tuple[float, ...] = field(default_factory=tuple)
+    monitor: str = "paper"
+    parts: Mapping[str, Part] = field(default_factory=dict)
+    #: The judge's parts that decide ``success`` (the others are reported only).
+    deciding: tuple[str, ...] = ()
+
+    @property
+    def paper_success(self) -> bool:
+        """The paper's decision on the same observations, whichever monitor decided."""
+        return bool(self.log_likelihood >= self.threshold)
+
+    @property
+    def failed_parts(self) -> tuple[str, ...]:
+        """The judge's parts that did not pass ("end", "course"), in that order."""
+        return tuple(name for name, part in self.parts.items() if not part.passed)
 
     @property
     def margin(self) -> float:
-        """log_likelihood - threshold (positive: judged successful)."""
+        """How far ``success`` is from flipping (>= 0: judged successful).
+
+        The paper's monitor: ``log_likelihood - threshold``.  The judge: the smallest
+        ``score - threshold`` of its deciding parts (both in nats per keyframe).
+        """
+        if self.monitor == "judge":
+            deciding = [p.score - p.threshold for name, p in self.parts.items() if name in self.deciding]
+            return float(min(deciding))
         return self.log_likelihood - self.threshold
 
     def as_dict(self) -> dict[str, object]:
-        return {"log_likelihood": self.log_likelihood, "threshold": self.threshold,
-                "success": self.success, "running": list(self.running)}
+        out: dict[str, object] = {"log_likelihood": self.log_likelihood, "threshold": self.threshold,
+                                  "success": self.success, "running": list(self.running),
+                                  "monitor": self.monitor}
+        if self.parts:
+            out["parts"] = {name: part.as_dict() for name, part in self.parts.items()}
+            out["failed_parts"] = list(self.failed_parts)
+        return out
 
 
 def _check_threshold(threshold: float) -> float:
@@ -101,14 +177,22 @@ def _log_terminal(model: ScoringModel) -> np.ndarray:
         return np.log(np.asarray(zeta, dtype=np.float64))
 
 
-def monitor(model: ScoringModel, observations: np.ndarray, threshold: float = GOAL_THRESHOLD) -> Verdict:
-    """Judge an execution from its observation keyframes, array shape (p, D)."""
+def monitor(model: ScoringModel, observations: np.ndarray, threshold: float = GOAL_THRESHOLD,
+            judge: Judge | None = None) -> Verdict:
+    """Judge an execution from its observation keyframes, array shape (p, D).
+
+    Without ``judge`` the paper's monitor decides (log P(Q; M) >= ``threshold``); with one, the
+    judge's parts decide, and the verdict still carries the paper's log-likelihood.
+    """
     threshold = _check_threshold(threshold)
     q = _observations(model, observations)
     alpha = model.forward(q)
     running = tuple(float(v) for v in logsumexp(alpha, axis=1))
     ll = float(model.score(q))
-    return Verdict(ll, threshold, bool(ll >= threshold), running)
+    if judge is None:
+        return Verdict(ll, threshold, bool(ll >= threshold), running)
+    parts = judge.parts(q)
+    return Verdict(ll, threshold, judge.accepts(parts), running, "judge", parts, judge.rule.parts)
 
 
 class Monitor:
@@ -121,8 +205,9 @@ class Monitor:
         log tau of the final decision.
     """
 
-    def __init__(self, model: ScoringModel, threshold: float = GOAL_THRESHOLD):
+    def __init__(self, model: ScoringModel, threshold: float = GOAL_THRESHOLD, judge: Judge | None = None):
         self.model = model
+        self.judge = judge
         self.threshold = _check_threshold(threshold)
         with np.errstate(divide="ignore"):
             self._log_pi = np.log(np.asarray(model.startprob_, dtype=np.float64))
@@ -134,6 +219,7 @@ class Monitor:
         """Forget the observations so far."""
         self._alpha: np.ndarray | None = None
         self._running: list[float] = []
+        self._seen: list[np.ndarray] = []
 
     @property
     def running(self) -> tuple[float, ...]:
@@ -155,6 +241,7 @@ class Monitor:
         else:
             alpha = logsumexp(self._alpha[:, None] + self._log_t, axis=0) + log_b
         self._alpha = alpha
+        self._seen.append(q[0])
         value = float(logsumexp(alpha))
         self._running.append(value)
         return value
@@ -164,7 +251,11 @@ class Monitor:
         if self._alpha is None:
             raise DataError("Monitor.finish: no observation keyframe was given")
         ll = float(logsumexp(self._alpha + self._log_zeta))
-        return Verdict(ll, self.threshold, bool(ll >= self.threshold), self.running)
+        if self.judge is None:
+            return Verdict(ll, self.threshold, bool(ll >= self.threshold), self.running)
+        parts = self.judge.parts(np.stack(self._seen))
+        return Verdict(ll, self.threshold, self.judge.accepts(parts), self.running, "judge", parts,
+                       self.judge.rule.parts)
 
 
 def running_scores(model: ScoringModel, observations: np.ndarray) -> np.ndarray:
@@ -272,16 +363,24 @@ class EarlyMonitor(Monitor):
     """Online monitoring that raises an alarm as soon as the running score drops below its progress threshold.
 
     ``check(q)`` adds one observation and returns an :class:`Alarm`; once the
-    execution is over, ``finish()`` gives the usual terminal-weighted verdict.
+    execution is over, ``finish()`` gives the usual terminal-weighted verdict.  With a
+    ``judge`` the running score is the judge's course in its chosen features (and
+    ``progress`` its thresholds, by default ``judge.progress``).
     """
 
-    def __init__(self, model: ScoringModel, progress: ProgressThreshold, threshold: float = GOAL_THRESHOLD):
-        super().__init__(model, threshold)
-        self.progress = progress
+    def __init__(self, model: ScoringModel, progress: ProgressThreshold | None = None,
+                 threshold: float = GOAL_THRESHOLD, judge: Judge | None = None):
+        super().__init__(model, threshold, judge)
+        chosen = progress if progress is not None else judge.progress if judge is not None else None
+        if chosen is None:
+            raise DataError("EarlyMonitor: expected progress thresholds (or a judge that has them)")
+        self.progress = chosen
 
     def check(self, observation: np.ndarray) -> Alarm:
         value = self.update(observation)
         k = self.n_observations - 1
+        if self.judge is not None:
+            value = float(self.judge.running(np.stack(self._seen))[-1])
         return Alarm(k, value, self.progress.at(k))
 
 

@@ -7,7 +7,8 @@ Layout (every accuracy / rate in [0, 1]; ``null`` for a log-likelihood means -in
 
     {"format": "keylfd.study.results", "version": 1,
      "meta": {"seed", "config", "versions": {python, keylfd, numpy, scipy},
-              "threshold_rules": {"paper": {"goal": -500, "action": -1000}, "calibrated": {rule}},
+              "threshold_rules": {"paper": {"goal": -500, "action": -1000}, "calibrated": {rule},
+                                  "judge": {the goal judge's rule}},
               "skills": [...], "teachers": [...], "paper_participants": {teacher: 1..8}},
      "skills": {skill: {
          "execution":  {"per_teacher": {t: {"successes", "trials", "rate"}}, "overall": {...}},
@@ -48,11 +49,12 @@ import scipy
 from keylfd import __version__
 from keylfd.execution import poses
 from keylfd.errors import DataError, FormatError
+from keylfd.monitoring.judge import JudgeRule
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
 from keylfd.study.crossval.analysis import ANALYSES, ANALYSIS_VARIANTS
 from keylfd.study.trials.monitoring import Execution, Thresholds, confusion, monitoring_stats
 from keylfd.study.paper import paper_participants
-from keylfd.study.crossval.thresholds import PAPER_THRESHOLDS, RULES, Calibration, CalibrationRule
+from keylfd.study.crossval.thresholds import JUDGE, PAPER_THRESHOLDS, RULES, Calibration, CalibrationRule
 
 RESULTS_FORMAT = "keylfd.study.results"
 RESULTS_VERSION = 1
@@ -143,10 +145,8 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
     """
     calibrations = {s: dict(v) for s, v in (calibrations or {}).items()}
     execs = list(executions)
-    if thresholds is None:
-        thresholds = {"paper": GOAL_THRESHOLD,
-                      "calibrated": {(t, s): c.threshold for s, per in calibrations.items()
-                                     for t, c in per.items()}}
+    if thresholds is None:  # tau_c of Table 3 is each teacher's goal judge (its own calibrated thresholds)
+        thresholds = {"paper": GOAL_THRESHOLD, "calibrated": JUDGE}
     for r in RULES:
         if r not in thresholds:
             raise DataError(f"thresholds: rule {r!r} missing (expected {', '.join(RULES)})")
@@ -173,7 +173,8 @@ def assemble_results(cv: Mapping[str, Mapping[str, Any]], executions: Iterable[E
         "format": RESULTS_FORMAT, "version": RESULTS_VERSION,
         "meta": {"seed": int(seed), "config": dict(config or {}), "versions": versions,
                  "threshold_rules": {"paper": dict(PAPER_THRESHOLDS),
-                                     "calibrated": (rule or CalibrationRule()).as_dict()},
+                                     "calibrated": (rule or CalibrationRule()).as_dict(),
+                                     "judge": JudgeRule().as_dict()},
                  "skills": skills, "teachers": teachers, "paper_participants": paper_participants(teachers)},
         "skills": out_skills,
     }

@@ -33,6 +33,7 @@ from keylfd.study.parallel import Backend, ProcessBackend, map_tasks, quiet_work
 from keylfd.study.report.summary import build_summary
 from keylfd.study.results import assemble_results
 from keylfd.study.trials.benchmark import BenchmarkRun, run_benchmark
+from keylfd.study.trials.judges import add_judge_results
 from keylfd.study.trials.planner_results import add_beyond_figures, add_planner_results
 from keylfd.study.trials.trial import TrialBatch, run_trials
 from keylfd.teach.store import Store
@@ -173,6 +174,7 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     results = assemble_results(cv, executions, calibrations=calibrations, dropped=dropped, seed=config.seed,
                                config=config.as_dict(), demonstrations=finished)
     add_planner_results(results, batches)
+    add_judge_results(results, batches)
     if config.benchmark:
         t4 = time.perf_counter()
         scored, runs = run_benchmark(config.skills, config.seed, {(b.teacher, b.skill): b.model

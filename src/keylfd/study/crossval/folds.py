@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from keylfd.config import LearnConfig
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.study.crossval import thresholds
 from keylfd.study.parallel import Backend, map_tasks
-from keylfd.study.crossval.thresholds import PAPER_THRESHOLDS, Calibration, CalibrationRule, json_float
+from keylfd.study.crossval.thresholds import JUDGE, PAPER_THRESHOLDS, Calibration, CalibrationRule, json_float
 
 #: Variant -> (model kind, include goal-only demonstrations).
 VARIANTS: dict[str, tuple[str, bool]] = {"all": ("goal", True), "reduced": ("goal", False),
@@ -33,9 +34,14 @@ class TestScore:
     teacher: str
     kind: str
     log_likelihood: float
+    #: The fold's goal judge accepted it (None for action folds, which have no judge).
+    judged: bool | None = None
 
-    def recognised(self, threshold: float) -> bool:
-        return bool(self.log_likelihood >= threshold)
+    def recognised(self, threshold: float | str) -> bool:
+        """Recognised by log tau ``threshold``, or by the fold's goal judge when it is ``JUDGE``."""
+        if threshold == JUDGE:
+            return bool(self.judged)
+        return bool(self.log_likelihood >= float(threshold))
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,15 +75,19 @@ class FoldResult:
     n_train: int
     n_states: int
     tests: tuple[TestScore, ...]
-    thresholds: dict[str, float]
-    calibration: Calibration
+    thresholds: dict[str, float | str]
+    calibration: Calibration | None
     ridge: float = 1e-3
+    #: The fold's goal judge: its features and thresholds (None for action folds).
+    judge: dict | None = None
 
     def as_dict(self) -> dict[str, object]:
         return {"teacher": self.teacher, "fold": self.fold, "n_train": self.n_train,
                 "n_states": self.n_states,
                 "ridge": self.ridge,
-                "thresholds": dict(self.thresholds), "calibration": self.calibration.as_dict(),
+                "thresholds": dict(self.thresholds),
+                "calibration": None if self.calibration is None else self.calibration.as_dict(),
+                **({} if self.judge is None else {"judge": self.judge}),
                 "tests": [{"index": t.index, "teacher": t.teacher, "kind": t.kind,
                            "log_likelihood": json_float(t.log_likelihood),
                            "recognised": {r: t.recognised(v) for r, v in self.thresholds.items()}}
@@ -130,8 +140,14 @@ def make_task(analysis: str, skill: str, variant: str, teacher: str, fold: int,
 
 
 def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
-    """Fit the fold's model, score its test demonstrations, calibrate on its training set."""
-    model_seed, cal_seed = (int(s) for s in np.random.SeedSequence(task.seed).generate_state(2))
+    """Fit the fold's model, score its test demonstrations; decide them by tau_c from its training set.
+
+    tau_c of a goal fold is the goal judge learned from the fold's training sequences (as
+    :meth:`keylfd.skill.Skill.learn` learns it, with the fold model's ridge); that of an action
+    fold, and of the per-teacher calibration (``analysis == "teacher"``), the calibrated
+    whole-sequence threshold (:func:`keylfd.study.crossval.thresholds.calibrate_threshold`).
+    """
+    model_seed, cal_seed, judge_seed = (int(s) for s in np.random.SeedSequence(task.seed).generate_state(3))
     where = f"{task.analysis} {task.skill!r} teacher {task.teacher!r} {task.variant} fold {task.fold}"
     try:
         # a goal model takes the configured ridge unless it is chosen from the data ("auto")
@@ -139,19 +155,28 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
         ridge = {} if default else {"reg_covar": config.goal_ridge}
         model = thresholds.fit_model(task.train, task.kind, config.restarts, model_seed, config.covariance,
                                      **ridge)
-        tests = tuple(TestScore(i, t, k, thresholds.score(model, x, task.kind))
+        judge = None
+        if task.kind == "goal" and task.analysis != "teacher":
+            judge = LearnConfig(restarts=config.restarts, covariance=config.covariance).fit_judge(
+                list(task.train), judge_seed, float(model.reg_covar))
+        tests = tuple(TestScore(i, t, k, thresholds.score(model, x, task.kind),
+                                None if judge is None else judge.accepts(judge.parts(x)))
                       for (i, t, k), x in zip(task.test_ids, task.test))
-        # Only the training sequences are handed to the calibration (tests check this); its inner
-        # goal models have the fold model's ridge (chosen from the same training sequences).
-        inner = {} if task.kind == "action" else {"reg_covar": float(model.reg_covar)}
-        cal = thresholds.calibrate_threshold(list(task.train), task.kind, config.restarts, cal_seed,
-                                             config.rule, config.covariance, **inner)
+        cal = None
+        if judge is None:
+            # Only the training sequences are handed to the calibration (tests check this); its inner
+            # goal models have the fold model's ridge (chosen from the same training sequences).
+            inner = {} if task.kind == "action" else {"reg_covar": float(model.reg_covar)}
+            cal = thresholds.calibrate_threshold(list(task.train), task.kind, config.restarts, cal_seed,
+                                                 config.rule, config.covariance, **inner)
     except DataError as err:
         raise DataError(f"{where}: {err}") from None
+    tau_c: float | str = JUDGE if judge is not None else float(cal.threshold)  # type: ignore[union-attr]
+    summary = None if judge is None else {"features": list(judge.features.indices), "end": judge.end,
+                                          "course": judge.course}
     return FoldResult(task.analysis, task.skill, task.variant, task.teacher, task.fold, len(task.train),
-                      int(model.n_states), tests,
-                      {"paper": PAPER_THRESHOLDS[task.kind], "calibrated": float(cal.threshold)}, cal,
-                      float(model.reg_covar))
+                      int(model.n_states), tests, {"paper": PAPER_THRESHOLDS[task.kind], "calibrated": tau_c},
+                      cal, float(model.reg_covar), summary)
 
 
 def run_folds(tasks: Sequence[FoldTask], config: CVConfig, n_jobs: int | None = None,

@@ -48,6 +48,9 @@ from keylfd.skill import prepare_actions
 ModelKind = Literal["goal", "action"]
 MODEL_KINDS: tuple[str, ...] = ("goal", "action")
 RULES: tuple[str, ...] = ("paper", "calibrated")
+#: The value of a goal model's "calibrated" rule where the goal judge decides
+#: (:mod:`keylfd.monitoring.judge`: its own thresholds, calibrated on held-out demonstrations).
+JUDGE = "judge"
 PAPER_THRESHOLDS: dict[str, float] = {"goal": GOAL_THRESHOLD, "action": ACTION_THRESHOLD}
 
 

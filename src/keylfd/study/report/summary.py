@@ -3,12 +3,17 @@
 ``summary.<skill>`` holds
 
 - ``execution``: Table 3's execution success rate;
-- ``monitoring.{paper,calibrated,baseline}``: Table 3's monitoring accuracy with tau_p and tau_c, and the
-  class-balance baseline (always answering the majority outcome);
+- ``monitoring.{paper,calibrated,baseline}``: Table 3's monitoring accuracy with the paper's monitor
+  (tau_p) and with the goal judge (tau_c, :mod:`keylfd.monitoring.judge`), and the class-balance
+  baseline (always answering the majority outcome);
 - ``monitoring_benchmark.{median_auc,paper,calibrated}``: the monitoring benchmark
-  (:mod:`keylfd.study.trials.benchmark`), when it ran;
+  (:mod:`keylfd.study.trials.benchmark`), when it ran: the judge's median per-teacher AUC, the paper
+  monitor's and the judge's pooled accuracy; ``monitoring_benchmark.paper_monitor.median_auc`` the
+  paper monitor's median AUC;
 - ``table2a_all.{paper,calibrated}`` / ``table2b_all.{paper,calibrated}``: Table 2's All-column averages
-  (1-vs-rest and within-teacher leave-one-out, goal models from all demonstrations);
+  (1-vs-rest and within-teacher leave-one-out, goal models from all demonstrations; calibrated: held-out
+  demonstrations the fold's goal judge accepts);
+- ``judge.features``: per teacher, the names of the features their goal judge watches;
 - ``execution_planner.<name>``: Table 3's scenes executed with each of the study's planners
   (:mod:`keylfd.execution.planning`; ``alg1`` is the paper's, and ``execution``);
 - with ``--improve``: ``early_stop.{caught_before_end,false_alarms}``, the fraction of failed Table-3
@@ -46,10 +51,14 @@ def skill_summary(results: Mapping[str, Any], skill: str) -> dict[str, Any]:
     }
     bench = entry.get("monitoring_benchmark")
     out["monitoring_benchmark"] = {"median_auc": _get(bench, "median_auc"),
-                                   **{r: _get(bench, "accuracy", r) for r in RULES}}
+                                   **{r: _get(bench, "accuracy", r) for r in RULES},
+                                   "paper_monitor": {
+                                       "median_auc": _get(bench, "paper_monitor", "median_auc")}}
     for analysis in ("table2a", "table2b"):
         out[f"{analysis}_all"] = {r: _get(entry, analysis, "all", "average", r) for r in RULES}
     out["execution_planner"] = dict(entry.get("execution_planner") or {})
+    out["judge"] = {"features": {t: list(j["features"])
+                                 for t, j in (_get(entry, "judge", "per_teacher") or {}).items()}}
     early = _get(results, "beyond", "early_stop", skill, "overall")
     if early is not None:
         out["early_stop"] = {"caught_before_end": early.get("detected_early_rate"),

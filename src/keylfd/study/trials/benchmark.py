@@ -169,37 +169,67 @@ def roc_auc(scores: np.ndarray, labels: np.ndarray) -> float | None:
     return float((greater + 0.5 * ties) / (pos.size * neg.size))
 
 
-def goal_score(model: Any, observations: np.ndarray) -> float:
-    """The goal model's log-likelihood of an execution's observations; ``-inf`` when there are none."""
+def judge_scores(model: Any, observations: np.ndarray) -> tuple[float, float | None, bool | None]:
+    """(paper log-likelihood, judge margin, judge verdict) of one execution; ``-inf`` / failed when unseen.
+
+    The margin is :attr:`keylfd.monitoring.monitor.Verdict.margin` (>= 0: accepted), None (and the
+    verdict None) for a skill without a judge.
+    """
+    has_judge = getattr(model, "judge", None) is not None
     if len(observations) == 0:
-        return -math.inf
-    return float(model.monitor(observations).log_likelihood)
+        return -math.inf, (-math.inf if has_judge else None), (False if has_judge else None)
+    verdict = model.monitor(observations)
+    if verdict.monitor != "judge":
+        return float(verdict.log_likelihood), None, None
+    return float(verdict.log_likelihood), float(verdict.margin), bool(verdict.success)
 
 
 def score_benchmark(runs: Sequence[BenchmarkRun], models: Mapping[str, Any],
-                    calibrated: Mapping[str, float]) -> dict[str, Any]:
-    """The benchmark's results for one skill: ``models`` {teacher: Skill}, ``calibrated`` {teacher: tau_c}."""
+                    calibrated: Mapping[str, float] | None = None) -> dict[str, Any]:
+    """The benchmark's results for one skill, ``models`` {teacher: Skill}.
+
+    ``auc`` / ``median_auc`` and the ``calibrated`` accuracy are the goal judge's (its margin, its
+    verdict); ``paper_monitor`` holds the paper's monitor's AUC (whole-sequence log-likelihood)
+    and ``accuracy.paper`` its accuracy at log tau = -500.  ``calibrated`` {teacher: tau_c}, if
+    given, adds the accuracy of the whole-sequence likelihood against each teacher's calibrated
+    tau (``accuracy.sequence_calibrated``, for comparison with turn 2).
+    """
     labels = np.array([r.success for r in runs], dtype=bool)
     per_teacher: dict[str, Any] = {}
-    correct = {"paper": 0, "calibrated": 0}
+    rules = ("paper", "calibrated") + (("sequence_calibrated",) if calibrated is not None else ())
+    correct = dict.fromkeys(rules, 0)
     judged = 0
     lls: dict[str, list[float | None]] = {}
+    margins: dict[str, list[float | None]] = {}
+    n_obs = np.array([max(len(r.observations), 1) for r in runs])
     for teacher in sorted(models):
-        ll = np.array([goal_score(models[teacher], r.observations) for r in runs])
+        scored = [judge_scores(models[teacher], r.observations) for r in runs]
+        ll = np.array([x[0] for x in scored])
         lls[teacher] = [json_float(v) for v in ll]
-        taus = {"paper": GOAL_THRESHOLD, "calibrated": float(calibrated.get(teacher, GOAL_THRESHOLD))}
+        margins[teacher] = [None if x[1] is None else json_float(x[1]) for x in scored]
+        verdicts = {"paper": ll >= GOAL_THRESHOLD,
+                    "calibrated": np.array([bool(x[2]) for x in scored], dtype=bool)}
+        taus: dict[str, Any] = {"paper": GOAL_THRESHOLD, "calibrated": "judge"}
+        if calibrated is not None:
+            taus["sequence_calibrated"] = float(calibrated.get(teacher, GOAL_THRESHOLD))
+            verdicts["sequence_calibrated"] = ll >= taus["sequence_calibrated"]
         acc = {}
-        for rule, tau in taus.items():
-            hits = int(((ll >= tau) == labels).sum())
+        for rule in rules:
+            hits = int((verdicts[rule] == labels).sum())
             correct[rule] += hits
             acc[rule] = hits / len(runs) if len(runs) else None
         judged += len(runs)
+        margin = np.array([-math.inf if x[1] is None else x[1] for x in scored])
+        judge = getattr(models[teacher], "judge", None)
         # Diagnostic only (not the paper's score): log P(Q) sums one negative term per keyframe, so an
         # execution with fewer observation keyframes scores higher for that reason alone.
-        n_obs = np.array([max(len(r.observations), 1) for r in runs])
-        per_teacher[teacher] = {"auc": roc_auc(ll, labels), "auc_per_keyframe": roc_auc(ll / n_obs, labels),
-                                "accuracy": acc, "thresholds": taus}
+        per_teacher[teacher] = {"auc": roc_auc(margin, labels) if judge is not None else None,
+                                "accuracy": acc, "thresholds": taus,
+                                "paper_monitor": {"auc": roc_auc(ll, labels),
+                                                  "auc_per_keyframe": roc_auc(ll / n_obs, labels)}}
     aucs = [v["auc"] for v in per_teacher.values() if v["auc"] is not None]
+    paper_aucs = [v["paper_monitor"]["auc"] for v in per_teacher.values()
+                  if v["paper_monitor"]["auc"] is not None]
     variants: dict[str, dict[str, int]] = {}
     for r in runs:
         v = variants.setdefault(r.variant, {"executions": 0, "successes": 0})
@@ -210,10 +240,12 @@ def score_benchmark(runs: Sequence[BenchmarkRun], models: Mapping[str, Any],
         "n_unobserved": sum(1 for r in runs if len(r.observations) == 0),
         "per_variant": variants, "per_teacher": per_teacher,
         "median_auc": float(np.median(aucs)) if aucs else None,
+        "paper_monitor": {"median_auc": float(np.median(paper_aucs)) if paper_aucs else None},
         "accuracy": {rule: (n / judged if judged else None) for rule, n in correct.items()},
         "executions": [{"pose": r.pose, "variant": r.variant, "success": r.success,
                         "n_observations": len(r.observations),
-                        "log_likelihood": {t: lls[t][i] for t in lls}} for i, r in enumerate(runs)],
+                        "log_likelihood": {t: lls[t][i] for t in lls},
+                        "judge_margin": {t: margins[t][i] for t in margins}} for i, r in enumerate(runs)],
     }
 
 

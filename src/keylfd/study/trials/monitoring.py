@@ -24,10 +24,10 @@ import numpy as np
 from keylfd.errors import DataError
 from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
-from keylfd.study.crossval.thresholds import json_float
+from keylfd.study.crossval.thresholds import JUDGE, json_float
 
-#: rule -> one log tau for everyone, or {(teacher, skill): log tau}.
-Thresholds = Mapping[str, "float | Mapping[tuple[str, str], float]"]
+#: rule -> one log tau for everyone, {(teacher, skill): log tau}, or :data:`JUDGE`.
+Thresholds = Mapping[str, "float | str | Mapping[tuple[str, str], float]"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,9 @@ class Execution:
         Running log-likelihood after each observation keyframe.
     quantities : dict of str -> float
         Measured outcome quantities (lid angle, beans in the bowl, ...), JSON-serialisable.
+    judge : dict or None
+        The goal judge's verdict, JSON-ready: ``{"success", "margin", "parts", "failed_parts"}``
+        (:func:`judge_entry`); None when the skill had no judge.
     """
 
     teacher: str
@@ -60,6 +63,7 @@ class Execution:
     log_likelihood: float
     running: tuple[float, ...] = ()
     quantities: dict[str, float] = field(default_factory=dict)
+    judge: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         where = f"execution {self.teacher!r}/{self.skill!r} trial {self.trial}"
@@ -85,25 +89,48 @@ class Execution:
                 raise DataError(f"{where}: quantity {key!r} is {value!r} (expected a number)") from None
         object.__setattr__(self, "quantities", quantities)
 
-    def judged(self, threshold: float) -> bool:
-        return bool(self.log_likelihood >= threshold)
+        if self.judge is not None and not isinstance(self.judge.get("success"), bool):
+            raise DataError(f"{where}: judge must hold a boolean 'success', got {self.judge!r}")
+
+    def judged(self, threshold: float | str) -> bool:
+        """Judged successful by log tau ``threshold``, or by the goal judge when it is :data:`JUDGE`."""
+        if threshold == JUDGE:
+            return bool(self.judge is not None and self.judge["success"])
+        return bool(self.log_likelihood >= float(threshold))
 
     def as_dict(self) -> dict[str, object]:
         return {"teacher": self.teacher, "skill": self.skill, "trial": int(self.trial),
                 "pose": list(self.pose) if isinstance(self.pose, tuple) else self.pose,
                 "success": self.success, "log_likelihood": json_float(self.log_likelihood),
                 "running": [json_float(v) for v in self.running],
-                "quantities": {k: json_float(v) for k, v in self.quantities.items()}}
+                "quantities": {k: json_float(v) for k, v in self.quantities.items()},
+                **({} if self.judge is None else {"judge": dict(self.judge)})}
 
 
-def threshold_for(thresholds: Thresholds, rule: str, teacher: str, skill: str) -> float:
-    """The log tau of ``rule`` for (teacher, skill): one value for everyone, or that pair's own."""
+def judge_entry(verdict: Any) -> dict[str, Any] | None:
+    """An Execution's ``judge`` from a :class:`keylfd.monitoring.monitor.Verdict` (None: not a judge's)."""
+    if verdict is None or verdict.monitor != "judge":
+        return None
+    return {"success": bool(verdict.success), "margin": json_float(verdict.margin),
+            "parts": {k: p.as_dict() for k, p in verdict.parts.items()},
+            "failed_parts": list(verdict.failed_parts)}
+
+
+#: An Execution's ``judge`` when the robot saw nothing to judge (judged failed, as by the paper's monitor).
+UNOBSERVED_JUDGE: dict[str, Any] = {"success": False, "margin": None, "parts": {},
+                                    "failed_parts": ["observed"]}
+
+
+def threshold_for(thresholds: Thresholds, rule: str, teacher: str, skill: str) -> float | str:
+    """The log tau of ``rule`` for (teacher, skill): one value for everyone, that pair's own, or JUDGE."""
     value = thresholds[rule]
+    if value == JUDGE:
+        return JUDGE
     if isinstance(value, Mapping):
         if (teacher, skill) not in value:
             raise DataError(f"thresholds[{rule!r}]: no threshold for teacher {teacher!r}, skill {skill!r}")
         value = value[(teacher, skill)]
-    value = float(value)
+    value = float(value)  # type: ignore[arg-type]
     if not math.isfinite(value):
         raise DataError(f"thresholds[{rule!r}] for {teacher!r}/{skill!r}: got {value}, expected a finite log "
                         "tau")

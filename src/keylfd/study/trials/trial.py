@@ -37,7 +37,7 @@ from keylfd.sim.world import World
 from keylfd.robot import STOP
 from keylfd.skill import Skill
 from keylfd.study.seeds import SKILL_CODES, derived_seed
-from keylfd.study.trials.monitoring import Execution
+from keylfd.study.trials.monitoring import UNOBSERVED_JUDGE, Execution, judge_entry
 from keylfd.study.collect.tracking import TrackingPerceiver, yaw_of
 from keylfd.study.collect.watching import wait_for_result
 from keylfd.execution.trajectory import Trajectory
@@ -142,6 +142,9 @@ class TrialOutcome:
         ``NOT_EXECUTED`` when the plan never ran (no keyframe reached): the monitor's verdict is
         then "failed" without a likelihood (``log_likelihood`` is -inf); None when the goal model
         judged the observations.
+    judge : dict or None
+        The skill's goal judge on ``observations`` (:func:`keylfd.study.trials.monitoring.judge_entry`;
+        judged failed when nothing was observed); None without a skill or a judge.
     """
 
     success: bool | None
@@ -154,6 +157,7 @@ class TrialOutcome:
     stopped_at: int | None = None
     true_object_pose: np.ndarray | None = None
     verdict: str | None = None
+    judge: dict | None = None
 
 
 def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
@@ -205,11 +209,14 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
             settle(world, SETTLE_SECONDS[skill])
         outcome = world.outcome() if judge else None
         seen = [o for o in obs if o is not None]
+        judged = None
         if seen and skill_model is not None:
             verdict = skill_model.monitor(np.stack(seen))
-            ll, running = float(verdict.log_likelihood), tuple(verdict.running)
+            ll, running, judged = float(verdict.log_likelihood), tuple(verdict.running), judge_entry(verdict)
         else:  # never seen: the goal model has nothing to accept, the robot judges it failed
             ll, running = -math.inf, ()
+            if skill_model is not None and skill_model.judge is not None:
+                judged = dict(UNOBSERVED_JUDGE)
         q = dict(outcome.quantities) if outcome is not None else {}
         q.update(executed=float(bool(report is not None and report.executed)), n_keyframes=float(len(obs)),
                  n_unobserved=float(len(obs) - len(seen)), object_observed=float(bool(seen)))
@@ -218,7 +225,8 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
         return TrialOutcome(None if outcome is None else bool(outcome.success), ll, running, q,
                             np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped,
                             truth,
-                            None if seen else NOT_OBSERVED if (object_pose is None or obs) else NOT_EXECUTED)
+                            None if seen else NOT_OBSERVED if (object_pose is None or obs) else NOT_EXECUTED,
+                            judged)
     finally:
         world.close()
 
@@ -284,13 +292,15 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
             # nothing moves: the physics judges the untouched scene
             if key not in done and missing is not None:
                 success, ll, running, q = _untouched(skill, pose, trial_seed)
-                done[key] = (success, ll, running, {**q, missing: 0.0}, np.zeros((0, N_FEATURES)))
+                unjudged = None if model is None or model.judge is None else dict(UNOBSERVED_JUDGE)
+                done[key] = (success, ll, running, {**q, missing: 0.0}, np.zeros((0, N_FEATURES)), unjudged)
             elif key not in done:
                 t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
                 q = {**t.quantities, **plan_quantities(model, key)}
-                done[key] = (t.success, t.log_likelihood, t.running, q, t.observations)
-            success, ll, running, q, seen = done[key]
-            batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q)))
+                done[key] = (t.success, t.log_likelihood, t.running, q, t.observations, t.judge)
+            success, ll, running, q, seen, judged = done[key]
+            batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q),
+                                                    judged))
             if name == "alg1":
                 batch.observations.append(seen)
                 batch.executions.append(batch.by_planner[name][-1])
