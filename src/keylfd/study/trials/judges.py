@@ -1,7 +1,8 @@
 """What each teacher's goal judge watches, into the results dict (issue 19: the report shows it).
 
 Adds ``results["skills"][skill]["judge"]`` = ``{"per_teacher": {t: {"features": [names], "indices",
-"effects", "end", "course", "n_states"}}}`` from the skills the robot trials learned
+"effects", "end", "course", "n_states", "progress"}}}`` (``progress``: early stop's thresholds on the
+judge's running course score, :class:`keylfd.monitoring.monitor.ProgressThreshold` as a dict) from the skills the robot trials learned
 (:class:`keylfd.study.trials.trial.TrialBatch` ``model``); a teacher whose skill has no judge is left out.
 """
 
@@ -19,7 +20,8 @@ def judge_block(judge: Any) -> dict[str, Any]:
     """One judge's chosen features (names and indices), their effect sizes and both thresholds."""
     return {"features": judge.features.names(FEATURE_NAMES), "indices": list(judge.features.indices),
             "effects": [json_score(e) for e in judge.features.effects], "end": float(judge.end),
-            "course": float(judge.course), "n_states": int(judge.model.n_states)}
+            "course": float(judge.course), "n_states": int(judge.model.n_states),
+            "progress": None if judge.progress is None else judge.progress.as_dict()}
 
 
 def add_judge_results(results: MutableMapping[str, Any], batches: Iterable[TrialBatch]) -> None:

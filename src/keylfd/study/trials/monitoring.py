@@ -107,18 +107,22 @@ class Execution:
                 **({} if self.judge is None else {"judge": dict(self.judge)})}
 
 
-def judge_entry(verdict: Any) -> dict[str, Any] | None:
-    """An Execution's ``judge`` from a :class:`keylfd.monitoring.monitor.Verdict` (None: not a judge's)."""
+def judge_entry(verdict: Any, running: Any = ()) -> dict[str, Any] | None:
+    """An Execution's ``judge`` from a :class:`keylfd.monitoring.monitor.Verdict` (None: not a judge's).
+
+    ``running``: the judge's running course score after each observation (what early stop compares
+    with the judge's progress thresholds, :meth:`keylfd.monitoring.judge.GoalJudge.running`).
+    """
     if verdict is None or verdict.monitor != "judge":
         return None
     return {"success": bool(verdict.success), "margin": json_float(verdict.margin),
             "parts": {k: p.as_dict() for k, p in verdict.parts.items()},
-            "failed_parts": list(verdict.failed_parts)}
+            "failed_parts": list(verdict.failed_parts), "running": [json_float(v) for v in running]}
 
 
 #: An Execution's ``judge`` when the robot saw nothing to judge (judged failed, as by the paper's monitor).
 UNOBSERVED_JUDGE: dict[str, Any] = {"success": False, "margin": None, "parts": {},
-                                    "failed_parts": ["observed"]}
+                                    "failed_parts": ["observed"], "running": []}
 
 
 def threshold_for(thresholds: Thresholds, rule: str, teacher: str, skill: str) -> float | str:

@@ -212,7 +212,9 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
         judged = None
         if seen and skill_model is not None:
             verdict = skill_model.monitor(np.stack(seen))
-            ll, running, judged = float(verdict.log_likelihood), tuple(verdict.running), judge_entry(verdict)
+            ll, running = float(verdict.log_likelihood), tuple(verdict.running)
+            judged = judge_entry(verdict, () if skill_model.judge is None else
+                                 skill_model.judge.running(np.stack(seen)))
         else:  # never seen: the goal model has nothing to accept, the robot judges it failed
             ll, running = -math.inf, ()
             if skill_model is not None and skill_model.judge is not None:
