@@ -2,8 +2,9 @@
 
 Adds ``results["skills"][skill]["judge"]`` = ``{"per_teacher": {t: {"features": [names], "indices",
 "effects", "end", "course", "n_states", "progress"}}}`` (``progress``: early stop's thresholds on the
-judge's running course score, :class:`keylfd.monitoring.monitor.ProgressThreshold` as a dict) from the skills the robot trials learned
-(:class:`keylfd.study.trials.trial.TrialBatch` ``model``); a teacher whose skill has no judge is left out.
+judge's running course score, :class:`keylfd.monitoring.monitor.ProgressThreshold` as a dict) from the
+skills the robot trials learned (:class:`keylfd.study.trials.trial.TrialBatch` ``model``); a teacher whose
+skill has no judge is left out.
 """
 
 from __future__ import annotations
