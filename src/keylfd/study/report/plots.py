@@ -110,6 +110,8 @@ def plot_loglik(results: Mapping[str, Any], path: str | os.PathLike) -> Path:
         for rule, (colour, style) in RULE_STYLES.items():
             per = entry["monitoring"][rule]["per_teacher"]
             for k, t in enumerate(names):
+                if isinstance(per[t]["threshold"], str):  # the goal judge: no log tau on this axis
+                    continue
                 ax.hlines(per[t]["threshold"], k - 0.4, k + 0.4, colors=colour, linestyles=style,
                           label=f"{rule} log τ" if k == 0 else None)
         ax.set_yscale("symlog", linthresh=100.0)

@@ -133,6 +133,18 @@ def reading(results: Mapping[str, Any]) -> list[str]:
     return out
 
 
+def judge_lines(results: Mapping[str, Any]) -> list[str]:
+    """One line per skill and teacher: the features their goal judge watches and its thresholds."""
+    out = []
+    for skill, entry in results["skills"].items():
+        for t, j in (entry.get("judge") or {}).get("per_teacher", {}).items():
+            feats = ", ".join(f"{n} ({'∞' if e is None else f'{e:.1f}'})"
+                              for n, e in zip(j["features"], j["effects"]))
+            out.append(f"{skill}, {t}: {feats}; end state ≥ {j['end']:.2f}, course ≥ {j['course']:.2f} "
+                       f"nats per keyframe, {j['n_states']} states.")
+    return out
+
+
 def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> list[tuple]:
     meta = results["meta"]
     blocks: list[tuple] = [
@@ -141,7 +153,10 @@ def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> l
               f"{meta['versions'].get('numpy')}, scipy {meta['versions'].get('scipy')}, Python "
               f"{meta['versions'].get('python')}. Thresholds: τp (paper) is log τ = "
               f"{meta['threshold_rules']['paper']['goal']:g} (goal) / "
-              f"{meta['threshold_rules']['paper']['action']:g} (action); τc (calibrated) is "
+              f"{meta['threshold_rules']['paper']['action']:g} (action); τc (calibrated) is, for goal "
+              "models, the goal judge (the end state and the per-keyframe course in the features the "
+              "teacher's demonstrations change, each against a threshold from held-out demonstrations: "
+              "keylfd.monitoring.judge), for action models "
               f"{meta['threshold_rules']['calibrated'].get('formula', '')}. Accuracies in %; the paper's "
               "columns are the published numbers of the participant paired by position with our teacher "
               "(for layout only; only averages compare)."),
@@ -153,6 +168,13 @@ def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> l
                          "scripted expert and failure variants of its keyframes, executed and observed as a "
                          "Table-3 trial, labelled by physics (keylfd.study.trials.benchmark)."),
                    ("ul", benchmark_lines(results))]
+    watched = judge_lines(results)
+    if watched:
+        blocks += [("h2", "What each goal judge watches"),
+                   ("p", "Features chosen from each teacher's demonstrations alone: those whose mean moves "
+                         "between the first and the last goal keyframe by at least 3 pooled standard "
+                         "deviations (effect size in brackets; keylfd.hmm.features)."),
+                   ("ul", watched)]
     blocks.append(("h2", "Tables"))
     for t in all_tables(results):
         blocks.append(("table", t))
