@@ -17,6 +17,7 @@ from keylfd.study.crossval.analysis import (cross_validate, one_vs_rest, teacher
 from keylfd.study.trials.monitoring import Execution, monitoring_stats
 from keylfd.ridge import choose_ridge
 from keylfd.study.crossval.thresholds import CalibrationRule, calibrate_threshold, fit_model, score
+from keylfd.config import LearnConfig
 from keylfd.data.synthetic import synthetic_demoset
 
 RESTARTS = 2
@@ -70,11 +71,16 @@ def test_accuracies_match_the_fold_scores(far_results):
     for analysis, summary in far_results.items():
         for variant, v in summary.items():
             for t, row in v["per_teacher"].items():
-                tests = [(s["log_likelihood"], f["thresholds"]) for f in v["folds"] if f["teacher"] == t
-                         for s in f["tests"]]
+                tests = [(s["log_likelihood"], f["thresholds"], s["recognised"]) for f in v["folds"]
+                         if f["teacher"] == t for s in f["tests"]]
                 for rule in ("paper", "calibrated"):
-                    ok = [ll is not None and ll >= th[rule] for ll, th in tests]
+                    ok = [rec[rule] for _, _, rec in tests]
                     assert row[rule] == pytest.approx(sum(ok) / len(ok)), (analysis, variant, t, rule)
+                    if th_is_tau := all(not isinstance(th[rule], str) for _, th, _ in tests):
+                        # a log tau (paper; calibrated action folds): recognised = log-likelihood >= tau
+                        assert ok == [ll is not None and ll >= th[rule] for ll, th, _ in tests]
+                    # tau_c of a goal fold is its goal judge (keylfd.monitoring.judge)
+                    assert th_is_tau or (rule == "calibrated" and variant != "action")
     json.dumps(far_results, allow_nan=False)
 
 
@@ -121,25 +127,34 @@ def test_calibration_only_sees_the_training_set(monkeypatch):
             index_of[d.actions().tobytes()] = i
     current: dict = {}
     calls = []
-    run_fold, calibrate = folds.run_fold, thresholds.calibrate_threshold
+    run_fold, calibrate, fit_judge = folds.run_fold, thresholds.calibrate_threshold, LearnConfig.fit_judge
 
     def spy_run(task, config):
         current["task"] = task
         return run_fold(task, config)
 
-    def spy_calibrate(seqs, *args, **kwargs):
+    def check(seqs):
         task = current["task"]
         seen = {index_of[np.asarray(s).tobytes()] for s in seqs}
         tested = {i for i, _, _ in task.test_ids}
         calls.append((task.analysis, task.variant, seen, tested))
         assert seen.isdisjoint(tested)
         assert seen == {index_of[np.asarray(s).tobytes()] for s in task.train}
+
+    def spy_calibrate(seqs, *args, **kwargs):
+        check(seqs)
         return calibrate(seqs, *args, **kwargs)
+
+    def spy_judge(self, seqs, *args, **kwargs):  # the goal folds' tau_c: the judge, from the training set only
+        check(seqs)
+        return fit_judge(self, seqs, *args, **kwargs)
 
     monkeypatch.setattr(folds, "run_fold", spy_run)
     monkeypatch.setattr(thresholds, "calibrate_threshold", spy_calibrate)
+    monkeypatch.setattr(LearnConfig, "fit_judge", spy_judge)
     cross_validate(ds, restarts=1, seed=0, n_jobs=1)
     assert {c[0] for c in calls} == {"aggregate", "table2a", "table2b"}
+    assert {c[1] for c in calls} == {"all", "reduced", "action"}
     teacher_of = {i: d.teacher for i, d in enumerate(ds)}
     for analysis, variant, seen, tested in calls:
         if analysis == "table2b":  # the rest of the teacher's demonstrations, the left-out one excluded
@@ -158,6 +173,9 @@ def test_calibrated_threshold_does_not_depend_on_the_test_teachers():
         th_near = near["close_box"][variant]["per_teacher"]["a"]["thresholds"]
         th_far = far["close_box"][variant]["per_teacher"]["a"]["thresholds"]
         assert th_near == th_far
+        (judge_near,) = [f["judge"] for f in near["close_box"][variant]["folds"] if f["teacher"] == "a"]
+        (judge_far,) = [f["judge"] for f in far["close_box"][variant]["folds"] if f["teacher"] == "a"]
+        assert judge_near == judge_far  # the same features and thresholds
         assert near["close_box"][variant]["per_teacher"]["a"]["calibrated"] == 1.0
         assert far["close_box"][variant]["per_teacher"]["a"]["calibrated"] == 0.0
 
