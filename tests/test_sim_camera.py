@@ -253,6 +253,7 @@ def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(sk
         for factor in (1.0, 0.7, 1.3 / 0.7):  # default, 0.7 and 1.3 times the default light
             _scale_lights(w, factor)
             w.camera.reseed(w.seed)  # the same depth noise: only the light differs
+            w.camera.unlock_exposure()  # a new warm-up under the new light (World.reset does this)
             cloud = w.capture().cloud
             obj = _object_pixels(w, _OBJECT_BODIES[skill]) & np.isfinite(cloud.xyz[..., 2])
             table = fit_table(cloud.xyz, cloud.viewpoint, random_state=0)
@@ -264,4 +265,47 @@ def test_colour_features_hardly_change_with_thirty_percent_more_or_less_light(sk
         for idx in found[1:]:
             assert len(np.setxor1d(idx, found[0])) <= 0.01 * len(found[0])
     finally:
+        w.close()
+
+
+def test_the_exposure_is_held_per_scene_an_unchanged_object_keeps_its_colour():
+    """Metered at the scene's first frame and held until reset: with the arm over the table and the teacher
+    leaning in beside the box (covering a third of the view), the box's pixels that stay in view are the same
+    bytes, and none saturates; metered per frame (``lock=False``, the camera before issue 19) the same pixels
+    move by tens of levels, since the metered median falls on the sleeve.  A reset meters again: with the
+    lights at 70 % the held gain darkens the image, the next scene's gain brings it back."""
+    from keylfd.sim.camera import Exposure, OverheadCamera
+    from keylfd.sim.scenes import make_scene
+    from keylfd.sim.scenes.teacher_hand import WithTeacherHand
+    from keylfd.sim.world import CAMERA_NAME
+
+    w = World(WithTeacherHand(make_scene("close_box", 1, seed=1)), seed=1)
+    per_frame = OverheadCamera(w.handle, CAMERA_NAME, exposure=Exposure(lock=False))
+    try:
+        box = _object_pixels(w, _OBJECT_BODIES["close_box"])
+        held, metered = w.camera.render()[0], per_frame.render()[0]
+        gain = w.camera.gain
+        assert gain is not None and per_frame.gain is None
+        np.testing.assert_array_equal(held, metered)  # the same first frame
+        obj = w.object_pose()
+        w.move_to(np.concatenate([obj[:3] + [0.1, -0.1, 0.45], w.ee_pose()[3:]]))  # high above the open lid
+        w.scene.place_body(w, obj[:3] + [-0.2, 0.4, 0.35])
+        still = box & _object_pixels(w, _OBJECT_BODIES["close_box"])
+        assert still.sum() > 0.5 * box.sum()
+        now, now_metered = w.camera.render()[0], per_frame.render()[0]
+        assert w.camera.gain == gain
+        np.testing.assert_array_equal(now[still], held[still])
+        assert not (now[still] == 255).any()
+        luma = np.array([0.299, 0.587, 0.114])
+        assert (np.abs(now_metered[still].astype(float) - metered[still]) @ luma).mean() > 10.0
+
+        _scale_lights(w, 0.7)
+        dim = w.camera.render()[0]
+        assert (held[box].astype(float) - dim[box]).mean() > 5.0, "the held gain does not follow the light"
+        w.reset()
+        again = w.camera.render()[0]
+        assert w.camera.gain == pytest.approx(gain / 0.7, rel=0.02)
+        assert np.abs(again[box].astype(float) - held[box]).mean() < 2.0
+    finally:
+        per_frame.close()
         w.close()

@@ -25,6 +25,15 @@ scene's lights (:mod:`keylfd.sim.workplace`) leave headroom in the render, so
 that nothing clips there even with 30 % more light, and the exposure brings the
 image back: colours depend on the objects, not on how bright the room is, and
 the white bowl (albedo 0.92) is no flat white square.
+
+The exposure is metered once per scene and then held (``Exposure.lock``), as a
+set-up for colour measurement locks a camera's auto-exposure after its warm-up
+(OpenNI's ``setAutoExposureEnabled(false)``, librealsense's
+``RS2_OPTION_ENABLE_AUTO_EXPOSURE = 0``): the gain is computed at the first
+frame rendered after the World is built or reset and kept until the next
+reset.  Metered anew in every frame, the gain followed whatever entered the
+view -- the arm over the bowl lowered the metered median and brightened every
+unchanged object with it -- so an object's colour carried the arm's position.
 """
 
 from __future__ import annotations
@@ -95,8 +104,9 @@ class Exposure:
     then a highlight knee instead of a hard clip.
 
     The median (not the mean) meters the scene the way a camera's matrix metering
-    does for a table top: the table and floor fill most of the view, so an arm or a
-    hand entering it hardly changes the gain.  Values up to ``knee`` stay linear;
+    does for a table top: the table and floor fill most of the view.  Still, an arm
+    over the object changes the median by some per cent, so by default the camera
+    meters once per scene and holds that gain (``lock``).  Values up to ``knee`` stay linear;
     above it they are compressed smoothly towards 255 (``knee + (255 - knee)(1 -
     exp(-(x - knee) / (255 - knee)))``, rounding to 255 only for x above ~1.9 x 255), as a
     camera's tone curve rolls highlights off: a white bowl keeps its shading and
@@ -112,12 +122,17 @@ class Exposure:
         Start of the highlight roll-off (0..255).
     min_gain, max_gain : float
         Range of the gain (a real sensor's exposure time and analogue gain are bounded).
+    lock : bool
+        Meter at the first frame of a scene and hold the gain until the camera is
+        unlocked (:meth:`OverheadCamera.unlock_exposure`, called by ``World.reset``);
+        False meters every frame.
     """
 
     target: float = 166.0
     knee: float = 192.0
     min_gain: float = 0.25
     max_gain: float = 4.0
+    lock: bool = True
 
     def gain(self, rgb: np.ndarray) -> float:
         """The gain for an image (H, W, 3) uint8."""
@@ -132,9 +147,9 @@ class Exposure:
         k, room = np.float32(self.knee), np.float32(255.0 - self.knee)
         return np.where(x <= k, x, k + room * (1.0 - np.exp(-(x - k) / room)))
 
-    def apply(self, rgb: np.ndarray) -> np.ndarray:
-        """The exposed image, uint8 (H, W, 3)."""
-        x = rgb.astype(np.float32) * np.float32(self.gain(rgb))
+    def apply(self, rgb: np.ndarray, gain: float | None = None) -> np.ndarray:
+        """The exposed image, uint8 (H, W, 3), with ``gain`` (default: metered on ``rgb``)."""
+        x = rgb.astype(np.float32) * np.float32(self.gain(rgb) if gain is None else gain)
         return np.clip(np.rint(self.tone(x)), 0, 255).astype(np.uint8)
 
 
@@ -161,6 +176,11 @@ class OverheadCamera:
         None gives the renderer's exact depth.
     exposure : Exposure or None
         None gives the renderer's colours as they are (fixed exposure).
+
+    Attributes
+    ----------
+    gain : float or None
+        The exposure gain held for this scene (None until the first frame, or without ``lock``).
     """
 
     def __init__(self, handle: WorldHandle, name: str, noise: DepthNoise | None = DepthNoise(),
@@ -186,11 +206,16 @@ class OverheadCamera:
         self._option = mujoco.MjvOption()
         fovy = float(handle.model.cam_fovy[self.cam_id])
         self.intrinsics = intrinsics_from_fovy(self.width, self.height, fovy)
+        self.gain: float | None = None
         self.reseed(handle.seed)
 
     def reseed(self, seed: int) -> None:
         """Restart the noise stream (called by ``World.reset``)."""
         self.rng = np.random.default_rng([int(seed), 0xCA3E7A])
+
+    def unlock_exposure(self) -> None:
+        """Meter the exposure again at the next frame and hold it from then on (a new scene's warm-up)."""
+        self.gain = None
 
     def pose(self) -> np.ndarray:
         """Camera-to-robot transform, shape (4, 4), OpenCV axes (x right, y down, z forward)."""
@@ -201,14 +226,21 @@ class OverheadCamera:
         return m
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        """RGB (H, W, 3) uint8 after the auto-exposure; exact depth (H, W), metres along the optical axis."""
+        """RGB (H, W, 3) uint8 after the exposure; exact depth (H, W), metres along the optical axis.
+
+        The first frame after construction or :meth:`unlock_exposure` meters the gain; with
+        ``Exposure.lock`` later frames reuse it.
+        """
         w, r = self.handle, self.renderer
         mujoco.mj_kinematics(w.model, w.data)
         mujoco.mj_camlight(w.model, w.data)
         r.update_scene(w.data, camera=self.cam_id, scene_option=self._option)
         rgb = r.render().copy()
         if self.exposure is not None:
-            rgb = self.exposure.apply(rgb)
+            gain = self.gain if self.gain is not None else self.exposure.gain(rgb)
+            if self.exposure.lock:
+                self.gain = gain
+            rgb = self.exposure.apply(rgb, gain)
         r.enable_depth_rendering()
         try:
             depth = r.render().astype(np.float64)

@@ -165,6 +165,7 @@ class World:
         self._warnings = [int(d.warning[w].number) for w in _BAD_WARNINGS]
         if self._camera is not None:
             self._camera.reseed(self.seed)
+            self._camera.unlock_exposure()  # a new scene: the camera meters it at its first frame
 
     def _set_fingers(self, value: float) -> None:
         """Put the fingers at the gripper set-point ``value`` directly (joint or fixed-tendon actuators)."""
