@@ -7,17 +7,23 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from sklearn.metrics import roc_auc_score  # noqa: E402
 
-from keylfd.study.trials.benchmark import (VARIANTS, BenchmarkRun, benchmark_items, roc_auc,  # noqa: E402
-                                    run_benchmark_item, score_benchmark, variant_keyframes)
+from keylfd.study.trials.benchmark import (NUDGE, RUNS_PER_FAILURE, STREAM_AHEAD, VARIANTS,  # noqa: E402
+                                           BenchmarkRun, benchmark_items, roc_auc, run_benchmark_item,
+                                           score_benchmark, variant_keyframes)
 from keylfd.study.report.summary import build_summary, summary_lines  # noqa: E402
 
 
 def test_items_are_balanced_by_intent_and_seeded_by_identity():
     items = benchmark_items(["close_box", "pour"], seed=0)
-    for skill in ("close_box", "pour"):
+    for skill, near_miss in (("close_box", "nudged"), ("pour", "rim")):
         mine = [i for i in items if i[0] == skill]
-        assert len(mine) == 3 * 2 * (len(VARIANTS[skill]) - 1)
-        assert sum(i[3] == "expert" for i in mine) == len(mine) // 2
+        failures = [v for v in VARIANTS[skill] if v != "expert"]
+        assert near_miss in failures and len(failures) == 4
+        assert len(mine) == 3 * 2 * RUNS_PER_FAILURE * len(failures) == 48
+        for pose in (1, 2, 3):
+            at = [i[3] for i in mine if i[1] == pose]
+            assert at.count("expert") == len(at) // 2 == 8
+            assert all(at.count(v) == RUNS_PER_FAILURE for v in failures)
     assert len({i[4] for i in items}) == len(items)
     assert benchmark_items(["pour"], seed=0) == [i for i in items if i[0] == "pour"]
     for skill, variants in VARIANTS.items():
@@ -26,8 +32,40 @@ def test_items_are_balanced_by_intent_and_seeded_by_identity():
             assert kf.ndim == 2 and kf.shape[1] == 7 and np.isfinite(kf).all()
 
 
+def test_near_misses_are_the_expert_changed_at_its_end():
+    from keylfd.sim.scenes import close_box, pour
+
+    expert, nudged = variant_keyframes("close_box", "expert"), variant_keyframes("close_box", "nudged")
+    np.testing.assert_array_equal(nudged[:len(expert)], expert)  # the lid closed as the expert does
+    back = nudged[len(expert):] + np.r_[close_box.object_offset(), np.zeros(4)]  # box coordinates
+    assert np.all(back[1:, 2] < 0.1) and np.all(back[:, 0] < -close_box.SIZE[0] / 2 + NUDGE)  # low, behind
+    assert back[2, 0] - back[1, 0] > NUDGE  # the push, from clear of the wall to NUDGE past it
+    expert, rim = variant_keyframes("pour", "expert"), variant_keyframes("pour", "rim")
+    np.testing.assert_allclose(rim[:, 3:], expert[:, 3:])
+    # moved along the bowl's y, where the opening turns (yaw 90 deg): stream onto the far rim
+    shift = pour.BOWL_SIZE[0] / 2 - STREAM_AHEAD
+    np.testing.assert_allclose(rim[:, :3] - expert[:, :3], np.tile([0.0, shift, 0.0], (len(rim), 1)),
+                               atol=1e-12)
+
+
+def test_near_misses_are_failures_by_physics_close_to_success():
+    """nudged: lid shut, box upright, moved past the 3 cm allowance; rim: some beans in the bowl, too few."""
+    from keylfd.sim.scenes import close_box, pour
+
+    items = {(i[0], i[1], i[3]): i for i in benchmark_items(["close_box", "pour"], seed=0)}
+    box = run_benchmark_item(items[("close_box", 1, "nudged")])
+    q = box.quantities
+    assert not box.success
+    assert q["lid_angle_deg"] < close_box.CLOSED_DEG and q["box_tilt_deg"] < close_box.MAX_TILT_DEG
+    assert close_box.MAX_SHIFT <= q["box_shift_m"] <= 2 * NUDGE
+    beans = run_benchmark_item(items[("pour", 1, "rim")])
+    assert not beans.success and 0.1 < beans.quantities["fraction_in_bowl"] < pour.SUCCESS_FRACTION
+
+
 def test_labels_come_from_physics_expert_pours_and_an_upright_cup_does_not():
-    items = {(i[1], i[3]): i for i in benchmark_items(["pour"], seed=0) if i[2] in (0, 3)}
+    items = {}
+    for i in benchmark_items(["pour"], seed=0):
+        items.setdefault((i[1], i[3]), i)  # the first run of each variant at each pose
     expert = run_benchmark_item(items[(1, "expert")])
     upright = run_benchmark_item(items[(1, "no_tilt")])
     assert expert.success and expert.quantities["fraction_in_bowl"] > 0.5

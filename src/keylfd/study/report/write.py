@@ -150,8 +150,9 @@ def _blocks(results: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> l
     if has_benchmark(results):
         blocks += [("h2", "Monitoring benchmark"),
                    ("p", "Every teacher's goal model judges the same robot executions at every pose: the "
-                         "scripted expert and failure variants of its keyframes, executed and observed as a "
-                         "Table-3 trial, labelled by physics (keylfd.study.trials.benchmark)."),
+                         "scripted expert and failure variants of its keyframes (near misses among them), "
+                         "executed and observed as a Table-3 trial, labelled by physics "
+                         "(keylfd.study.trials.benchmark)."),
                    ("ul", benchmark_lines(results))]
     blocks.append(("h2", "Tables"))
     for t in all_tables(results):

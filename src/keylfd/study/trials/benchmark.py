@@ -14,20 +14,30 @@ close_box
     tilting the box); ``short_push`` (the lid pushed only part way, not past
     vertical, then the hand retreats: the lid falls back open);
     ``half_open`` (the push stops part way and the hand stays there, holding
-    the lid half open).
+    the lid half open); ``nudged``, a near miss (the expert closes the lid,
+    then on its way out pushes the box :data:`NUDGE` = 5 cm along the table
+    from behind: the lid is shut and the box upright, but it moved more than
+    the predicate's 3 cm).  A lid left a few degrees open is no plan variant:
+    pushed past vertical, the lid falls shut under gravity ahead of the hand,
+    and a hand cannot hold it open from behind.
 pour
     ``expert``; ``no_tilt`` (the cup goes over the bowl upright and back);
     ``small_tilt`` (30°: too little for the beans to run); ``beside`` (the
-    full pour, 25 cm short of the bowl).
+    full pour, 25 cm short of the bowl); ``rim``, a near miss (the full pour
+    moved so that the stream lands on the bowl's far rim: the expert's
+    stream crosses the rim's height :data:`STREAM_AHEAD` = 6 cm ahead of the
+    tool point, so the pour moves half the bowl's width minus that; part of
+    the beans falls in, the rest outside).
 
 Each execution runs exactly as a Table-3 trial (:func:`keylfd.study.trials.trial.run_trial`:
 a fresh world at the pose with the trial's seeded jitter, the object perceived,
 the plan placed in the *perceived* object frame, the object observed at every
 keyframe by the same perceiver, the physics predicate read after settling).
 The label is the predicate's outcome, never the variant's intent: a failure
-variant that happens to succeed is a success.  Per pose, one run of each
-failure variant and as many expert runs (each with its own scene jitter), so
-the intended split is balanced: 6 executions per pose and skill.
+variant that happens to succeed is a success.  Per pose,
+:data:`RUNS_PER_FAILURE` = 2 runs of each failure variant and as many expert
+runs, each with its own scene jitter, so the intended split is balanced:
+16 executions per pose, 48 per skill.
 
 Scores: each teacher's goal model (the one monitoring their Table-3 trials)
 gives log P(Q; M_G) of every execution's observations (``-inf`` for an
@@ -54,19 +64,32 @@ import numpy as np
 from keylfd.execution import poses
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
 from keylfd.sim import expert
+from keylfd.sim.scenes import close_box, pour
 from keylfd.study.crossval.thresholds import json_float
 from keylfd.study.trials.trial import ANGULAR_SPEED, TRIAL_POSES, V_AVG, run_trial
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.study.parallel import map_tasks, quiet_worker
 from keylfd.execution.trajectory import Trajectory, spline
 
-#: Expert keyframe options per variant (module docstring); "stop_x" / "hold": :func:`close_box_stopped`.
+#: How far (m) the near miss ``nudged`` pushes the box past touching its back wall: the predicate
+#: allows 3 cm (:data:`keylfd.sim.scenes.close_box.MAX_SHIFT`).
+NUDGE = 0.05
+#: Where the expert's bean stream crosses the height of the bowl's rim, ahead of the tool point
+#: along the direction the cup's opening turns to (m): 5.8-6.2 cm at the three poses (bean
+#: centres followed through an expert pour per pose, 1 cm spread).
+STREAM_AHEAD = 0.06
+#: Expert keyframe options per variant (module docstring); "stop_x" / "hold": :func:`close_box_stopped`,
+#: "nudge": :func:`close_box_nudged`.
 VARIANTS: dict[str, dict[str, dict[str, Any]]] = {
     "close_box": {"expert": {}, "low_arc": {"clearance": False}, "short_push": {"stop_x": -0.20},
-                  "half_open": {"stop_x": -0.15, "hold": True}},
+                  "half_open": {"stop_x": -0.15, "hold": True}, "nudged": {"nudge": NUDGE}},
     "pour": {"expert": {}, "no_tilt": {"tilt_deg": 0.0}, "small_tilt": {"tilt_deg": 30.0},
-             "beside": {"back": 0.25}},
+             "beside": {"back": 0.25},
+             # "back" < 0 moves the pour forward: the stream, STREAM_AHEAD in front, onto the far rim.
+             "rim": {"back": STREAM_AHEAD - float(pour.BOWL_SIZE[0]) / 2}},
 }
+#: Runs of each failure variant per pose (each with its own scene jitter); as many expert runs in all.
+RUNS_PER_FAILURE = 2
 #: Seed offset of benchmark executions in derived seeds (trials use 100 + k).
 SEED_OFFSET = 700
 
@@ -87,11 +110,33 @@ def close_box_stopped(stop_x: float, hold: bool = False) -> np.ndarray:
     return np.vstack([kf[:2], push] if hold else [kf[:2], push, up])
 
 
+def close_box_nudged(nudge: float) -> np.ndarray:
+    """The expert's close_box keyframes, then the box pushed ``nudge`` (m) along the table from behind.
+
+    Object frame.  After the expert's retreat the hand goes back over the hinge, down behind the
+    box to 5 cm above the table, forward until its fingertips (their front ~1.2 cm ahead of the
+    tool point) have gone ``nudge`` past the back wall's plane, and back 4 cm.  The lid stays shut:
+    the push is low on the wall, under the hinge.
+    """
+    kf = expert.close_box_keyframes()
+    offset = np.asarray(close_box.object_offset())
+    rot = kf[-1, 3:]
+    wall = -close_box.SIZE[0] / 2 - 0.012  # tool-point x (box coordinates) at first contact
+
+    def at(x: float, z: float) -> np.ndarray:
+        return np.concatenate([np.subtract([x, 0.0, z], offset), rot])
+
+    behind = [at(-0.22, 0.35), at(-0.22, 0.05)]
+    return np.vstack([kf, *behind, at(wall + nudge, 0.05), at(wall + nudge - 0.04, 0.05)])
+
+
 def variant_keyframes(skill: str, variant: str) -> np.ndarray:
     """Object-frame keyframes (K, 7) of one benchmark variant."""
     options = dict(VARIANTS[skill][variant])
     if "stop_x" in options:
         return close_box_stopped(float(options["stop_x"]), bool(options.get("hold", False)))
+    if "nudge" in options:
+        return close_box_nudged(float(options["nudge"]))
     return expert.expert_keyframes(skill, **options)
 
 
@@ -128,7 +173,7 @@ def benchmark_items(skills: Sequence[str], seed: int) -> list[tuple[str, int, in
     """(skill, pose, index, variant, seed) of every benchmark execution."""
     items = []
     for skill in skills:
-        failures = [v for v in VARIANTS[skill] if v != "expert"]
+        failures = [v for v in VARIANTS[skill] if v != "expert" for _ in range(RUNS_PER_FAILURE)]
         plan = ["expert"] * len(failures) + failures
         for pose in TRIAL_POSES:
             for i, variant in enumerate(plan):
