@@ -6,7 +6,7 @@ EXTRAS_RUN  := sim,study
 EXTRAS_TEST := sim,speech,web,study,ros,test
 export MUJOCO_GL ?= egl
 
-.PHONY: run test lint apt bench venv clean
+.PHONY: run test test-all lint apt bench venv clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -26,6 +26,12 @@ test: venv apt
 	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST)]"
 	$(LINT)
 	$(BIN)/python -m pytest -q
+
+# make test and the tests it leaves out (marked slow: pyproject.toml's addopts deselects them).
+test-all: venv apt
+	$(BIN)/python -m pip install -q -e ".[$(EXTRAS_TEST)]"
+	$(LINT)
+	$(BIN)/python -m pytest -q -m ""
 
 # What `make test` checks before the tests: ruff on everything, mypy on the core (pyproject.toml).
 LINT = $(BIN)/ruff check src tests benchmarks examples docs && $(BIN)/mypy

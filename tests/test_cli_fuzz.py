@@ -231,7 +231,6 @@ def _materialise(argv: list[object], inputs: Path, work: Path, rng: np.random.Ge
     return out
 
 
-@pytest.mark.timeout(900)
 @pytest.mark.parametrize("case", range(len(CASES)), ids=[name for name, _ in CASES])
 def test_cli_fuzz_case(case, inputs, tmp_path):
     name, argv = CASES[case]

@@ -15,15 +15,32 @@ from keylfd.study.beyond.experiments import split_timings  # noqa: E402
 from keylfd.study.report.write import write_report  # noqa: E402
 from keylfd.study.results import read_results  # noqa: E402
 from keylfd.study.run import StudyConfig, run_study  # noqa: E402
+from keylfd.study.trials import benchmark  # noqa: E402
+from keylfd.study.trials.benchmark import VARIANTS, benchmark_items  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
+
+
+def one_run_of_each_variant(skills, seed):
+    """The benchmark's first execution of every variant at pose 1 (5 of close_box's 48)."""
+    first: dict = {}
+    for item in benchmark_items(skills, seed):
+        if item[1] == 1:
+            first.setdefault((item[0], item[3]), item)
+    return list(first.values())
 
 
 @pytest.fixture(scope="module")
 def improved(tmp_path_factory):
     out = tmp_path_factory.mktemp("beyond")
     config = StudyConfig(n_teachers=2, n_trials=2, seed=1, restarts=2, skills=("close_box",), practice=False)
-    run = run_study(config, out, jobs=2, progress=False, beyond=BeyondConfig(rounds=1, per_round=2, tries=2))
+    # The study's benchmark reads its items from benchmark_items in the parent process; one execution per
+    # variant exercises every step from execution to report (test_study_benchmark.py checks the 48 items
+    # and the scoring), at a tenth of the physics.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(benchmark, "benchmark_items", one_run_of_each_variant)
+        run = run_study(config, out, jobs=2, progress=False,
+                        beyond=BeyondConfig(rounds=1, per_round=2, tries=2))
     files = write_report(run.results, out)
     return out, run, files
 
@@ -55,7 +72,10 @@ def test_every_section_is_in_results_and_report(improved):
     # The one end-to-end study of the suite with the monitoring benchmark on (StudyConfig's default): its
     # figures reach results.json and the report (the Ray check of its tasks: test_study_parallel.py).
     bench = read_results(out / "results.json")["skills"]["close_box"]["monitoring_benchmark"]
-    assert bench["n_success"] + bench["n_failure"] == 18 and set(bench["per_teacher"]) == {"T1", "T2"}
+    assert bench["n_executions"] == bench["n_success"] + bench["n_failure"] == len(VARIANTS["close_box"])
+    per_variant = {v: c["executions"] for v, c in bench["per_variant"].items()}
+    assert per_variant == dict.fromkeys(VARIANTS["close_box"], 1)
+    assert set(bench["per_teacher"]) == {"T1", "T2"} and len(bench["executions"]) == bench["n_executions"]
     assert "Monitoring benchmark" in md and (out / "benchmark_observations.npz").is_file()
 
 

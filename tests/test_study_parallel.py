@@ -229,8 +229,8 @@ def test_ray_and_processes_give_the_same_study(ray_backend, reduced_study, tmp_p
 def test_ray_and_processes_give_the_same_benchmark_executions(ray_backend):
     # A study's monitoring benchmark maps run_benchmark_item over its items (run_benchmark); two of them,
     # an expert run and a failure variant, on Ray and on worker processes.
-    items = [i for i in benchmark_items(["close_box"], seed=5) if i[1] == 1 and i[2] in (0, 3)]
-    assert [i[3] for i in items] == ["expert", "low_arc"]
+    at_pose_1 = [i for i in benchmark_items(["close_box"], seed=5) if i[1] == 1]
+    items = [next(i for i in at_pose_1 if i[3] == v) for v in ("expert", "low_arc")]
     on_ray = map_tasks(run_benchmark_item, items, jobs=2, backend=ray_backend)
     on_processes = map_tasks(run_benchmark_item, items, jobs=2)
     for r, p in zip(on_ray, on_processes, strict=True):
