@@ -6,6 +6,10 @@ Table-3 scenes with every planner of :data:`keylfd.execution.planning.PLANNERS`
 prints success per planner and skill and the failure causes.  Usage::
 
     MUJOCO_GL=egl python benchmarks/planners.py DIR [--trials 3] [--seed 0] [--restarts 10] [--jobs 2]
+        [--planners alg1 coverage ...] [--only T1 T2 ...] [--skills pour]
+
+``--only`` runs some of the teachers (each keeps its index among all the study's teachers, so its seeds
+are the study's); ``alg1`` is always run (the study's Table 3).
 """
 
 from __future__ import annotations
@@ -24,8 +28,8 @@ from keylfd.teach.store import Store
 
 def _trials(args: tuple) -> TrialBatch:
     quiet_worker()
-    teacher, index, skill, demos, n_trials, seed, restarts = args
-    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts, planner_names=PLANNERS)
+    teacher, index, skill, demos, n_trials, seed, restarts, names = args
+    return run_trials(teacher, skill, demos, n_trials, seed, index, restarts, planner_names=names)
 
 
 def main() -> None:
@@ -36,6 +40,8 @@ def main() -> None:
     ap.add_argument("--restarts", type=int, default=10)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--skills", nargs="+", default=["close_box", "pour"])
+    ap.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=PLANNERS)
+    ap.add_argument("--only", nargs="+", help="these teachers only (e.g. T1 T2)")
     ap.add_argument("--json", help="write the per-planner blocks here")
     args = ap.parse_args()
     stores = sorted(Path(args.dir, "sessions").glob("*.sqlite"), key=lambda p: int(p.stem.lstrip("T") or 0))
@@ -45,7 +51,8 @@ def main() -> None:
             demos.extend(store.to_demoset(teacher=path.stem))
     demoset = DemoSet(demos)
     work = [(p.stem, i, skill, demoset.filter(teacher=p.stem, skill=skill), args.trials, args.seed,
-             args.restarts) for skill in args.skills for i, p in enumerate(stores)]
+             args.restarts, tuple(args.planners)) for skill in args.skills for i, p in enumerate(stores)
+            if not args.only or p.stem in args.only]
     batches = map_tasks(_trials, work, args.jobs, "trials (teacher x skill)", True)
     out = {}
     for skill in args.skills:

@@ -3,7 +3,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
+from keylfd.execution import keyframes as kfs
 from keylfd.execution import planning as planners
 from keylfd.errors import DataError, InvalidChoiceError
 from test_action import random_model
@@ -107,9 +109,129 @@ def test_structure_defaults_for_skills_saved_without_it():
 
 def test_planner_names_are_validated():
     model = random_model(3, 0)
-    with pytest.raises(InvalidChoiceError, match="'alg1', 'viterbi', 'coverage'"):
+    with pytest.raises(InvalidChoiceError, match="'alg1', 'viterbi', 'coverage', 'medoid', 'split'"):
         planners.plan_path(model, {}, "shortest")
     with pytest.raises(DataError, match="length"):
         planners.viterbi_path(model, 0)
     with pytest.raises(DataError, match="required"):
         planners.coverage_path(model, [7])
+
+
+# --- Plans through demonstrated keyframes (keylfd.execution.keyframes) ------------------------------------
+
+UPRIGHT = Rotation.from_matrix(np.diag([1.0, -1.0, -1.0]))  # tool z straight down
+
+
+def _pose(xyz, tilt_deg=0.0, yaw_deg=0.0):
+    r = Rotation.from_euler("z", yaw_deg, degrees=True) * UPRIGHT * Rotation.from_euler("y", -tilt_deg,
+                                                                                         degrees=True)
+    return np.concatenate([xyz, r.as_quat(scalar_first=True)])
+
+
+def _tilt(keyframes):
+    z = Rotation.from_quat(np.atleast_2d(keyframes)[:, 3:], scalar_first=True).apply([0.0, 0.0, 1.0])
+    return np.degrees(np.arccos(np.clip(-z[:, 2], -1.0, 1.0)))
+
+
+def _pour_skill(seed=0, tilted=100.0):
+    """Above (0) -> over (1) -> tilt state (2) -> over -> above, as a teacher who marks the cup half-way
+    tipped (55 degrees) and, in most demonstrations, fully tipped right after: both in state 2."""
+    rng = np.random.default_rng(seed)
+    above, over = np.array([0.0, -0.08, 0.27]), np.array([0.0, 0.0, 0.17])
+
+    def noisy(xyz, tilt):
+        return _pose(xyz + rng.normal(0, 0.01, 3), tilt + rng.normal(0, 2.0), rng.normal(0, 2.0))
+    demos, paths = [], []
+    for k in range(5):
+        tips = [55.0, tilted] if k < 3 else [55.0]
+        seq = [noisy(above, 0), noisy(over, 0), *[noisy(over, t) for t in tips], noisy(over, 0),
+               noisy(above, 0)]
+        demos.append(np.array(seq))
+        paths.append([0, 1, *[2] * len(tips), 1, 0])
+    stacked, labels = np.concatenate(demos), np.concatenate(paths)
+    means = np.stack([stacked[labels == s].mean(axis=0) for s in range(3)])  # what an HMM's M-step averages
+    t = np.array([[0.0, 1.0, 0.0], [0.5, 0.0, 0.5], [0.0, 1.0, 0.0]])
+    model = SimpleNamespace(startprob_=np.array([1.0, 0, 0]), transmat_=t, endprob_=np.array([1.0, 0, 0]),
+                            means_=means, n_states=3)
+    info = {"action_lengths": [len(d) for d in demos], "action_paths": paths,
+            "action_keyframes": [d.tolist() for d in demos]}
+    return model, info, stacked
+
+
+def test_the_mean_of_two_tilt_clusters_loses_the_tilt_and_split_keeps_it():
+    model, info, shown = _pour_skill()
+    path = planners.plan_path(model, info, "split")
+    assert path.states == planners.plan_path(model, info, "coverage").states == (0, 1, 2, 1, 0)
+    means = planners.plan_keyframes(model, info, path, "coverage")
+    assert _tilt(means).max() < 85  # 55 and 100 averaged
+    split = planners.plan_keyframes(model, info, path, "split")
+    tilts = _tilt(split)
+    assert len(split) == 6 and tilts.max() > 95
+    assert abs(tilts[2] - 55) < 8 and tilts[3] > 95  # half-way first, then fully tipped: as demonstrated
+    medoid = planners.plan_keyframes(model, info, path, "medoid")
+    assert len(medoid) == 5 and _tilt(medoid)[2] < 65  # the state's medoid is one of its 8 half-way keyframes
+
+
+@pytest.mark.parametrize("planner", ["medoid", "split"])
+def test_plans_through_medoids_go_through_demonstrated_keyframes(planner):
+    model, info, shown = _pour_skill(seed=3)
+    got = planners.plan_keyframes(model, info, planners.plan_path(model, info, planner), planner)
+    for row in got:
+        assert np.any(np.all(shown == row, axis=1)), row
+    traj = planners.plan_trajectory(model, info, planners.plan_path(model, info, planner), planner)
+    assert len(traj.keyframe_index) == len(got)
+    np.testing.assert_allclose(traj.positions[traj.keyframe_index], got[:, :3], atol=1e-12)
+
+
+def test_a_medoid_minimises_the_summed_pose_distance():
+    rng = np.random.default_rng(0)
+    points = np.array([_pose(rng.normal(0, 0.02, 3), rng.normal(0, 20), rng.normal(0, 20)) for _ in range(9)])
+    model = SimpleNamespace(means_=points.mean(axis=0, keepdims=True))
+    info = {"action_paths": [[0] * 9], "action_keyframes": [points.tolist()]}
+    (got,) = kfs.state_keyframes(model, info, "medoids")
+    costs = kfs.pose_distances(points, points).sum(axis=1)
+    assert np.array_equal(got[0], points[np.argmin(costs)])
+
+
+def test_noise_alone_does_not_split_a_state():
+    rng = np.random.default_rng(1)
+    points = np.array([_pose(rng.normal(0, 0.02, 3), abs(rng.normal(0, 4)), rng.normal(0, 4))
+                       for _ in range(10)])
+    model = SimpleNamespace(means_=points.mean(axis=0, keepdims=True))
+    info = {"action_paths": [[0] * 5, [0] * 5],
+            "action_keyframes": [points[:5].tolist(), points[5:].tolist()]}
+    assert len(kfs.state_keyframes(model, info, "clusters")[0]) == 1
+
+
+def test_a_split_follows_the_demonstrated_order_within_a_visit():
+    # One state holds upright, tipped, upright keyframes of one visit: the plan goes up, tips, comes back.
+    up = [_pose([0, 0, 0.27], 1.0), _pose([0, 0, 0.27], 0.5)]
+    tip = [_pose([0, 0, 0.17], 122), _pose([0, 0, 0.17], 124)]
+    demos = [np.array([up[0], tip[0], up[1]]), np.array([tip[1]])]
+    model = SimpleNamespace(means_=np.concatenate(demos).mean(axis=0, keepdims=True))
+    info = {"action_paths": [[0, 0, 0], [0]], "action_keyframes": [d.tolist() for d in demos]}
+    got = kfs.path_keyframes(model, info, [0], "clusters")
+    assert np.round(_tilt(got)).tolist() in ([1, 122, 1], [1, 124, 1], [0, 122, 0], [0, 124, 0])
+    assert _tilt(model.means_)[0] < 80  # the mean of the four is tipped less than either kind
+
+
+def test_clusters_never_shown_in_one_visit_are_alternatives():
+    # Three demonstrations tip to 60, two to 120, never both: the larger cluster's medoid, one keyframe.
+    demos = [np.array([_pose([0, 0, 0.17], t + 0.5 * k)]) for k, t in enumerate([60, 60, 60, 120, 120])]
+    model = SimpleNamespace(means_=np.concatenate(demos).mean(axis=0, keepdims=True))
+    info = {"action_paths": [[0]] * 5, "action_keyframes": [d.tolist() for d in demos]}
+    (got,) = kfs.state_keyframes(model, info, "clusters")
+    assert len(got) == 1 and abs(_tilt(got)[0] - 60.5) < 1e-6
+
+
+def test_without_the_demonstrated_keyframes_the_plans_use_the_means():
+    model, info, _ = _pour_skill()
+    old = {k: v for k, v in info.items() if k != "action_keyframes"}
+    path = planners.plan_path(model, old, "split")
+    for name in ("medoid", "split"):
+        np.testing.assert_array_equal(planners.plan_keyframes(model, old, path, name),
+                                      model.means_[list(path.states)])
+    with pytest.raises(InvalidChoiceError, match="'means', 'medoids', 'clusters'"):
+        kfs.state_keyframes(model, info, "mode")
+    with pytest.raises(DataError, match="outside"):
+        kfs.path_keyframes(model, info, [5], "medoids")

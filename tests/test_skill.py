@@ -113,7 +113,7 @@ def test_degenerate_but_valid_data_learns():
 
 
 def test_every_planner_plans_and_names_are_validated(skill):
-    from keylfd.execution.planning import PLANNERS
+    from keylfd.execution.planning import KEYFRAMES, PLANNERS
 
     n_demo = sorted(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
     lengths = [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]
@@ -121,9 +121,13 @@ def test_every_planner_plans_and_names_are_validated(skill):
     assert len(skill.info["action_paths"]) == len(n_demo)
     for name in PLANNERS:
         traj = skill.plan(planner=name)
-        assert len(traj.keyframe_index) == len(skill.state_path(planner=name))
+        n_states = len(skill.state_path(planner=name))
+        if KEYFRAMES[name] == "clusters":  # a split state is gone through as two keyframes
+            assert len(traj.keyframe_index) >= n_states
+        else:
+            assert len(traj.keyframe_index) == n_states
     assert skill.state_path(planner="alg1") == action.state_path(skill.action_model)
-    expected = "planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage'"
+    expected = "planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage', 'medoid', 'split'"
     with pytest.raises(InvalidChoiceError, match=expected):
         skill.plan(planner="fastest")
 

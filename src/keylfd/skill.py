@@ -178,12 +178,13 @@ class Skill:
             nearest prior state are considered.
         path : StatePath, optional
             A path to execute instead of the planner's (e.g. Alg. 1's next best).
-        planner : {"alg1", "viterbi", "coverage"}
-            ``"alg1"`` is the paper's Algorithm 1.
+        planner : {"alg1", "viterbi", "coverage", "medoid", "split"}
+            ``"alg1"`` is the paper's Algorithm 1; the planner also decides the keyframes along the
+            path (:func:`keylfd.execution.planning.plan_keyframes`: the means, or demonstrated ones).
         """
         chosen = path if path is not None else self.state_path(start_pose, planner)
-        return action.trajectory(self.action_model, chosen, object_pose, v_avg=v_avg, dt=dt,
-                                 angular_speed=angular_speed)
+        return planners.plan_trajectory(self.action_model, self.info, chosen, planner, object_pose,
+                                        v_avg=v_avg, dt=dt, angular_speed=angular_speed)
 
     def state_path(self, start_pose: np.ndarray | None = None,
                    planner: str = planners.DEFAULT_PLANNER) -> action.StatePath:

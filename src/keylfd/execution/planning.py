@@ -24,10 +24,20 @@ the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
     the graph of (state, set of required states visited so far) with edge
     weights -log T.  Without required states it is Alg. 1 with revisits allowed.
 
-Both need what the demonstrations did -- their lengths and their Viterbi
-paths under the action model -- which :func:`action_structure` computes and
-:class:`keylfd.skill.Skill` stores in ``info``.  A skill saved before that was
-stored plans with L = N (the number of states) and no required states.
+``"medoid"``
+    ``coverage``'s path through each state's medoid keyframe: a keyframe a teacher
+    showed instead of the states' mean (:mod:`keylfd.execution.keyframes`, rule
+    ``"medoids"``).
+``"split"``
+    ``coverage``'s path; a state whose keyframes form two clusters (the cup half-way
+    and fully tipped) is gone through as both clusters' medoids in the order the
+    demonstrations showed them, every other state as its medoid (rule ``"clusters"``).
+
+All need what the demonstrations did -- their lengths, their Viterbi paths
+under the action model and their keyframes -- which :func:`action_structure`
+computes and :class:`keylfd.skill.Skill` stores in ``info``.  A skill saved before
+that was stored plans with L = N (the number of states), no required states and
+the emission means.
 
 *Retry.*  :func:`retry_plans` yields different plans of one skill, best first:
 the state path of the skill's planner (:mod:`keylfd.execution.planning`, the library's
@@ -49,16 +59,21 @@ from typing import Any
 import numpy as np
 
 from keylfd.execution import action
+from keylfd.execution.keyframes import path_keyframes
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.hmm._em import viterbi
 from keylfd.ranges import check_int
 from keylfd.execution.trajectory import Trajectory
 
-__all__ = ["COMMON", "DEFAULT_PLANNER", "PLANNERS", "action_structure", "common_states", "coverage_path",
-           "Plan", "plan_path", "retry_plans", "typical_length", "viterbi_path"]
+__all__ = ["COMMON", "DEFAULT_PLANNER", "KEYFRAMES", "PLANNERS", "action_structure", "common_states",
+           "coverage_path", "Plan", "plan_keyframes", "plan_path", "plan_trajectory", "retry_plans",
+           "typical_length", "viterbi_path"]
 
-#: Planner names: the paper's Alg. 1 and the two of this module.
-PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage")
+#: Planner names: the paper's Alg. 1 and the four of this module.
+PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage", "medoid", "split")
+#: Where each planner's keyframes come from (a rule of :data:`keylfd.execution.keyframes.KEYFRAME_RULES`).
+KEYFRAMES: dict[str, str] = {"alg1": "means", "viterbi": "means", "coverage": "means", "medoid": "medoids",
+                             "split": "clusters"}
 #: The planner :meth:`keylfd.skill.Skill.plan` uses unless told (chosen by measurement, see the README).
 DEFAULT_PLANNER = "coverage"
 #: A state is "common" when more than this fraction of the demonstrations visit it.
@@ -76,11 +91,12 @@ def check_planner(name: str) -> str:
 def action_structure(model: Any, sequences: Sequence[np.ndarray]) -> dict[str, list]:
     """What the demonstrations did under the fitted action model (JSON-serialisable, for ``Skill.info``).
 
-    ``sequences``: the prepared kinesthetic keyframes, shape (T_k, 7) each.  Returns
-    ``{"action_lengths": [T_k], "action_paths": [[Viterbi states]]}``.
+    ``sequences``: the prepared kinesthetic keyframes, shape (T_k, 7) each (object frame).  Returns
+    ``{"action_lengths": [T_k], "action_paths": [[Viterbi states]], "action_keyframes": [[[7 floats]]]}``.
     """
     return {"action_lengths": [int(len(s)) for s in sequences],
-            "action_paths": [[int(v) for v in model.predict(np.asarray(s))] for s in sequences]}
+            "action_paths": [[int(v) for v in model.predict(np.asarray(s))] for s in sequences],
+            "action_keyframes": [np.asarray(s, dtype=np.float64).tolist() for s in sequences]}
 
 
 def typical_length(info: Mapping[str, Any], n_states: int) -> int:
@@ -209,6 +225,29 @@ def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNE
     return coverage_path(model, common_states(info, n), start_state)
 
 
+def plan_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
+                   planner: str = DEFAULT_PLANNER) -> np.ndarray:
+    """The keyframes ``planner`` executes along ``path``: shape (K, 7), object frame, K >= len(path).
+
+    The emission means for ``alg1``, ``viterbi`` and ``coverage`` (Alg. 1's line 13), demonstrated
+    keyframes for ``medoid`` and ``split`` (:data:`KEYFRAMES`).
+    """
+    check_planner(planner)
+    states = list(path.states if isinstance(path, action.StatePath) else path)
+    if KEYFRAMES[planner] == "means":
+        action._checked_states(model, states)
+        return np.asarray(model.means_, dtype=np.float64)[states]
+    return path_keyframes(model, info, states, KEYFRAMES[planner])
+
+
+def plan_trajectory(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
+                    planner: str = DEFAULT_PLANNER, object_pose: np.ndarray | None = None, v_avg: float = 0.1,
+                    dt: float = 0.01, angular_speed: float = 0.5) -> Trajectory:
+    """The spline through :func:`plan_keyframes`; robot frame with ``object_pose`` (7,), else object frame."""
+    return action.trajectory_through(plan_keyframes(model, info, path, planner), object_pose, v_avg, dt,
+                                     angular_speed)
+
+
 @dataclass(frozen=True)
 class Plan:
     """One plan of a skill: how it was made, its state path and its trajectory.
@@ -265,10 +304,10 @@ def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 
         if path.states in seen:
             continue
         seen.add(path.states)
-        traj = action.trajectory(model, path, object_pose, **kw)
+        points = plan_keyframes(model, info, path, planner) if i == 0 else means[list(path.states)]
+        traj = action.trajectory_through(points, object_pose, **kw)
         made += 1
-        keyframes = action.keyframe_poses(means[list(path.states)])
-        yield Plan("most_likely" if i == 0 else "next_best", path, traj, keyframes)
+        yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(points))
     while made < tries:
         drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
         traj = action.trajectory_through(drawn, object_pose, **kw)

@@ -73,7 +73,7 @@ class TrialBatch:
     #: results.json).
     observations: list[np.ndarray] = field(default_factory=list)
     #: The same scenes executed with every planner of :data:`keylfd.execution.planning.PLANNERS`
-    #: (``"alg1"`` is ``executions``); a planner whose state path equals another's shares its
+    #: (``"alg1"`` is ``executions``); a planner whose state path and keyframes equal another's shares its
     #: execution (same physics).
     by_planner: dict[str, list[Execution]] = field(default_factory=dict)
     #: The learned skill (None if learning failed): its goal model also judges the monitoring benchmark.
@@ -250,8 +250,8 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
     """Learn ``teacher``'s ``skill`` from ``demos``; execute it ``n_trials`` times with each planner.
 
     ``executions`` are Alg. 1's (the paper's Table 3); ``by_planner`` holds every planner's, each trial k
-    in the same scene (seed) for all planners.  Planners whose state paths coincide share one execution:
-    the same scene and trajectory give the same physics.
+    in the same scene (seed) for all planners.  Planners whose state paths and keyframe rules coincide
+    share one execution: the same scene and trajectory give the same physics.
     Seeds depend on (seed, teacher_index, skill, trial) only, never on the order work is done in.
     """
     batch = TrialBatch(teacher, skill)
@@ -271,14 +271,15 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
         pose = trial_pose(k)
         t1 = time.perf_counter()
         trial_seed = derived_seed(seed, teacher_index, code, 100 + k)
-        done: dict[tuple[int, ...] | None, tuple] = {}
+        done: dict[tuple | None, tuple] = {}
         for name in names:
             missing = None  # what the robot lacks to move: nothing learned, or no path for this planner
             if model is None:
                 key, missing = None, "learned"
             else:
-                try:
-                    key = model.state_path(planner=name).states
+                try:  # one execution per state path and keyframe rule (the means or demonstrated ones)
+                    states = model.state_path(planner=name).states
+                    key = (planners.KEYFRAMES[name], states)
                 except KeylfdError:
                     key, missing = ("no path", name), "planned"
             # nothing moves: the physics judges the untouched scene
@@ -287,7 +288,7 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
                 done[key] = (success, ll, running, {**q, missing: 0.0}, np.zeros((0, N_FEATURES)))
             elif key not in done:
                 t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
-                q = {**t.quantities, **plan_quantities(model, key)}
+                q = {**t.quantities, **plan_quantities(model, states)}
                 done[key] = (t.success, t.log_likelihood, t.running, q, t.observations)
             success, ll, running, q, seen = done[key]
             batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q)))
