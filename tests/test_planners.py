@@ -109,7 +109,7 @@ def test_structure_defaults_for_skills_saved_without_it():
 
 def test_planner_names_are_validated():
     model = random_model(3, 0)
-    with pytest.raises(InvalidChoiceError, match="'alg1', 'viterbi', 'coverage', 'medoid', 'split'"):
+    with pytest.raises(InvalidChoiceError, match="'alg1', 'viterbi', 'coverage', 'medoid', 'split', 'demo'"):
         planners.plan_path(model, {}, "shortest")
     with pytest.raises(DataError, match="length"):
         planners.viterbi_path(model, 0)
@@ -235,3 +235,24 @@ def test_without_the_demonstrated_keyframes_the_plans_use_the_means():
         kfs.state_keyframes(model, info, "mode")
     with pytest.raises(DataError, match="outside"):
         kfs.path_keyframes(model, info, [5], "medoids")
+
+
+def test_a_tilt_split_between_two_states_is_kept_by_a_demonstrated_path():
+    # Half the demonstrations tip in state 1, half in state 2 (the same tilt, two states): neither is
+    # common, coverage goes 3 -> 0 -> 3 without a tilt; a demonstrated path keeps one of them.
+    paths = [[3, 0, 2, 0, 3], [3, 0, 2, 2, 3], [3, 0, 2, 0, 3],
+             [3, 0, 1, 3], [3, 0, 1, 0, 3], [3, 0, 1, 1, 3]]
+    t = np.array([[0.0, 0.2, 0.2, 0.6], [0.5, 0.0, 0.0, 0.5], [0.5, 0.0, 0.0, 0.5], [1.0, 0.0, 0.0, 0.0]])
+    model = SimpleNamespace(startprob_=np.array([0.0, 0, 0, 1.0]), transmat_=t,
+                            endprob_=np.array([0, 0, 0, 1.0]),
+                            means_=np.tile([0, 0, 0, 1.0, 0, 0, 0], (4, 1)))
+    info = {"action_lengths": [len(p) for p in paths], "action_paths": paths}
+    assert planners.common_states(info, 4) == (0, 3)
+    assert planners.plan_path(model, info, "coverage").states == (3, 0, 3)
+    got = planners.plan_path(model, info, "demo")
+    merged = {tuple(s for k, s in enumerate(p) if k == 0 or s != p[k - 1]) for p in paths}
+    assert got.states in merged and {1, 2} & set(got.states)
+    assert got.log_prob == pytest.approx(max(_score(model, list(m)) for m in merged), abs=1e-9)
+    assert planners.demonstrated_path(model, info, start_state=0) is None
+    # No demonstrated path visits the common states: coverage's path.
+    assert planners.plan_path(model, {**info, "action_paths": [[3, 3]] * 6}, "demo").states == (3, 0, 3)

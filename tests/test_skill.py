@@ -127,7 +127,8 @@ def test_every_planner_plans_and_names_are_validated(skill):
         else:
             assert len(traj.keyframe_index) == n_states
     assert skill.state_path(planner="alg1") == action.state_path(skill.action_model)
-    expected = "planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage', 'medoid', 'split'"
+    expected = ("planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage', 'medoid', 'split', "
+                "'demo'")
     with pytest.raises(InvalidChoiceError, match=expected):
         skill.plan(planner="fastest")
 

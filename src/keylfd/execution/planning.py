@@ -32,6 +32,13 @@ the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
     ``coverage``'s path; a state whose keyframes form two clusters (the cup half-way
     and fully tipped) is gone through as both clusters' medoids in the order the
     demonstrations showed them, every other state as its medoid (rule ``"clusters"``).
+``"demo"``
+    ``split``'s keyframes along a *demonstrated* state path: of the demonstrations'
+    Viterbi paths (consecutive repeats merged) that visit every common state, the
+    most probable under pi, T and zeta (:func:`demonstrated_path`); ``coverage``'s
+    path when none does.  Where the teachers' tilt is split between two states
+    that each half of the demonstrations visit, neither is common and ``coverage``
+    leaves both out (measured at seeds 0 and 1); a demonstrated path keeps one.
 
 All need what the demonstrations did -- their lengths, their Viterbi paths
 under the action model and their keyframes -- which :func:`action_structure`
@@ -66,14 +73,14 @@ from keylfd.ranges import check_int
 from keylfd.execution.trajectory import Trajectory
 
 __all__ = ["COMMON", "DEFAULT_PLANNER", "KEYFRAMES", "PLANNERS", "action_structure", "common_states",
-           "coverage_path", "Plan", "plan_keyframes", "plan_path", "plan_trajectory", "retry_plans",
-           "typical_length", "viterbi_path"]
+           "coverage_path", "demonstrated_path", "Plan", "plan_keyframes", "plan_path", "plan_trajectory",
+           "retry_plans", "typical_length", "viterbi_path"]
 
 #: Planner names: the paper's Alg. 1 and the four of this module.
-PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage", "medoid", "split")
+PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage", "medoid", "split", "demo")
 #: Where each planner's keyframes come from (a rule of :data:`keylfd.execution.keyframes.KEYFRAME_RULES`).
 KEYFRAMES: dict[str, str] = {"alg1": "means", "viterbi": "means", "coverage": "means", "medoid": "medoids",
-                             "split": "clusters"}
+                             "split": "clusters", "demo": "clusters"}
 #: The planner :meth:`keylfd.skill.Skill.plan` uses unless told (chosen by measurement, see the README).
 DEFAULT_PLANNER = "coverage"
 #: A state is "common" when more than this fraction of the demonstrations visit it.
@@ -222,7 +229,36 @@ def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNE
         return paths[0]
     if planner == "viterbi":
         return viterbi_path(model, typical_length(info, n), start_state)
+    if planner == "demo":
+        found = demonstrated_path(model, info, start_state)
+        if found is not None:
+            return found
     return coverage_path(model, common_states(info, n), start_state)
+
+
+def demonstrated_path(model: Any, info: Mapping[str, Any], start_state: int | None = None,
+                      fraction: float = COMMON) -> action.StatePath | None:
+    """The most probable of the demonstrations' own state paths that visit every common state.
+
+    The Viterbi paths in ``info["action_paths"]`` with consecutive repeats merged (a state the
+    teacher marked twice is one state of the plan), scored by log pi + sum log T + log zeta; in a
+    model of two or more states only paths of two or more states count, and with ``start_state``
+    only those starting there.  None when no demonstrated path qualifies (or ``info`` has none).
+    """
+    log_pi, log_t, log_zeta = action._parameters(model)
+    n = log_pi.size
+    common = set(common_states(info, n, fraction))
+    best: action.StatePath | None = None
+    for raw in info.get("action_paths") or []:
+        states = tuple(int(s) for k, s in enumerate(raw) if k == 0 or int(s) != int(raw[k - 1]))
+        if (not states or (n > 1 and len(states) < 2) or not common <= set(states)
+                or (start_state is not None and states[0] != start_state) or max(states) >= n):
+            continue
+        score = float(log_pi[states[0]] + sum(log_t[a, b] for a, b in zip(states, states[1:]))
+                      + log_zeta[states[-1]])
+        if np.isfinite(score) and (best is None or score > best.log_prob):
+            best = action.StatePath(states, score)
+    return best
 
 
 def plan_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],

@@ -181,3 +181,35 @@ def common_hemisphere(q: np.ndarray) -> np.ndarray:
     if ref[0] < 0:
         ref = -ref
     return align_to_reference(q, ref)
+
+
+#: A half turn about the tool z-axis, (w, x, y, z).
+HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def half_turn_canonical(q: np.ndarray, reference: np.ndarray | None = None, n_iter: int = 20) -> np.ndarray:
+    """Orientations of a hand symmetric under a half turn about its tool z-axis, on one of their two yaws.
+
+    ``q`` (n, 4) and ``q * Rz(180 deg)`` are the same pose of such a hand (a closed two-finger
+    gripper); each row becomes whichever of the two is nearer ``reference`` (4,).  Without a
+    reference: the first row's, then the quaternion average of the chosen rows (Markley et al.
+    2007), until the choice no longer changes (at most ``n_iter`` rounds).  Returns shape (n, 4),
+    unit quaternions, w first; a row already nearer the reference is returned unchanged.
+    """
+    q = normalize_quaternions(q)
+    if q.ndim != 2 or q.shape[1] != 4:
+        raise DataError(f"half_turn_canonical: expected shape (n, 4), got {q.shape}")
+    turned = (Rotation.from_quat(q, scalar_first=True)
+              * Rotation.from_quat(HALF_TURN_Z, scalar_first=True)).as_quat(scalar_first=True)
+    if reference is not None:
+        ref = normalize_quaternions(np.asarray(reference, dtype=np.float64))
+        return np.where((np.abs(turned @ ref) > np.abs(q @ ref) + 1e-12)[:, None], turned, q)
+    ref, choice = q[0], None
+    for _ in range(n_iter):
+        new = np.abs(turned @ ref) > np.abs(q @ ref) + 1e-12
+        if choice is not None and np.array_equal(new, choice):
+            break
+        choice = new
+        chosen = np.where(choice[:, None], turned, q)
+        ref = np.linalg.eigh(chosen.T @ chosen)[1][:, -1]
+    return np.where(new[:, None], turned, q)
