@@ -5,9 +5,10 @@ z-axis; a teacher guiding it may turn it either way (to spare the wrist), and th
 sees two orientations where physics sees one.  For each teacher of ``DIR/sessions/*.sqlite`` this
 learns the skill twice, from the kinesthetic keyframes as recorded and with every keyframe's
 orientation put on one of its two yaws (:func:`keylfd.execution.poses.half_turn_canonical`), and runs
-the study's Table-3 scenes (:func:`keylfd.study.trials.trial.run_trials`, the study's seeds) with the
-given planners.  Prints, per teacher, how many keyframes were turned, the number of action states and
-the successes each way.  Usage::
+the study's Table-3 scenes with the given planners (as :func:`keylfd.study.trials.trial.run_trials`
+does, with its seeds, without Alg. 1 unless asked).  Prints, per teacher, how many keyframes were
+turned, the number of action states and the successes each way (a plan that cannot be made counts as
+failed: close_box untouched is).  Usage::
 
     MUJOCO_GL=egl python benchmarks/half_turn.py DIR [--trials 5] [--seed 0] [--planners coverage split]
         [--skill close_box] [--jobs 2] [--json OUT]
@@ -24,8 +25,10 @@ import numpy as np
 from keylfd.data.demonstration import DemoSet, Demonstration, Keyframe
 from keylfd.execution import poses
 from keylfd.execution.planning import PLANNERS
+from keylfd.errors import KeylfdError
 from keylfd.study.parallel import map_tasks, quiet_worker
-from keylfd.study.trials.trial import run_trials
+from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.trials.trial import learn_skill, planner_named, run_trial, trial_pose
 from keylfd.teach.store import Store
 
 
@@ -56,10 +59,23 @@ def _task(args: tuple) -> dict:
     changed = 0
     if turn:
         demos, changed = canonical(demos)
-    batch = run_trials(teacher, skill, demos, n_trials, seed, index, restarts, planner_names=names)
-    n_states = None if batch.model is None else batch.model.action_model.n_states
-    return {"teacher": teacher, "turned": turn, "changed": changed, "n_states": n_states,
-            "success": {n: [bool(e.success) for e in ex] for n, ex in batch.by_planner.items()}}
+    code = SKILL_CODES[skill]
+    try:
+        model = learn_skill(demos, restarts, derived_seed(seed, index, code, 99))
+    except KeylfdError:
+        return {"teacher": teacher, "turned": turn, "changed": changed, "n_states": None,
+                "success": {n: [False] * n_trials for n in names}}
+    success: dict[str, list[bool]] = {n: [] for n in names}
+    for k in range(n_trials):
+        for n in names:
+            try:
+                t = run_trial(model, skill, trial_pose(k), derived_seed(seed, index, code, 100 + k),
+                              plan=planner_named(n))
+                success[n].append(bool(t.success))
+            except KeylfdError:  # no path: nothing moved, counted failed
+                success[n].append(False)
+    return {"teacher": teacher, "turned": turn, "changed": changed,
+            "n_states": model.action_model.n_states, "success": success}
 
 
 def main() -> None:

@@ -136,10 +136,10 @@ def test_every_planner_plans_and_names_are_validated(skill):
 def test_a_skill_saved_without_the_demonstrations_structure_still_plans(skill, tmp_path):
     import dataclasses
 
-    old = dataclasses.replace(skill, info={k: v for k, v in skill.info.items()
-                                           if k not in ("action_lengths", "action_paths")})
+    dropped = ("action_lengths", "action_paths", "action_keyframes")
+    old = dataclasses.replace(skill, info={k: v for k, v in skill.info.items() if k not in dropped})
     back = Skill.load(old.save(tmp_path / "old.npz"))
-    for name in ("alg1", "viterbi", "coverage"):
+    for name in ("alg1", "viterbi", "coverage", "medoid", "split", "demo"):
         assert len(back.plan(planner=name).keyframe_index) >= 2
 
 
