@@ -24,10 +24,27 @@ the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
     the graph of (state, set of required states visited so far) with edge
     weights -log T.  Without required states it is Alg. 1 with revisits allowed.
 
-Both need what the demonstrations did -- their lengths and their Viterbi
-paths under the action model -- which :func:`action_structure` computes and
-:class:`keylfd.skill.Skill` stores in ``info``.  A skill saved before that was
-stored plans with L = N (the number of states) and no required states.
+``"medoid"``
+    ``coverage``'s path through each state's medoid keyframe: a keyframe a teacher
+    showed instead of the states' mean (:mod:`keylfd.execution.keyframes`, rule
+    ``"medoids"``).
+``"split"``
+    ``coverage``'s path; a state whose keyframes form two clusters (the cup half-way
+    and fully tipped) is gone through as both clusters' medoids in the order the
+    demonstrations showed them, every other state as its medoid (rule ``"clusters"``).
+``"demo"``
+    ``split``'s keyframes along a *demonstrated* state path: of the demonstrations'
+    Viterbi paths (consecutive repeats merged) that visit every common state, the
+    most probable under pi, T and zeta (:func:`demonstrated_path`); ``coverage``'s
+    path when none does.  Where the teachers' tilt is split between two states
+    that each half of the demonstrations visit, neither is common and ``coverage``
+    leaves both out (measured at seeds 0 and 1); a demonstrated path keeps one.
+
+All need what the demonstrations did -- their lengths, their Viterbi paths
+under the action model and their keyframes -- which :func:`action_structure`
+computes and :class:`keylfd.skill.Skill` stores in ``info``.  A skill saved before
+that was stored plans with L = N (the number of states), no required states and
+the emission means.
 
 *Retry.*  :func:`retry_plans` yields different plans of one skill, best first:
 the state path of the skill's planner (:mod:`keylfd.execution.planning`, the library's
@@ -49,16 +66,21 @@ from typing import Any
 import numpy as np
 
 from keylfd.execution import action
+from keylfd.execution.keyframes import path_keyframes
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.hmm._em import viterbi
 from keylfd.ranges import check_int
 from keylfd.execution.trajectory import Trajectory
 
-__all__ = ["COMMON", "DEFAULT_PLANNER", "PLANNERS", "action_structure", "common_states", "coverage_path",
-           "Plan", "plan_path", "retry_plans", "typical_length", "viterbi_path"]
+__all__ = ["COMMON", "DEFAULT_PLANNER", "KEYFRAMES", "PLANNERS", "action_structure", "common_states",
+           "coverage_path", "demonstrated_path", "Plan", "plan_keyframes", "plan_path", "plan_trajectory",
+           "retry_plans", "typical_length", "viterbi_path"]
 
-#: Planner names: the paper's Alg. 1 and the two of this module.
-PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage")
+#: Planner names: the paper's Alg. 1 and the four of this module.
+PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage", "medoid", "split", "demo")
+#: Where each planner's keyframes come from (a rule of :data:`keylfd.execution.keyframes.KEYFRAME_RULES`).
+KEYFRAMES: dict[str, str] = {"alg1": "means", "viterbi": "means", "coverage": "means", "medoid": "medoids",
+                             "split": "clusters", "demo": "clusters"}
 #: The planner :meth:`keylfd.skill.Skill.plan` uses unless told (chosen by measurement, see the README).
 DEFAULT_PLANNER = "coverage"
 #: A state is "common" when more than this fraction of the demonstrations visit it.
@@ -76,11 +98,12 @@ def check_planner(name: str) -> str:
 def action_structure(model: Any, sequences: Sequence[np.ndarray]) -> dict[str, list]:
     """What the demonstrations did under the fitted action model (JSON-serialisable, for ``Skill.info``).
 
-    ``sequences``: the prepared kinesthetic keyframes, shape (T_k, 7) each.  Returns
-    ``{"action_lengths": [T_k], "action_paths": [[Viterbi states]]}``.
+    ``sequences``: the prepared kinesthetic keyframes, shape (T_k, 7) each (object frame).  Returns
+    ``{"action_lengths": [T_k], "action_paths": [[Viterbi states]], "action_keyframes": [[[7 floats]]]}``.
     """
     return {"action_lengths": [int(len(s)) for s in sequences],
-            "action_paths": [[int(v) for v in model.predict(np.asarray(s))] for s in sequences]}
+            "action_paths": [[int(v) for v in model.predict(np.asarray(s))] for s in sequences],
+            "action_keyframes": [np.asarray(s, dtype=np.float64).tolist() for s in sequences]}
 
 
 def typical_length(info: Mapping[str, Any], n_states: int) -> int:
@@ -206,7 +229,59 @@ def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNE
         return paths[0]
     if planner == "viterbi":
         return viterbi_path(model, typical_length(info, n), start_state)
+    if planner == "demo":
+        found = demonstrated_path(model, info, start_state)
+        if found is not None:
+            return found
     return coverage_path(model, common_states(info, n), start_state)
+
+
+def demonstrated_path(model: Any, info: Mapping[str, Any], start_state: int | None = None,
+                      fraction: float = COMMON) -> action.StatePath | None:
+    """The most probable of the demonstrations' own state paths that visit every common state.
+
+    The Viterbi paths in ``info["action_paths"]`` with consecutive repeats merged (a state the
+    teacher marked twice is one state of the plan), scored by log pi + sum log T + log zeta; in a
+    model of two or more states only paths of two or more states count, and with ``start_state``
+    only those starting there.  None when no demonstrated path qualifies (or ``info`` has none).
+    """
+    log_pi, log_t, log_zeta = action._parameters(model)
+    n = log_pi.size
+    common = set(common_states(info, n, fraction))
+    best: action.StatePath | None = None
+    for raw in info.get("action_paths") or []:
+        states = tuple(int(s) for k, s in enumerate(raw) if k == 0 or int(s) != int(raw[k - 1]))
+        if (not states or (n > 1 and len(states) < 2) or not common <= set(states)
+                or (start_state is not None and states[0] != start_state) or max(states) >= n):
+            continue
+        score = float(log_pi[states[0]] + sum(log_t[a, b] for a, b in zip(states, states[1:]))
+                      + log_zeta[states[-1]])
+        if np.isfinite(score) and (best is None or score > best.log_prob):
+            best = action.StatePath(states, score)
+    return best
+
+
+def plan_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
+                   planner: str = DEFAULT_PLANNER) -> np.ndarray:
+    """The keyframes ``planner`` executes along ``path``: shape (K, 7), object frame, K >= len(path).
+
+    The emission means for ``alg1``, ``viterbi`` and ``coverage`` (Alg. 1's line 13), demonstrated
+    keyframes for ``medoid`` and ``split`` (:data:`KEYFRAMES`).
+    """
+    check_planner(planner)
+    states = list(path.states if isinstance(path, action.StatePath) else path)
+    if KEYFRAMES[planner] == "means":
+        action._checked_states(model, states)
+        return np.asarray(model.means_, dtype=np.float64)[states]
+    return path_keyframes(model, info, states, KEYFRAMES[planner])
+
+
+def plan_trajectory(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
+                    planner: str = DEFAULT_PLANNER, object_pose: np.ndarray | None = None, v_avg: float = 0.1,
+                    dt: float = 0.01, angular_speed: float = 0.5) -> Trajectory:
+    """The spline through :func:`plan_keyframes`; robot frame with ``object_pose`` (7,), else object frame."""
+    return action.trajectory_through(plan_keyframes(model, info, path, planner), object_pose, v_avg, dt,
+                                     angular_speed)
 
 
 @dataclass(frozen=True)
@@ -265,10 +340,10 @@ def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 
         if path.states in seen:
             continue
         seen.add(path.states)
-        traj = action.trajectory(model, path, object_pose, **kw)
+        points = plan_keyframes(model, info, path, planner) if i == 0 else means[list(path.states)]
+        traj = action.trajectory_through(points, object_pose, **kw)
         made += 1
-        keyframes = action.keyframe_poses(means[list(path.states)])
-        yield Plan("most_likely" if i == 0 else "next_best", path, traj, keyframes)
+        yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(points))
     while made < tries:
         drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
         traj = action.trajectory_through(drawn, object_pose, **kw)
