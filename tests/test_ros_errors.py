@@ -17,7 +17,9 @@ from rosbags.typesys import Stores, get_typestore
 
 from keylfd.cli import main
 
-pytestmark = pytest.mark.slow
+#: One malformed recording (a missing topic) runs by default, on test_ros_import's live session; the other
+#: malformations are its slower variants.
+slow = pytest.mark.slow
 ARGS = ["--teacher", "ann", "--skill", "close_box", "--mask-topic", "/keylfd/self_mask"]
 
 
@@ -68,17 +70,20 @@ def test_a_missing_topic_is_named(live, tmp_path, target, capsys):
            "no topic '/camera/aligned_depth_to_color/image_raw'")
 
 
+@slow
 def test_no_camera_info(live, tmp_path, target, capsys):
     rows = [r for r in _rows(live) if r[1] != "info"]
     _fails([_bag(live, tmp_path, rows)], target, capsys, "'/camera/color/camera_info'", "CameraInfo")
 
 
+@slow
 def test_an_unknown_encoding_lists_the_known_ones(live, tmp_path, target, capsys):
     rows = [(t, k, dataclasses.replace(m, encoding="yuv422") if k == "color" else m)
             for t, k, m in _rows(live)]
     _fails([_bag(live, tmp_path, rows)], target, capsys, "'yuv422'", "rgb8, bgr8", "/camera/color/image_raw")
 
 
+@slow
 def test_a_keyframe_without_a_frame_near_it_names_the_keyframe_and_the_gap(live, tmp_path, target, capsys):
     t = _command_time(live, "go here", 1)
     rows = [r for r in _rows(live) if not (r[1] == "color" and abs(r[0] - t) < 500_000_000)]
@@ -88,6 +93,7 @@ def test_a_keyframe_without_a_frame_near_it_names_the_keyframe_and_the_gap(live,
            f"at {(t - START_NS) * 1e-9:.3f} s", "within 0.100 s", f"nearest {gap * 1e-9:.3f} s away")
 
 
+@slow
 def test_a_command_out_of_order(live, tmp_path, target, capsys):
     t = _command_time(live, "let's learn a new skill")
     rows = _rows(live)
@@ -96,6 +102,7 @@ def test_a_command_out_of_order(live, tmp_path, target, capsys):
     _fails([_bag(live, tmp_path, rows)], target, capsys, "'go here'", "no demonstration is in progress")
 
 
+@slow
 def test_text_that_is_no_command(live, tmp_path, target, capsys):
     rows = _rows(live)
     hello = Msgs(get_typestore(Stores.ROS2_HUMBLE), False).string("hello robot")
@@ -104,12 +111,14 @@ def test_text_that_is_no_command(live, tmp_path, target, capsys):
     _fails([_bag(live, tmp_path, rows)], target, capsys, "'hello robot'", "not one of the teaching commands")
 
 
+@slow
 def test_a_recording_that_ends_inside_a_demonstration_imports_nothing(live, tmp_path, target, capsys):
     last_end = _command_time(live, "end here", 3)
     rows = [r for r in _rows(live) if not (r[1] == "command" and r[0] == last_end)]
     _fails([_bag(live, tmp_path, rows)], target, capsys, "ends inside a demonstration")
 
 
+@slow
 def test_truncated_and_foreign_files(live, tmp_path, target, capsys):
     bag1 = write_bag(live[0], tmp_path / "rec.bag", "ros1", Style())
     data = bag1.read_bytes()
@@ -131,12 +140,14 @@ def test_truncated_and_foreign_files(live, tmp_path, target, capsys):
     _fails([str(tmp_path / "nothing.bag")], target, capsys, "no such file")
 
 
+@slow
 def test_without_the_extra_one_line_names_it(live, tmp_path, target, capsys, monkeypatch):
     bag = _bag(live, tmp_path, _rows(live))
     monkeypatch.setitem(sys.modules, "rosbags", None)
     _fails([bag], target, capsys, "'ros' extra", "pip install")
 
 
+@slow
 def test_the_command_line_says_one_line_only(live, tmp_path, target):
     """In a real process (no pytest log capture) the session's own warning must not add lines."""
     import subprocess
@@ -152,6 +163,7 @@ def test_the_command_line_says_one_line_only(live, tmp_path, target):
     assert _digest(target) == before
 
 
+@slow
 def test_a_topic_of_another_type(live, tmp_path, target, capsys, monkeypatch):
     import _ros_bags
 

@@ -22,7 +22,10 @@ from keylfd.ros.importer import ImportOptions, Topics, import_bags
 from keylfd.skill import Skill
 from keylfd.teach.store import Store
 
-pytestmark = pytest.mark.slow
+#: By default the live session (tests/_ros_bags.py, once per process) runs with its import from a ROS 1 bag
+#: (the image path end to end) and the monitoring of an execution bag; the other formats and the import's
+#: edge cases are their slower variants (-m slow).
+slow = pytest.mark.slow
 
 MASK = Topics(self_mask="/keylfd/self_mask")
 
@@ -58,7 +61,7 @@ CASES = {
 }
 
 
-@pytest.mark.parametrize("fmt", list(CASES))
+@pytest.mark.parametrize("fmt", [f if f == "ros1" else pytest.param(f, marks=slow) for f in CASES])
 def test_imported_session_learns_what_the_live_one_did(live, tmp_path, fmt):
     rec, live_demos, _ = live
     style, topics, opts = CASES[fmt]
@@ -84,6 +87,7 @@ def test_imported_session_learns_what_the_live_one_did(live, tmp_path, fmt):
                     Skill.learn(live_demos, restarts=2, random_state=0), rtol=1e-6)
 
 
+@slow
 def test_millimetre_depth_changes_the_goals_only_within_its_quantisation(live, tmp_path):
     """16UC1 depth rounds every point by up to 0.5 mm along its ray; the goals move by about that much.
 
@@ -123,6 +127,7 @@ def test_millimetre_depth_changes_the_goals_only_within_its_quantisation(live, t
     assert changed > 0  # the depth did change what perception saw
 
 
+@slow
 def test_export_of_the_live_session_imports_back_the_same(live, tmp_path):
     from keylfd.ros.exporter import export_bag
 
@@ -172,6 +177,7 @@ def test_an_execution_bag_without_commands_is_monitored(live, tmp_path, capsys):
     assert '"success"' in capsys.readouterr().out
 
 
+@slow
 def test_a_ros1_recording_split_over_several_bag_files(live, tmp_path):
     """rosbag record --split, or the camera on another machine: several .bag files are one recording."""
     from _ros_bags import Msgs, messages
@@ -192,6 +198,7 @@ def test_a_ros1_recording_split_over_several_bag_files(live, tmp_path):
         np.testing.assert_allclose(d.goals(), e.goals(), rtol=1e-9, atol=1e-9)
 
 
+@slow
 def test_frames_logged_later_than_stamped_are_found_by_their_stamps(live, tmp_path):
     """A driver's frames reach the recorder 0.3 s after the camera stamped them (header stamps rule)."""
     from _ros_bags import Msgs, messages

@@ -27,9 +27,9 @@ def _run_keyframes(world: World, keyframes_object: np.ndarray, settle: float = 1
     return world.outcome(), report
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("skill", ["touch", "close_box", "pour"])
-@pytest.mark.parametrize("pose", [1, 2, 3])
+# Pose 1 of each skill by default; the other poses are the slow variants.
+@pytest.mark.parametrize("pose", [1, *(pytest.param(p, marks=pytest.mark.slow) for p in (2, 3))])
 def test_expert_succeeds_from_every_pose(skill, pose):
     world = _world(skill, pose, seed=pose)
     assert not world.outcome().success  # nothing is done at the start

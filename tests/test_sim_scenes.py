@@ -237,7 +237,6 @@ def test_same_seed_same_physics():
     np.testing.assert_array_equal(states[0], states[1])
 
 
-@pytest.mark.slow
 def test_perceived_box_dimensions_match_the_truth_open_and_closed():
     from keylfd.perception import perceive
 

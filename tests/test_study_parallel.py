@@ -209,7 +209,6 @@ def test_cli_has_the_ray_option():
     assert cli.build_parser().parse_args(["study"]).ray is None
 
 
-@pytest.mark.slow
 def test_ray_and_processes_give_the_same_study(ray_backend, reduced_study, tmp_path):
     # The reduced study on worker processes is the session's shared one (tests/conftest.py); the monitoring
     # benchmark, which it leaves out, has its own Ray check below.

@@ -59,7 +59,6 @@ def check_store(db: Path, teacher: str) -> None:
                                atol=1e-9)
 
 
-@pytest.mark.slow
 def test_terminal_session_two_kinesthetic_one_goal_only(tmp_path):
     db = tmp_path / "s.sqlite"
     env = {**os.environ, "MUJOCO_GL": "egl", "TERM": "dumb", "PYTHONUNBUFFERED": "1"}
