@@ -26,6 +26,7 @@ skill monitoring a trial and its calibrated threshold agree).  With fewer than
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -34,6 +35,7 @@ import numpy as np
 
 from keylfd.errors import DataError
 from keylfd.heldout import bic_fit, heldout_scores, sequence_score
+from keylfd.hmm import tally
 from keylfd.ranges import check_int
 
 #: The ridges tried (standardised units: 1 is the data's own variance per feature), from the HMM's old
@@ -138,6 +140,45 @@ def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSea
     seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
     if len(seqs) < MIN_SEQUENCES:
         return RidgeChoice(DEFAULT_RIDGE, search.grid, (), 0, True)
+    settings = {"grid": search.grid, "max_folds": search.max_folds, "restarts": search.restarts,
+                "covariance": covariance, **hmm_kwargs}
+    key = tally.content_key(seqs, search.random_state, settings)
+    if key is not None and key in _KNOWN:
+        tally.record("choose_ridge_reused", key)
+        return _KNOWN[key]
+    t0 = time.perf_counter()
+    try:
+        choice = _search(seqs, search, covariance, hmm_kwargs)
+    finally:
+        tally.record("choose_ridge", key, seconds=time.perf_counter() - t0)
+    if key is not None:
+        _KNOWN[key] = choice
+    return choice
+
+
+#: Ridge choices made in this process (or handed to it by :func:`remember_choices`), by the content
+#: key of everything the choice depends on: the sequences' bytes, the search and the model settings.
+#: The search is deterministic (its folds and fits are seeded by ``search.random_state``), so a
+#: repeated training set gets the choice it would have computed, without the 7 x K selections.
+_KNOWN: dict[str, RidgeChoice] = {}
+
+
+def known_choices() -> dict[str, RidgeChoice]:
+    """A copy of this process's ridge choices by content key (to hand to another process)."""
+    return dict(_KNOWN)
+
+
+def remember_choices(choices: Mapping[str, RidgeChoice]) -> None:
+    """Add choices made elsewhere by :func:`choose_ridge` (their keys are its content keys)."""
+    for key, choice in choices.items():
+        if not isinstance(choice, RidgeChoice):
+            raise DataError(f"remember_choices: expected RidgeChoice values, got {type(choice).__name__}")
+        _KNOWN[str(key)] = choice
+
+
+def _search(seqs: list[np.ndarray], search: RidgeSearch, covariance: str,
+            hmm_kwargs: dict[str, Any]) -> RidgeChoice:
+    """:func:`choose_ridge` on checked arguments (at least ``MIN_SEQUENCES`` sequences)."""
     means = []
     k = 0
     for ridge in search.grid:

@@ -76,6 +76,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     from keylfd.study.beyond.experiments import BeyondConfig
     from keylfd.study.trials.overlays import scene_overlays
     from keylfd.study.parallel import open_backend
+    from keylfd.study.profile import Profile
     from keylfd.study.report.write import write_report
     from keylfd.study.run import StudyConfig, quick_config, run_study
 
@@ -87,13 +88,20 @@ def cmd_study(args: argparse.Namespace) -> int:
                              restarts=args.restarts, goal_ridge=ridge, benchmark=not args.no_benchmark)
     beyond = BeyondConfig(rounds=args.rounds, tries=args.tries) if args.improve else None
     console = Console()
+    profile = Profile()
     with open_backend(args.ray) as backend:
         run = run_study(config, args.out, jobs=args.jobs, progress=not args.no_progress, backend=backend,
-                        beyond=beyond)
-    overlays = scene_overlays(run.demoset, [lg.teacher for lg in run.logs], config.skills, config.seed,
-                              config.restarts)
-    write_report(run.results, args.out, scenes=overlays, show=True, console=console)
-    timings = {"seconds": run.seconds,
+                        beyond=beyond, profile=profile)
+    with profile.phase("overlays"):
+        # the trials' skills: the overlay draws the same action models (same demonstrations and seed)
+        learned = {(b.teacher, b.skill): b.model for b in run.batches}
+        overlays = scene_overlays(run.demoset, [lg.teacher for lg in run.logs], config.skills, config.seed,
+                                  config.restarts, models=learned)
+    with profile.phase("report"):
+        write_report(run.results, args.out, scenes=overlays, show=True, console=console,
+                     profile=profile.as_dict())
+    timings = {"seconds": run.seconds, "profile": profile.as_dict(),
+               "trials_by_planner": planner_seconds(run),
                "demonstrations": [{"teacher": lg.teacher, **t} for lg in run.logs for t in lg.timings],
                "trials": [{"teacher": b.teacher, "skill": b.skill, "learn_seconds": b.learn_seconds, **n}
                           for b in run.batches for n in b.notes], "beyond": run.beyond_timings}
@@ -107,6 +115,16 @@ def cmd_study(args: argparse.Namespace) -> int:
                   + (f", benchmark {run.seconds['benchmark']:.0f})" if "benchmark" in run.seconds else ")"))
     console.print(f"report written to {args.out}/")
     return 0
+
+
+def planner_seconds(run) -> dict[str, float]:
+    """Wall seconds of the robot trials per planner, summed over every trial (0 for an execution shared)."""
+    out: dict[str, float] = {}
+    for b in run.batches:
+        for note in b.notes:
+            for name, s in note.get("planner_seconds", {}).items():
+                out[name] = out.get(name, 0.0) + s
+    return {k: round(v, 3) for k, v in out.items()}
 
 
 def session_table(logs, console) -> None:

@@ -35,6 +35,7 @@ import numpy as np
 
 from keylfd.hmm import _em as hmm_em
 from keylfd.hmm import _init as hmm_init
+from keylfd.hmm import tally
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, NotFittedError
 from keylfd.hmm._cache import Cache, build_cache
 from keylfd.hmm._checks import (check_array_names, check_frames, check_params, check_random_state,
@@ -177,6 +178,7 @@ class GaussianHMM:
         return self._fit_checked(check_sequences(sequences))
 
     def _fit_checked(self, seqs: list[np.ndarray]) -> "GaussianHMM":
+        tally.record("baum_welch")
         allx = np.concatenate(seqs)
         mean = allx.mean(axis=0)
         scale = allx.std(axis=0)

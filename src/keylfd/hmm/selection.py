@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
@@ -17,6 +18,7 @@ import numpy as np
 
 from keylfd.errors import DataError
 from keylfd.ranges import check_int
+from keylfd.hmm import tally
 from keylfd.hmm._checks import check_sequences
 from keylfd.hmm.model import GaussianHMM, count_params
 
@@ -94,6 +96,18 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
     if max_states is not None:
         check_int(max_states, "max_states", 1)
     GaussianHMM(1, covariance=covariance, **hmm_kwargs)  # validates the hyperparameters once
+    content = tally.content_key(seqs, random_state, {"restarts": int(restarts), "covariance": covariance,
+                                                     "max_states": max_states, **hmm_kwargs})
+    t0 = time.perf_counter()
+    try:
+        return _search(seqs, restarts, covariance, random_state, max_states, progress, hmm_kwargs)
+    finally:
+        tally.record("select_bic", content, seconds=time.perf_counter() - t0)
+
+
+def _search(seqs: list[np.ndarray], restarts: int, covariance: str, random_state: object,
+            max_states: int | None, progress: bool, hmm_kwargs: dict[str, Any]) -> Selection:
+    """:func:`select_bic` on checked arguments."""
     ss = _seed_sequence(random_state)
     allx = np.concatenate(seqs)
     n_frames = len(allx)

@@ -30,6 +30,7 @@ from keylfd.study.collect.protocol import TeacherLog, collect_teacher
 from keylfd.study.collect.teachers import PROFILES, TeacherProfile, teachers
 from keylfd.study.crossval.analysis import cross_validate, teacher_calibrations
 from keylfd.study.parallel import Backend, ProcessBackend, map_tasks, quiet_worker
+from keylfd.study.profile import Profile
 from keylfd.study.report.summary import build_summary
 from keylfd.study.results import assemble_results
 from keylfd.study.trials.benchmark import BenchmarkRun, run_benchmark
@@ -91,6 +92,8 @@ class StudyRun:
     batches: list[TrialBatch] = field(default_factory=list)
     seconds: dict[str, float] = field(default_factory=dict)
     beyond_timings: dict[str, Any] = field(default_factory=dict)
+    #: Per-phase wall time and HMM fits (:class:`keylfd.study.profile.Profile`).
+    profile: Profile = field(default_factory=Profile)
 
 
 def _collect(args: tuple) -> TeacherLog:
@@ -123,12 +126,14 @@ def save_benchmark_observations(path: Path, runs: Sequence[BenchmarkRun]) -> Non
 
 def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None = None,
               progress: bool = True, profiles: Sequence[TeacherProfile] | None = None,
-              backend: Backend | None = None, beyond: BeyondConfig | None = None) -> StudyRun:
+              backend: Backend | None = None, beyond: BeyondConfig | None = None,
+              profile: Profile | None = None) -> StudyRun:
     """Run the study; session stores go to ``out_dir/sessions/<teacher>.sqlite``.
 
     ``profiles`` replaces the first ``config.n_teachers`` standard teachers (e.g. a test's own).
     ``beyond`` also runs :func:`keylfd.study.beyond.experiments.run_beyond` (``results["beyond"]``).
     The report itself is written by the caller (:func:`keylfd.study.report.write.write_report`).
+    ``profile`` receives the phases (``StudyRun.profile``; a caller may time its own phases in it too).
     """
     quiet_worker()
     backend = backend or ProcessBackend()
@@ -140,6 +145,7 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
         raise DataError("study: needs at least 2 teachers with distinct names, got "
                         f"{[p.name for p in profiles]}")
     seconds: dict[str, float] = {}
+    profile = profile if profile is not None else Profile()
     t0 = time.perf_counter()
     items = []
     for i, p in enumerate(profiles):
@@ -147,7 +153,8 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
         for suffix in ("", "-wal", "-shm"):
             Path(str(path) + suffix).unlink(missing_ok=True)
         items.append((p, i, str(path), config.skills, config.seed, config.practice))
-    logs = map_tasks(_collect, items, jobs, "demonstrations (teachers)", progress, backend)
+    with profile.phase("collect"):
+        logs = map_tasks(_collect, items, jobs, "demonstrations (teachers)", progress, backend)
     seconds["collect"] = time.perf_counter() - t0
     demos = []
     for p in profiles:
@@ -155,16 +162,19 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
             demos.extend(d for d in store.to_demoset(teacher=p.name) if d.skill in config.skills)
     demoset = DemoSet(demos)
     t1 = time.perf_counter()
-    cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed,
-                        n_jobs=jobs, progress=progress, backend=backend, goal_ridge=config.goal_ridge)
-    calibrations = teacher_calibrations(demoset, "all", skills=config.skills, restarts=config.restarts,
-                                        seed=config.seed, n_jobs=jobs, progress=progress, backend=backend,
-                                        goal_ridge=config.goal_ridge)
+    with profile.phase("cross_validation"):
+        cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed,
+                            n_jobs=jobs, progress=progress, backend=backend, goal_ridge=config.goal_ridge)
+    with profile.phase("calibration"):
+        calibrations = teacher_calibrations(demoset, "all", skills=config.skills, restarts=config.restarts,
+                                            seed=config.seed, n_jobs=jobs, progress=progress, backend=backend,
+                                            goal_ridge=config.goal_ridge)
     seconds["cross_validation"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     work = [(p.name, i, skill, demoset.filter(teacher=p.name, skill=skill), config.n_trials, config.seed,
              config.restarts, config.goal_ridge) for skill in config.skills for i, p in enumerate(profiles)]
-    batches = map_tasks(_trials, work, jobs, "robot trials (teacher x skill)", progress, backend)
+    with profile.phase("trials"):
+        batches = map_tasks(_trials, work, jobs, "robot trials (teacher x skill)", progress, backend)
     seconds["trials"] = time.perf_counter() - t2
     executions = [e for b in batches for e in b.executions]
     save_observations(out / "observations.npz", batches)
@@ -175,11 +185,12 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     add_planner_results(results, batches)
     if config.benchmark:
         t4 = time.perf_counter()
-        scored, runs = run_benchmark(config.skills, config.seed, {(b.teacher, b.skill): b.model
-                                                                  for b in batches},
-                                     {(t, s): c.threshold for s, per in calibrations.items()
-                                      for t, c in per.items()},
-                                     jobs, progress, backend)
+        with profile.phase("benchmark"):
+            scored, runs = run_benchmark(config.skills, config.seed, {(b.teacher, b.skill): b.model
+                                                                      for b in batches},
+                                         {(t, s): c.threshold for s, per in calibrations.items()
+                                          for t, c in per.items()},
+                                         jobs, progress, backend)
         save_benchmark_observations(out / "benchmark_observations.npz", runs)
         for skill, entry in scored.items():
             results["skills"][skill]["monitoring_benchmark"] = entry
@@ -187,10 +198,11 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     beyond_timings: dict[str, Any] = {}
     if beyond is not None:
         t3 = time.perf_counter()
-        extra = run_beyond(results, demoset, [p.name for p in profiles], beyond, jobs, progress, backend)
+        extra = run_beyond(results, demoset, [p.name for p in profiles], beyond, jobs, progress, backend,
+                           profile)
         results["beyond"], beyond_timings = split_timings(extra)
         add_beyond_figures(results)
         seconds["beyond"] = time.perf_counter() - t3
     results["summary"] = build_summary(results)
     seconds["total"] = time.perf_counter() - t0
-    return StudyRun(results, demoset, logs, batches, seconds, beyond_timings)
+    return StudyRun(results, demoset, logs, batches, seconds, beyond_timings, profile)

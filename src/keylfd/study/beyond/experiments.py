@@ -34,6 +34,7 @@ from keylfd.study.beyond import improve, online, retry
 from keylfd.study.beyond import precondition_trials as precondition
 from keylfd.study.beyond.improve_trials import improvement_batch, improvement_stats
 from keylfd.study.parallel import Backend, map_tasks, quiet_worker
+from keylfd.study.profile import Profile
 
 
 @dataclass(frozen=True)
@@ -98,7 +99,7 @@ def _progress(args: tuple):
 
 def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[str], cfg: BeyondConfig,
                jobs: int | None = None, progress: bool = False,
-               backend: Backend | None = None) -> dict[str, Any]:
+               backend: Backend | None = None, profile: Profile | None = None) -> dict[str, Any]:
     """All four experiments on a finished study; a JSON-serialisable dict (``results["beyond"]``).
 
     Parameters
@@ -109,6 +110,8 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
         The demonstrations the study kept.
     teachers : sequence of str
         Teacher names in the study's order (a teacher's index seeds its work).
+    profile : Profile or None
+        Receives one phase per experiment (``beyond.<name>``).
     """
     conf = results["meta"]["config"]
     seed, restarts, n_trials = int(conf["seed"]), int(conf["restarts"]), int(conf["n_trials"])
@@ -120,10 +123,12 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     planned = online.executions_from_results(results, DEFAULT_PLANNER)[0] if by_planner else executions
     pairs = [(t, i, s, demoset.filter(teacher=t, skill=s)) for s in skills for i, t in enumerate(teachers)]
     seconds: dict[str, float] = {}
+    profile = profile if profile is not None else Profile()
 
     t0 = time.perf_counter()
-    fitted = map_tasks(_progress, [(d, restarts, seed, i, s) for t, i, s, d in pairs], jobs,
-                       "progress thresholds (teacher x skill)", progress, backend)
+    with profile.phase("beyond.early_stop"):
+        fitted = map_tasks(_progress, [(d, restarts, seed, i, s) for t, i, s, d in pairs], jobs,
+                           "progress thresholds (teacher x skill)", progress, backend)
     thresholds = {(t, s): p for (t, _, s, _), p in zip(pairs, fitted)}
     early = online.early_stop_stats(executions, thresholds,
                                     {"paper": GOAL_THRESHOLD, "calibrated": calibrated})
@@ -132,10 +137,11 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     t0 = time.perf_counter()
     final = {key: (GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in thresholds}
     mine = {key: [e for e in planned if (e.teacher, e.skill) == key] for key in thresholds}
-    episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule,
-                                   final[(t, s)], thresholds[(t, s)], mine[(t, s)] if by_planner else [])
-                                  for t, i, s, d in pairs], jobs,
-                         "retry episodes (teacher x skill)", progress, backend)
+    with profile.phase("beyond.retry"):
+        episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule,
+                                       final[(t, s)], thresholds[(t, s)], mine[(t, s)] if by_planner else [])
+                                      for t, i, s, d in pairs], jobs,
+                             "retry episodes (teacher x skill)", progress, backend)
     retried = retry.retry_stats(episodes, planned)
     seconds["retry"] = time.perf_counter() - t0
 
@@ -145,15 +151,17 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
         table3[(e.teacher, e.skill)].append({"trial": e.trial, "pose": e.pose, "success": e.success,
                                              "log_likelihood": None if e.log_likelihood == float("-inf")
                                              else e.log_likelihood})
-    batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
-                                   for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
-                        progress, backend)
+    with profile.phase("beyond.improvement"):
+        batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
+                                       for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
+                            progress, backend)
     improvement = improvement_stats(batches)
     seconds["improvement"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    records = map_tasks(_precondition, [(t, i, s, d, seed, restarts) for t, i, s, d in pairs], jobs,
-                        "pre-condition scenes (teacher x skill)", progress, backend)
+    with profile.phase("beyond.precondition"):
+        records = map_tasks(_precondition, [(t, i, s, d, seed, restarts) for t, i, s, d in pairs], jobs,
+                            "pre-condition scenes (teacher x skill)", progress, backend)
     pre = precondition.precondition_stats(records)
     seconds["precondition"] = time.perf_counter() - t0
 

@@ -211,7 +211,7 @@ def _html(blocks: list[tuple]) -> str:
 
 def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
                  scenes: SceneOverlay | Sequence[SceneOverlay] | None = None, show: bool = False,
-                 console=None) -> dict[str, Path]:
+                 console=None, profile: Mapping[str, Any] | None = None) -> dict[str, Path]:
     """Write the report files to ``out_dir`` (created); returns {name: path}.
 
     Parameters
@@ -223,6 +223,9 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
         Camera images with the learned action states to draw over them.
     show : bool
         Also print the tables to the terminal (rich), beside the paper's.
+    profile : dict, optional
+        A run's :meth:`keylfd.study.profile.Profile.as_dict`: appended to report.md / .html as its
+        last section (wall clock: results.json never holds it).
     """
     results_schema_check(results)
     out = Path(out_dir)
@@ -260,6 +263,13 @@ def write_report(results: Mapping[str, Any], out_dir: str | os.PathLike,
 
         text, extra = write_beyond(results["beyond"], out)
         files.update(extra)
+        md += "\n\n" + text
+        page = page.replace("</body></html>", md_to_html(text) + "\n</body></html>")
+    if profile is not None:
+        from keylfd.study.profile import markdown
+        from keylfd.study.report.beyond import md_to_html
+
+        text = markdown(dict(profile))
         md += "\n\n" + text
         page = page.replace("</body></html>", md_to_html(text) + "\n</body></html>")
     files["report.md"] = out / "report.md"

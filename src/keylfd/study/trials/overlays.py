@@ -8,13 +8,14 @@ state path, its state means put in the robot frame at the perceived object pose.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from keylfd.execution import poses
 from keylfd.data.demonstration import DemoSet
 from keylfd.errors import KeylfdError
+from keylfd.skill import Skill
 from keylfd.sim.expert import prepare_hand
 from keylfd.sim.scenes import make_scene
 from keylfd.sim.world import World
@@ -28,8 +29,13 @@ OVERLAY_SEED = 800
 
 
 def scene_overlay(skill: str, demoset: DemoSet, teachers: Sequence[str], seed: int, restarts: int,
-                  pose: int = 1) -> SceneOverlay | None:
-    """The overlay of one skill; None when the object is not found in the image."""
+                  pose: int = 1, models: Mapping[tuple[str, str], Skill | None] | None = None
+                  ) -> SceneOverlay | None:
+    """The overlay of one skill; None when the object is not found in the image.
+
+    ``models`` are the Table-3 skills already learned, keyed (teacher, skill) (None: learning
+    failed); without them each is learned again, with the trials' demonstrations and seed.
+    """
     scene_seed = derived_seed(seed, SKILL_CODES[skill], OVERLAY_SEED)
     world = World(make_scene(skill, pose, seed=derived_seed(scene_seed, 1)), seed=derived_seed(scene_seed, 2))
     try:
@@ -45,11 +51,16 @@ def scene_overlay(skill: str, demoset: DemoSet, teachers: Sequence[str], seed: i
         world.close()
     states = {}
     for i, teacher in enumerate(teachers):
-        demos = demoset.filter(teacher=teacher, skill=skill)
-        try:
-            model = learn_skill(demos, restarts, derived_seed(seed, i, SKILL_CODES[skill], 99))
-        except KeylfdError:
-            continue  # too few demonstrations left: this teacher's trials learned nothing either
+        if models is not None:
+            model = models.get((teacher, skill))
+            if model is None:
+                continue  # this teacher's trials learned nothing
+        else:
+            demos = demoset.filter(teacher=teacher, skill=skill)
+            try:
+                model = learn_skill(demos, restarts, derived_seed(seed, i, SKILL_CODES[skill], 99))
+            except KeylfdError:
+                continue  # too few demonstrations left: this teacher's trials learned nothing either
         path = model.state_path()
         means = np.asarray(model.action_model.means_, dtype=np.float64)[list(path.states)]
         keyframes = poses.object_to_robot(object_pose, poses.project_to_se3(means, "action states"))
@@ -60,7 +71,8 @@ def scene_overlay(skill: str, demoset: DemoSet, teachers: Sequence[str], seed: i
 
 
 def scene_overlays(demoset: DemoSet, teachers: Sequence[str], skills: Sequence[str], seed: int,
-                   restarts: int) -> list[SceneOverlay]:
-    """One overlay per skill whose object is found."""
-    found = (scene_overlay(s, demoset, teachers, seed, restarts) for s in skills)
+                   restarts: int, models: Mapping[tuple[str, str], Skill | None] | None = None
+                   ) -> list[SceneOverlay]:
+    """One overlay per skill whose object is found (``models``: as for :func:`scene_overlay`)."""
+    found = (scene_overlay(s, demoset, teachers, seed, restarts, models=models) for s in skills)
     return [o for o in found if o is not None]

@@ -272,7 +272,9 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
         t1 = time.perf_counter()
         trial_seed = derived_seed(seed, teacher_index, code, 100 + k)
         done: dict[tuple[int, ...] | None, tuple] = {}
+        spent: dict[str, float] = {}  # wall seconds per planner (0 when it shared another's execution)
         for name in names:
+            t2 = time.perf_counter()
             missing = None  # what the robot lacks to move: nothing learned, or no path for this planner
             if model is None:
                 key, missing = None, "learned"
@@ -289,13 +291,14 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
                 t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
                 q = {**t.quantities, **plan_quantities(model, key)}
                 done[key] = (t.success, t.log_likelihood, t.running, q, t.observations)
+            spent[name] = time.perf_counter() - t2
             success, ll, running, q, seen = done[key]
             batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q)))
             if name == "alg1":
                 batch.observations.append(seen)
                 batch.executions.append(batch.by_planner[name][-1])
         batch.notes.append({"trial": k, "pose": pose, "success": batch.executions[-1].success,
-                            "seconds": time.perf_counter() - t1})
+                            "seconds": time.perf_counter() - t1, "planner_seconds": spent})
     return batch
 
 
