@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import warnings
 from contextlib import AbstractContextManager
 
 import numpy as np
-import sklearn
-from sklearn.cluster import KMeans
-from sklearn.exceptions import ConvergenceWarning
 from threadpoolctl import ThreadpoolController
 
 from keylfd.hmm._em import Batch, Params
+from keylfd.hmm._kmeans import lloyd
 
 _controller: ThreadpoolController | None = None
 
@@ -43,14 +40,11 @@ def kmeans_init(batch: Batch, n_states: int, rng: np.random.Generator, psi: floa
     n, D = Z.shape
     k = min(n_states, n)
     init = rng.uniform(Z.min(axis=0), Z.max(axis=0), size=(k, D))
-    # The frames were validated once at the API; sklearn's re-validation would cost a quarter of the run.
-    trusted = sklearn.config_context(assume_finite=True, skip_parameter_validation=True)
-    with warnings.catch_warnings(), trusted:
-        # Fewer distinct frames than clusters is handled below (empty clusters).
-        warnings.simplefilter("ignore", ConvergenceWarning)
-        km = KMeans(n_clusters=k, init=init, n_init=1).fit(Z)
-    labels = km.labels_ % n_states
-    centers = km.cluster_centers_[np.arange(n_states) % k]
+    # scikit-learn's KMeans(init=init, n_init=1) in numpy (same numbers, :mod:`keylfd.hmm._kmeans`);
+    # fewer distinct frames than clusters is handled below (empty clusters).
+    km_labels, km_centers = lloyd(Z, init)
+    labels = km_labels % n_states
+    centers = km_centers[np.arange(n_states) % k]
     onehot = np.zeros((n, n_states))
     onehot[np.arange(n), labels] = 1.0
     counts = onehot.sum(axis=0)
