@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from scipy.sparse.csgraph import csgraph_from_dense, dijkstra
 
 from keylfd.execution import poses
 from keylfd.errors import DataError, NotFittedError
@@ -106,6 +105,8 @@ def state_paths(model: ActionModel, start_state: int | None = None, min_prob: fl
         return [StatePath((0,), float(log_pi[0] + log_zeta[0]))] if starts.size and ends.size else []
     weights = -log_t
     np.fill_diagonal(weights, np.inf)  # a self-transition never shortens a path
+    from scipy.sparse.csgraph import csgraph_from_dense, dijkstra  # here: learning needs no scipy
+
     graph = csgraph_from_dense(weights, null_value=np.inf)
     dist, pred = dijkstra(graph, directed=True, indices=starts, return_predecessors=True)
     found: list[StatePath] = []

@@ -14,10 +14,14 @@ Conventions used everywhere in keylfd
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from keylfd.errors import DataError
+
+if TYPE_CHECKING:  # scipy is imported where a rotation is made: learning and scoring never need it
+    from scipy.spatial.transform import Rotation
 
 #: Largest accepted deviation of a stored quaternion's norm from 1.
 UNIT_TOLERANCE = 1e-3
@@ -90,6 +94,8 @@ def align_to_reference(q: np.ndarray, reference: np.ndarray) -> np.ndarray:
 
 def rotation(pose: np.ndarray) -> Rotation:
     """The orientation part of pose(s) as a scipy Rotation."""
+    from scipy.spatial.transform import Rotation
+
     p = np.asarray(pose, dtype=np.float64)
     return Rotation.from_quat(p[..., 3:], scalar_first=True)
 
@@ -115,6 +121,8 @@ def pose_from_matrix(matrix: np.ndarray) -> np.ndarray:
     m = np.asarray(matrix, dtype=np.float64)
     if m.shape[-2:] != (4, 4) or not np.isfinite(m).all():
         raise DataError(f"pose_from_matrix: expected finite (4, 4) matrices, got {m.shape}")
+    from scipy.spatial.transform import Rotation
+
     q = Rotation.from_matrix(m[..., :3, :3]).as_quat(scalar_first=True, canonical=True)
     return np.concatenate([m[..., :3, 3], q], axis=-1)
 

@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import BPoly
-from scipy.spatial.transform import Rotation, Slerp
 
 from keylfd.data.container import atomic_write
 from keylfd.execution import poses
@@ -273,6 +271,9 @@ def spline(keyframes: np.ndarray, v_avg: float = 0.1, dt: float = 0.01, angular_
     index = np.concatenate([[0], np.cumsum(steps)])
     knots = index * dt
     zeros3 = np.zeros(3)
+    from scipy.interpolate import BPoly  # here: importing scipy costs a learn-only process ~0.5 s
+    from scipy.spatial.transform import Rotation, Slerp
+
     position = BPoly.from_derivatives(knots, [[p, zeros3, zeros3] for p in kf[:, :3]])
     # The same quintic time scaling, as a knot counter u(t) in [i, i+1] on segment i.
     progress = BPoly.from_derivatives(knots, [[float(i), 0.0, 0.0] for i in range(len(kf))])
