@@ -71,3 +71,22 @@ def test_ridge_search_from_dict_inverts_as_dict():
     assert RidgeSearch.from_dict(search.as_dict()) == search  # the "rule" text is ignored
     with pytest.raises(DataError, match="ridge search"):
         RidgeSearch.from_dict([0.01, 1.0])
+
+
+def test_a_choice_made_once_is_reused_for_the_same_sequences_and_settings():
+    from keylfd import ridge
+    from keylfd.hmm import remembering, tally
+
+    seqs = gaussian_sequences(4, 3, 3, seed=11)
+    search = RidgeSearch(grid=(0.01, 1.0), max_folds=2, restarts=1, random_state=2)
+    first = choose_ridge(seqs, search)
+    with remembering(), tally.isolated() as t:
+        again = choose_ridge([s.copy() for s in seqs], search)
+        other = choose_ridge(seqs, RidgeSearch(grid=(0.01, 1.0), max_folds=2, restarts=1, random_state=3))
+    assert again == first
+    assert t.calls["choose_ridge_reused"] == 1 and t.calls["choose_ridge"] == 1  # another seed: searched
+    assert other.n_folds == 2
+    known = ridge.known_choices()
+    assert first in known.values()
+    with pytest.raises(DataError, match="RidgeChoice"):
+        ridge.remember_choices({"k": 0.1})

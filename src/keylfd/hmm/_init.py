@@ -8,7 +8,7 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from keylfd.hmm._em import Batch, Params
-from keylfd.hmm._kmeans import lloyd
+from keylfd.hmm._kmeans import lloyd_memo
 
 _controller: ThreadpoolController | None = None
 
@@ -42,7 +42,7 @@ def kmeans_init(batch: Batch, n_states: int, rng: np.random.Generator, psi: floa
     init = rng.uniform(Z.min(axis=0), Z.max(axis=0), size=(k, D))
     # scikit-learn's KMeans(init=init, n_init=1) in numpy (same numbers, :mod:`keylfd.hmm._kmeans`);
     # fewer distinct frames than clusters is handled below (empty clusters).
-    km_labels, km_centers = lloyd(Z, init)
+    km_labels, km_centers = lloyd_memo(Z, init)
     labels = km_labels % n_states
     centers = km_centers[np.arange(n_states) % k]
     onehot = np.zeros((n, n_states))

@@ -21,7 +21,11 @@ on random and degenerate data.
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
+
+from keylfd.hmm._memo import Memo
 
 #: scikit-learn's defaults for KMeans: iterations and relative tolerance.
 MAX_ITER = 300
@@ -98,3 +102,23 @@ def lloyd(Z: np.ndarray, init: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     centers += mean
     return labels, centers
 
+
+#: k-means runs of this process by the bytes of their frames and initial centroids.
+_MEMO = Memo(512)
+
+
+def lloyd_memo(Z: np.ndarray, init: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`lloyd`, remembered: a ridge search repeats the same k-means for every ridge of its grid."""
+    z = np.ascontiguousarray(Z, dtype=np.float64)
+    c = np.ascontiguousarray(init, dtype=np.float64)
+    h = hashlib.sha256(repr((z.shape, c.shape)).encode())
+    h.update(z.tobytes())
+    h.update(c.tobytes())
+    key = h.hexdigest()
+    found = _MEMO.get(key)
+    if found is None:
+        found = lloyd(z, c)
+        for a in found:
+            a.flags.writeable = False  # shared by every hit
+        _MEMO.put(key, found)
+    return found

@@ -7,6 +7,7 @@ initialised fits (highest log-likelihood) stands for that N.
 
 from __future__ import annotations
 
+import copy
 import math
 import sys
 import time
@@ -20,6 +21,7 @@ from keylfd.errors import DataError
 from keylfd.ranges import check_int
 from keylfd.hmm import tally
 from keylfd.hmm._checks import check_sequences
+from keylfd.hmm._memo import Memo
 from keylfd.hmm.model import GaussianHMM, count_params
 
 _RESERVED = ("n_states", "covariance", "random_state")
@@ -98,11 +100,23 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
     GaussianHMM(1, covariance=covariance, **hmm_kwargs)  # validates the hyperparameters once
     content = tally.content_key(seqs, random_state, {"restarts": int(restarts), "covariance": covariance,
                                                      "max_states": max_states, **hmm_kwargs})
+    known = None if progress else _MEMO.get(content)  # progress prints the search: run it
+    if known is not None:
+        tally.record("select_bic_reused", content)
+        return Selection(copy.deepcopy(known.model), known.table)  # the caller may change its model
     t0 = time.perf_counter()
     try:
-        return _search(seqs, restarts, covariance, random_state, max_states, progress, hmm_kwargs)
+        found = _search(seqs, restarts, covariance, random_state, max_states, progress, hmm_kwargs)
     finally:
         tally.record("select_bic", content, seconds=time.perf_counter() - t0)
+    _MEMO.put(content, Selection(copy.deepcopy(found.model), found.table))
+    return found
+
+
+#: Selections made in this process by content key (sequences, settings, seed): a training set met
+#: again with the same settings and seed gets its selection back instead of being refitted (inside
+#: :func:`keylfd.hmm.remembering` only).
+_MEMO = Memo(256, scoped=True)
 
 
 def _search(seqs: list[np.ndarray], restarts: int, covariance: str, random_state: object,

@@ -49,7 +49,7 @@ from typing import Any, Protocol
 
 from keylfd.errors import BackendError, DataError, KeylfdError
 from keylfd import ridge
-from keylfd.hmm import tally
+from keylfd.hmm import remembering, tally
 
 #: Object store of a private local instance: the study passes kilobytes to megabytes per task.
 LOCAL_OBJECT_STORE_BYTES = 512 * 2**20
@@ -339,12 +339,13 @@ def _tallied(fn: Callable[[Any], Any], known: dict[str, ridge.RidgeChoice],
 
     ``known`` are the ridge choices the caller's process has made (content-keyed, so a task that
     meets the same training set again reuses the choice instead of repeating the search); the
-    choices this task adds go back with its result.
+    choices this task adds go back with its result.  The task runs inside
+    :func:`keylfd.hmm.remembering`: its selections may reuse those its worker already made.
     """
     ridge.remember_choices(known)
     before = set(ridge.known_choices())
     wall, cpu = time.perf_counter(), time.process_time()
-    with tally.isolated() as counted:
+    with tally.isolated() as counted, remembering():
         result = fn(item)
     # the tasks' own time, summed over workers: the work a phase did, whatever the machine's load
     counted.seconds["task_wall"] = time.perf_counter() - wall
