@@ -4,7 +4,7 @@ Each study runs as a user runs it, ``keylfd study ... --no-progress`` in a fresh
 ``timings.json`` profile (:mod:`keylfd.study.profile`) is printed as a table: per phase the wall
 seconds, the CPU seconds its worker tasks used (summed over workers: the work done, whatever else
 the machine runs), the HMM selections run and those whose result was already known (content-keyed,
-:mod:`keylfd.hmm.tally`), the selections that repeated a computation made before, single Baum-Welch
+:mod:`keylfd.tally`), the selections that repeated a computation made before, single Baum-Welch
 fits and the seconds inside goal-ridge searches.  The load average before and after is printed
 beside, since wall time on a shared machine says little without it.  The default study takes about
 20 minutes on 2 cores.

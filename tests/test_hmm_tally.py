@@ -1,11 +1,13 @@
-"""The fit tally (keylfd.hmm.tally) and the content-keyed memos of selections and k-means runs."""
+"""The fit tally (keylfd.tally) and the content-keyed memos of selections and k-means runs."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from keylfd.hmm import GaussianHMM, remembering, select_bic, tally
+from keylfd import tally
+from keylfd.hmm import GaussianHMM, select_bic
+from keylfd.tally import remembering
 from keylfd.hmm._kmeans import lloyd, lloyd_memo
 
 

@@ -74,8 +74,8 @@ def test_ridge_search_from_dict_inverts_as_dict():
 
 
 def test_a_choice_made_once_is_reused_for_the_same_sequences_and_settings():
-    from keylfd import ridge
-    from keylfd.hmm import remembering, tally
+    from keylfd import ridge, tally
+    from keylfd.tally import remembering
 
     seqs = gaussian_sequences(4, 3, 3, seed=11)
     search = RidgeSearch(grid=(0.01, 1.0), max_folds=2, restarts=1, random_state=2)

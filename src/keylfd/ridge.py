@@ -33,10 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from keylfd import tally
 from keylfd.errors import DataError
 from keylfd.heldout import bic_fit, heldout_scores, sequence_score
-from keylfd.hmm import tally
-from keylfd.hmm._memo import active as remembering_active
 from keylfd.ranges import check_int
 
 #: The ridges tried (standardised units: 1 is the data's own variance per feature), from the HMM's old
@@ -144,7 +143,7 @@ def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSea
     settings = {"grid": search.grid, "max_folds": search.max_folds, "restarts": search.restarts,
                 "covariance": covariance, **hmm_kwargs}
     key = tally.content_key(seqs, search.random_state, settings)
-    if key is not None and key in _KNOWN and remembering_active():
+    if key is not None and key in _KNOWN and tally.remembering_now():
         tally.record("choose_ridge_reused", key)
         return _KNOWN[key]
     t0 = time.perf_counter()
@@ -161,7 +160,7 @@ def choose_ridge(sequences: Sequence[np.ndarray], search: RidgeSearch = RidgeSea
 #: key of everything the choice depends on: the sequences' bytes, the search and the model settings.
 #: The search is deterministic (its folds and fits are seeded by ``search.random_state``), so a
 #: repeated training set gets the choice it would have computed, without the 7 x K selections
-#: (looked up inside :func:`keylfd.hmm.remembering` only, as the selections' memo).
+#: (looked up inside :func:`keylfd.tally.remembering` only, as the selections' memo).
 _KNOWN: dict[str, RidgeChoice] = {}
 
 

@@ -9,10 +9,9 @@ the emissions), ``_checks`` (argument validation).
 """
 
 from keylfd.hmm._checks import check_sequences
-from keylfd.hmm._memo import remembering
 from keylfd.hmm.model import COVARIANCES, GaussianHMM, count_params
 from keylfd.hmm.protocols import MarkovChain
 from keylfd.hmm.selection import BicRow, Selection, select_bic
 
 __all__ = ["COVARIANCES", "BicRow", "GaussianHMM", "MarkovChain", "Selection", "check_sequences",
-           "count_params", "remembering", "select_bic"]
+           "count_params", "select_bic"]

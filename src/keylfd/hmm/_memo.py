@@ -7,7 +7,7 @@ ridge of its grid (the ridge enters only after k-means).  Both are deterministic
 what the key hashes, so a hit returns what the computation would have returned.  The memo lives
 in one process and forgets the least recently used entries beyond its size.
 
-A *scoped* memo answers only inside :func:`remembering` (the study runs each of its tasks so,
+A *scoped* memo answers only inside :func:`keylfd.tally.remembering` (the study runs each of its tasks so,
 :func:`keylfd.study.parallel.map_tasks`): a direct call of :func:`keylfd.hmm.select_bic` -- say, a
 test that replaces a fit to make it fail -- always computes.
 """
@@ -15,33 +15,14 @@ test that replaces a fit to make it fail -- always computes.
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Any
 
-_depth = 0
-
-
-@contextmanager
-def remembering() -> Iterator[None]:
-    """Let scoped memos answer for the duration of the block (nestable)."""
-    global _depth
-    _depth += 1
-    try:
-        yield
-    finally:
-        _depth -= 1
-
-
-def active() -> bool:
-    """Whether scoped memos answer now (inside :func:`remembering`)."""
-    return _depth > 0
-
+from keylfd.tally import remembering_now
 
 class Memo:
     """``get`` / ``put`` by key, at most ``size`` entries (least recently used dropped first).
 
-    ``scoped``: ``get`` answers only inside :func:`remembering` (``put`` always stores).
+    ``scoped``: ``get`` answers only inside :func:`keylfd.tally.remembering` (``put`` always stores).
     """
 
     def __init__(self, size: int, scoped: bool = False):
@@ -51,7 +32,7 @@ class Memo:
 
     def get(self, key: str | None) -> Any:
         """The value stored under ``key``, or None (always None for key None, or out of scope)."""
-        if key is None or key not in self._entries or (self.scoped and not active()):
+        if key is None or key not in self._entries or (self.scoped and not remembering_now()):
             return None
         self._entries.move_to_end(key)
         return self._entries[key]

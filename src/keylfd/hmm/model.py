@@ -35,7 +35,7 @@ import numpy as np
 
 from keylfd.hmm import _em as hmm_em
 from keylfd.hmm import _init as hmm_init
-from keylfd.hmm import tally
+from keylfd import tally
 from keylfd.errors import DataError, FormatError, InvalidChoiceError, NotFittedError
 from keylfd.hmm._cache import Cache, build_cache
 from keylfd.hmm._checks import (check_array_names, check_frames, check_params, check_random_state,

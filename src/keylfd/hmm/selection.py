@@ -17,9 +17,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from keylfd import tally
 from keylfd.errors import DataError
 from keylfd.ranges import check_int
-from keylfd.hmm import tally
 from keylfd.hmm._checks import check_sequences
 from keylfd.hmm._memo import Memo
 from keylfd.hmm.model import GaussianHMM, count_params
@@ -115,7 +115,7 @@ def select_bic(sequences: Sequence[np.ndarray], restarts: int = 10, covariance: 
 
 #: Selections made in this process by content key (sequences, settings, seed): a training set met
 #: again with the same settings and seed gets its selection back instead of being refitted (inside
-#: :func:`keylfd.hmm.remembering` only).
+#: :func:`keylfd.tally.remembering` only).
 _MEMO = Memo(256, scoped=True)
 
 

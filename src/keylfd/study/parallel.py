@@ -48,8 +48,7 @@ from contextlib import contextmanager
 from typing import Any, Protocol
 
 from keylfd.errors import BackendError, DataError, KeylfdError
-from keylfd import ridge
-from keylfd.hmm import remembering, tally
+from keylfd import tally
 
 #: Object store of a private local instance: the study passes kilobytes to megabytes per task.
 LOCAL_OBJECT_STORE_BYTES = 512 * 2**20
@@ -325,30 +324,43 @@ def map_tasks(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int | None =
     workers = backend.workers(jobs)
     with _progress(progress) as bar:
         task = bar.add_task(label, total=len(items))
-        traced = functools.partial(_tallied, fn, ridge.known_choices())
+        traced = functools.partial(_tallied, fn, _known_choices())
         triples = backend.run(traced, items, workers, lambda: bar.advance(task))
     for _, counted, choices in triples:  # what each task fitted and chose, wherever it ran, kept here
         tally.merge(counted)
-        ridge.remember_choices(choices)
+        if choices:
+            _ridge().remember_choices(choices)
     return [result for result, _, _ in triples]
 
 
-def _tallied(fn: Callable[[Any], Any], known: dict[str, ridge.RidgeChoice],
-             item: Any) -> tuple[Any, tally.Tally, dict[str, ridge.RidgeChoice]]:
-    """``fn(item)``, the HMM fits it ran (:mod:`keylfd.hmm.tally`) and the goal ridges it chose.
+def _ridge() -> Any:
+    import keylfd.ridge
+
+    return keylfd.ridge
+
+
+def _known_choices() -> dict[str, Any]:
+    """This process's goal-ridge choices; none if it never loaded the ridge search (nor the HMM code)."""
+    return _ridge().known_choices() if "keylfd.ridge" in sys.modules else {}
+
+
+def _tallied(fn: Callable[[Any], Any], known: dict[str, Any], item: Any) -> tuple[Any, tally.Tally, dict]:
+    """``fn(item)``, the HMM fits it ran (:mod:`keylfd.tally`) and the goal ridges it chose.
 
     ``known`` are the ridge choices the caller's process has made (content-keyed, so a task that
     meets the same training set again reuses the choice instead of repeating the search); the
     choices this task adds go back with its result.  The task runs inside
-    :func:`keylfd.hmm.remembering`: its selections may reuse those its worker already made.
+    :func:`keylfd.tally.remembering`: its selections may reuse those its worker already made.
+    A task that never fits a model does not load the HMM code for this.
     """
-    ridge.remember_choices(known)
-    before = set(ridge.known_choices())
+    if known:
+        _ridge().remember_choices(known)
+    before = set(_known_choices())
     wall, cpu = time.perf_counter(), time.process_time()
-    with tally.isolated() as counted, remembering():
+    with tally.isolated() as counted, tally.remembering():
         result = fn(item)
     # the tasks' own time, summed over workers: the work a phase did, whatever the machine's load
     counted.seconds["task_wall"] = time.perf_counter() - wall
     counted.seconds["task_cpu"] = time.process_time() - cpu
-    added = {k: v for k, v in ridge.known_choices().items() if k not in before}
+    added = {k: v for k, v in _known_choices().items() if k not in before}
     return result, counted, added

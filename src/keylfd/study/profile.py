@@ -3,7 +3,7 @@
 A phase is a named block of :func:`run_study <keylfd.study.run.run_study>` (collection,
 cross-validation, calibration, trials, benchmark, each beyond-the-paper experiment).  For each
 it records the wall seconds of the block and the difference of this process's fit tally
-(:mod:`keylfd.hmm.tally`) across it, which includes the fits of every worker task
+(:mod:`keylfd.tally`) across it, which includes the fits of every worker task
 (:func:`keylfd.study.parallel.map_tasks` merges them) and the tasks' own wall and CPU seconds
 summed over workers (``task_wall``, ``task_cpu``: the phase's work whatever the machine's load).
 ``already_done`` counts the calls whose exact computation (same sequences, settings and seed)
@@ -18,7 +18,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from keylfd.hmm import tally
+from keylfd import tally
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,10 @@ computation done twice: a measurement of waste, used by the study's phase profil
 (``timings.json``).  A call with no reproducible seed (``random_state=None`` or a Generator) has no
 key and never counts as a repeat.
 
+The counts are per process; so is :func:`remembering`, the switch under which the content-keyed
+memos of selections and ridge choices answer (:mod:`keylfd.hmm._memo`, :mod:`keylfd.ridge`).  This
+module imports only numpy, so that a study's worker can count without loading the HMM code.
+
 The counts are per process.  :func:`isolated` runs a piece of work against a fresh tally and
 returns it, so that a worker process can send its counts back with its result and the caller
 :func:`merge` them into its own (:func:`keylfd.study.parallel.map_tasks` does this); in-process
@@ -93,6 +97,27 @@ class Tally:
 
 
 _current = Tally()
+_remembering = 0
+
+
+@contextmanager
+def remembering() -> Iterator[None]:
+    """Let the content-keyed memos answer for the duration of the block (nestable).
+
+    Outside it :func:`keylfd.hmm.select_bic` and :func:`keylfd.ridge.choose_ridge` always compute
+    (a test that replaces a fit to make it fail sees it fail); the study runs every task inside it.
+    """
+    global _remembering
+    _remembering += 1
+    try:
+        yield
+    finally:
+        _remembering -= 1
+
+
+def remembering_now() -> bool:
+    """Whether the memos answer now (inside :func:`remembering`)."""
+    return _remembering > 0
 
 
 def current() -> Tally:
