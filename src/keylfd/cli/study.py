@@ -5,8 +5,9 @@
 
 Writes ``OUT/results.json`` (same seed -> same bytes), the CSV tables, figures,
 ``report.md`` / ``report.html``, the teachers' session stores under
-``OUT/sessions/`` and ``OUT/timings.json`` (wall-clock figures of this run,
-kept out of results.json so that it stays reproducible).
+``OUT/sessions/`` and ``OUT/timings.json`` (wall-clock figures of this run, kept out of
+results.json so that it stays reproducible: ``seconds`` per step, ``profile`` per phase with its
+HMM fit counts (:mod:`keylfd.study.profile`), ``trials_by_planner``, per demonstration and trial).
 """
 
 from __future__ import annotations

@@ -4,7 +4,11 @@ Every unit of work the study hands out (a teaching session, a batch of robot
 trials, a cross-validation fold) is a picklable callable applied to a
 self-contained item whose seeds derive from its identity, so the results do
 not depend on the backend, the number of workers or the order tasks finish in.
-:func:`map_tasks` returns the results in input order with a rich progress bar.
+:func:`map_tasks` returns the results in input order with a rich progress bar.  It also brings
+back what each task fitted (:mod:`keylfd.tally`: the counts of the study's phase profile) and the
+goal-ridge choices it made, and hands every task the choices its caller knows
+(:func:`keylfd.ridge.known_choices`, content-keyed), so a later phase does not repeat the ridge
+search of a training set an earlier one already searched.
 
 Backends
 --------
