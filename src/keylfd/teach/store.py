@@ -35,13 +35,15 @@ import sqlite3
 import time
 import urllib.parse
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from keylfd.errors import DataError, FormatError, KeylfdError
-from keylfd.teach.capture import CapturedKeyframe
 from keylfd.teach.store_schema import SCHEMA, SCHEMA_VERSION, TABLES, pack_keyframe, unpack_keyframe
+
+if TYPE_CHECKING:  # capture loads perception and the robot interfaces: reading a store needs neither
+    from keylfd.teach.capture import CapturedKeyframe
 
 
 def _reads(method):

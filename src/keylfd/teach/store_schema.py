@@ -20,11 +20,14 @@ from __future__ import annotations
 import io
 import zipfile
 import zlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from keylfd.errors import FormatError
-from keylfd.teach.capture import CapturedKeyframe
+
+if TYPE_CHECKING:  # capture loads perception and the robot interfaces: reading a store needs neither
+    from keylfd.teach.capture import CapturedKeyframe
 
 SCHEMA_VERSION = 1
 
