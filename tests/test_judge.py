@@ -133,3 +133,21 @@ def test_too_few_demonstrations_and_bad_rules():
         JudgeRule(parts=("end", "outcome"))
     rule = JudgeRule(floor=True, parts=("end",), inner_restarts=2)
     assert JudgeRule.from_dict(rule.as_dict()) == rule
+
+
+def test_a_remembered_judge_is_the_one_fitted_and_a_fresh_copy(judge):
+    from keylfd import tally
+
+    j, goals = judge
+    with tally.remembering(), tally.isolated() as t:
+        first = GoalJudge.fit(goals, restarts=2, random_state=0)
+        second = GoalJudge.fit(goals, restarts=2, random_state=0)
+        other = GoalJudge.fit(goals, restarts=2, random_state=1)  # another seed: fitted
+    # the module fixture fitted it outside remembering: remembered, not answered there
+    assert t.calls["goal_judge_reused"] == 2 and t.calls["goal_judge"] == 1
+    for k in (first, second):
+        assert k is not j and k.model is not j.model
+        assert (k.end, k.course, k.evidence) == (j.end, j.course, j.evidence)
+        assert all(v.tobytes() == j.arrays()[n].tobytes() for n, v in k.arrays().items())
+    first.evidence["n_folds"] = -1  # changing one copy changes no other
+    assert second.evidence["n_folds"] == j.evidence["n_folds"] and other is not first

@@ -1,16 +1,17 @@
 """How many HMM fits this process ran, and how many of them repeated a fit it had already made.
 
-Every :func:`keylfd.hmm.select_bic` call, every single Baum-Welch fit (one restart at one N) and
-every ridge search (:func:`keylfd.ridge.choose_ridge`) is recorded under a *kind*.  A selection or
-a ridge search is also recorded under a content key (:func:`content_key`: the bytes of its
-sequences, every setting and its seed), so that two calls with the same key are the same
-computation done twice: a measurement of waste, used by the study's phase profile
-(``timings.json``).  A call with no reproducible seed (``random_state=None`` or a Generator) has no
-key and never counts as a repeat.
+Every :func:`keylfd.hmm.select_bic` call, every single Baum-Welch fit (one restart at one N),
+every ridge search (:func:`keylfd.ridge.choose_ridge`) and every goal-judge fit
+(:meth:`keylfd.monitoring.judge.GoalJudge.fit`; its selection and held-out refits are counted as
+such too) is recorded under a *kind*.  A selection, a ridge search or a judge is also recorded
+under a content key (:func:`content_key`: the bytes of its sequences, every setting and its seed),
+so that two calls with the same key are the same computation done twice: a measurement of waste,
+used by the study's phase profile (``timings.json``).  A call with no reproducible seed
+(``random_state=None`` or a Generator) has no key and never counts as a repeat.
 
 The counts are per process; so is :func:`remembering`, the switch under which the content-keyed
-memos of selections and ridge choices answer (:mod:`keylfd.hmm._memo`, :mod:`keylfd.ridge`).  This
-module imports only numpy, so that a study's worker can count without loading the HMM code.
+memos of selections, ridge choices and judges answer (:mod:`keylfd.hmm._memo`, :mod:`keylfd.ridge`).
+This module imports only numpy, so that a study's worker can count without loading the HMM code.
 
 The counts are per process.  :func:`isolated` runs a piece of work against a fresh tally and
 returns it, so that a worker process can send its counts back with its result and the caller
@@ -31,9 +32,9 @@ import numpy as np
 
 #: The kinds recorded: BIC selections run and those whose result this process knew already
 #: (:func:`keylfd.hmm.select_bic`), single Baum-Welch fits, ridge searches run and known already
-#: (:func:`keylfd.ridge.choose_ridge`).
+#: (:func:`keylfd.ridge.choose_ridge`), goal judges fitted and known already (``GoalJudge.fit``).
 KINDS: tuple[str, ...] = ("select_bic", "select_bic_reused", "baum_welch", "choose_ridge",
-                          "choose_ridge_reused")
+                          "choose_ridge_reused", "goal_judge", "goal_judge_reused")
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ and last keyframes of its training sequences without the pseudo-count
 from __future__ import annotations
 
 import copy
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,15 +40,21 @@ from typing import Any
 import numpy as np
 from scipy.special import logsumexp
 
+from keylfd import tally
 from keylfd.errors import DataError, FormatError
 from keylfd.heldout import MarginRule, heldout_scores
 from keylfd.hmm import GaussianHMM, select_bic
+from keylfd.hmm._memo import Memo
 from keylfd.hmm.features import ChosenFeatures, FeatureSelection
 from keylfd.monitoring.monitor import Part, ProgressThreshold, json_score, running_scores
 from keylfd.ranges import check_int
 
 #: The two parts of a judge's verdict.
 PARTS: tuple[str, ...] = ("end", "course")
+
+#: Judges fitted in this process by content key (sequences, settings, seed); answers only inside
+#: :func:`keylfd.tally.remembering`, as the selections' memo (:meth:`GoalJudge.fit`).
+_MEMO = Memo(64, scoped=True)
 
 
 def reestimate_chain(model: GaussianHMM, sequences: Sequence[np.ndarray]) -> GaussianHMM:
@@ -178,8 +185,32 @@ class GoalJudge:
         random_state : int
             Seeds the selection (child 0) and the inner folds (child 1).
         rule : JudgeRule
+
+        A fit is a deterministic function of its arguments, so inside :func:`keylfd.tally.remembering`
+        (the study's tasks) a judge this process already fitted on the same sequences, settings and
+        seed is handed back (a copy) instead of being fitted again: an experiment that relearns a
+        trial's skill does not repeat its judge's held-out refits.
         """
         seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
+        key = tally.content_key(seqs, random_state, {"restarts": restarts, "covariance": covariance,
+                                                     "reg_covar": reg_covar, "rule": rule.as_dict(),
+                                                     **hmm_kwargs})
+        known = _MEMO.get(key)
+        if known is not None:
+            tally.record("goal_judge_reused", key)
+            return copy.deepcopy(known)  # the caller owns its judge (its model and evidence are mutable)
+        t0 = time.perf_counter()
+        try:
+            judge = cls._fit(seqs, restarts, random_state, covariance, reg_covar, rule, hmm_kwargs)
+        finally:
+            tally.record("goal_judge", key, seconds=time.perf_counter() - t0)
+        _MEMO.put(key, copy.deepcopy(judge))
+        return judge
+
+    @classmethod
+    def _fit(cls, seqs: list[np.ndarray], restarts: int, random_state: int, covariance: str,
+             reg_covar: float, rule: JudgeRule, hmm_kwargs: dict[str, Any]) -> GoalJudge:
+        """:meth:`fit` on float sequences, without the memo."""
         if len(seqs) < 3:
             raise DataError("goal judge: needs at least 3 goal demonstrations (one to hold out), "
                             f"got {len(seqs)}")
