@@ -11,8 +11,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rich.console import Console
-from rich.table import Table
 
 from keylfd.data.container import check_numpy_file, refuse_overwriting_input
 from keylfd.errors import DataError, FormatError
@@ -27,7 +25,32 @@ DT = float_arg(1e-3, 0.1)  # s: 1 kHz (a real arm's control rate) .. 10 Hz
 ANGULAR_SPEED = float_arg(1e-3, 1.3)  # rad/s: peak 1.875x, under the arm's 2.5 rad/s
 THRESHOLD = float_arg(-1e12, 0.0)  # log tau: a log-likelihood threshold is <= 0
 
-_console = Console(highlight=False)
+
+
+class _LazyConsole:
+    """rich's ``Console(highlight=False)``, made on first use.
+
+    ``keylfd learn`` prints one plain line: loading rich for it would be a tenth of the
+    command's own time (issue 21 asks for <= 1 s).
+    """
+
+    _real: Any = None
+
+    def __getattr__(self, name: str) -> Any:
+        if _LazyConsole._real is None:
+            from rich.console import Console
+
+            _LazyConsole._real = Console(highlight=False)
+        return getattr(_LazyConsole._real, name)
+
+
+_console = _LazyConsole()
+
+
+def _table(*columns: str, **kwargs: Any) -> Any:
+    from rich.table import Table  # deferred with the console
+
+    return Table(*columns, **kwargs)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -122,7 +145,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     _console.print(f"\n[bold]Plan[/bold] for the box at {object_pose[:3].tolist()}: "
                    f"state path {list(path.states)} (log-prob {path.log_prob:.2f}), "
                    f"{traj.n_samples} samples over {traj.duration:.2f} s")
-    kt = Table("keyframe", "t (s)", "x", "y", "z", "qw", "qx", "qy", "qz", title="keyframes (robot frame)")
+    kt = _table("keyframe", "t (s)", "x", "y", "z", "qw", "qx", "qy", "qz", title="keyframes (robot frame)")
     for i, idx in enumerate(traj.keyframe_index):
         kt.add_row(str(i), f"{traj.times[idx]:.2f}", *(f"{v:.3f}" for v in traj.poses()[idx]))
     _console.print(kt)
@@ -163,8 +186,9 @@ def cmd_learn(args: argparse.Namespace) -> int:
     out = skill.save(args.output)
     learned_extras = (("progress thresholds", skill.progress), ("pre-condition check", skill.precondition))
     extras = "".join(f", {name}" for name, v in learned_extras if v is not None)
-    _console.print(f"learned: action model {skill.action_model.n_states} states, goal model "
-                   f"{skill.goal_model.n_states} states{extras} -> {out}")
+    # plain print: one line with a path in it (no rich markup to interpret), and no rich to load
+    print(f"learned: action model {skill.action_model.n_states} states, goal model "
+          f"{skill.goal_model.n_states} states{extras} -> {out}")
     return 0
 
 
@@ -249,12 +273,12 @@ def print_skill(skill) -> None:
     for name, model, table in (("Action model", skill.action_model, skill.action_bic),
                                ("Goal model", skill.goal_model, skill.goal_bic)):
         _console.print(f"\n[bold]{name}[/bold]: {model.n_states} states over {model.n_features_}-D")
-        states = Table("state", "pi", "zeta", "T (row: from this state)", "mean (first 7 dims)")
+        states = _table("state", "pi", "zeta", "T (row: from this state)", "mean (first 7 dims)")
         for i in range(model.n_states):
             states.add_row(str(i), f"{model.startprob_[i]:.3f}", f"{model.endprob_[i]:.3f}",
                            _fmt(model.transmat_[i]), _fmt(model.means_[i][:7]))
         _console.print(states)
-        bic = Table("N", "best log L", "BIC", "failed fits", title=f"{name}: BIC model selection")
+        bic = _table("N", "best log L", "BIC", "failed fits", title=f"{name}: BIC model selection")
         for row in table:
             bic.add_row(str(row.n_states), f"{row.log_likelihood:.2f}", f"{row.bic:.2f}", str(row.n_failed))
         _console.print(bic)
