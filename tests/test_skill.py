@@ -113,7 +113,7 @@ def test_degenerate_but_valid_data_learns():
 
 
 def test_every_planner_plans_and_names_are_validated(skill):
-    from keylfd.execution.planning import PLANNERS
+    from keylfd.execution.planning import KEYFRAMES, PLANNERS
 
     n_demo = sorted(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
     lengths = [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]
@@ -121,9 +121,14 @@ def test_every_planner_plans_and_names_are_validated(skill):
     assert len(skill.info["action_paths"]) == len(n_demo)
     for name in PLANNERS:
         traj = skill.plan(planner=name)
-        assert len(traj.keyframe_index) == len(skill.state_path(planner=name))
+        n_states = len(skill.state_path(planner=name))
+        if KEYFRAMES[name] == "clusters":  # a split state is gone through as two keyframes
+            assert len(traj.keyframe_index) >= n_states
+        else:
+            assert len(traj.keyframe_index) == n_states
     assert skill.state_path(planner="alg1") == action.state_path(skill.action_model)
-    expected = "planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage'"
+    expected = ("planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage', 'medoid', 'split', "
+                "'demo'")
     with pytest.raises(InvalidChoiceError, match=expected):
         skill.plan(planner="fastest")
 
@@ -131,10 +136,10 @@ def test_every_planner_plans_and_names_are_validated(skill):
 def test_a_skill_saved_without_the_demonstrations_structure_still_plans(skill, tmp_path):
     import dataclasses
 
-    old = dataclasses.replace(skill, info={k: v for k, v in skill.info.items()
-                                           if k not in ("action_lengths", "action_paths")})
+    dropped = ("action_lengths", "action_paths", "action_keyframes")
+    old = dataclasses.replace(skill, info={k: v for k, v in skill.info.items() if k not in dropped})
     back = Skill.load(old.save(tmp_path / "old.npz"))
-    for name in ("alg1", "viterbi", "coverage"):
+    for name in ("alg1", "viterbi", "coverage", "medoid", "split", "demo"):
         assert len(back.plan(planner=name).keyframe_index) >= 2
 
 

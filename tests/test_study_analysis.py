@@ -145,7 +145,8 @@ def test_calibration_only_sees_the_training_set(monkeypatch):
         check(seqs)
         return calibrate(seqs, *args, **kwargs)
 
-    def spy_judge(self, seqs, *args, **kwargs):  # the goal folds' tau_c: the judge, from the training set only
+    # the goal folds' tau_c: the judge, from the training set only
+    def spy_judge(self, seqs, *args, **kwargs):
         check(seqs)
         return fit_judge(self, seqs, *args, **kwargs)
 
