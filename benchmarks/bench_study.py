@@ -5,9 +5,9 @@ Each study runs as a user runs it, ``keylfd study ... --no-progress`` in a fresh
 seconds, the CPU seconds its worker tasks used (summed over workers: the work done, whatever else
 the machine runs), the HMM selections run and those whose result was already known (content-keyed,
 :mod:`keylfd.tally`), the selections that repeated a computation made before, single Baum-Welch
-fits and the seconds inside goal-ridge searches.  The load average before and after is printed
-beside, since wall time on a shared machine says little without it.  The default study takes about
-20 minutes on 2 cores.
+fits, the seconds inside goal-ridge searches and the goal judges fitted and known already.  The
+load average before and after is printed beside, since wall time on a shared machine says little
+without it.  The default study takes about 20 minutes on 2 cores.
 
     MUJOCO_GL=egl python benchmarks/bench_study.py [--default] [--seed 1] [--jobs N] [--out DIR]
 """
@@ -52,14 +52,15 @@ def print_profile(name: str, timings: dict, seconds: float, load: tuple[str, str
     table = Table(title=f"{name} study: {seconds:.0f} s whole process (load average {load[0]} before, "
                         f"{load[1]} after)", title_justify="left")
     for h in ("phase", "wall s", "task CPU s", "select_bic run", "known", "repeats", "Baum-Welch",
-              "ridge searches", "ridge s"):
+              "ridge searches", "ridge s", "goal judges"):
         table.add_column(h, justify="left" if h == "phase" else "right")
     for phase, p in timings["profile"]["phases"].items():
         table.add_row(phase, f"{p['seconds']:.1f}", f"{_fits(p, 'task_cpu', 'seconds'):.1f}",
                       str(_fits(p, "select_bic")), str(_fits(p, "select_bic_reused")),
                       str(_fits(p, "select_bic", "redundant")), str(_fits(p, "baum_welch")),
                       f"{_fits(p, 'choose_ridge')} (+{_fits(p, 'choose_ridge_reused')} known)",
-                      f"{_fits(p, 'choose_ridge', 'seconds'):.1f}")
+                      f"{_fits(p, 'choose_ridge', 'seconds'):.1f}",
+                      f"{_fits(p, 'goal_judge')} (+{_fits(p, 'goal_judge_reused')} known)")
     console.print(table)
     planners = timings.get("trials_by_planner", {})
     if planners:
