@@ -92,12 +92,12 @@ def test_demo_command_runs_in_a_subprocess():
     assert "select_bic:" not in out.stderr  # the BIC tables are printed once, on stdout
 
 
-def test_learn_from_a_session_store(tmp_path, capsys):
+def _session_store(tmp_path, demos):
+    """A session store of teacher t1 holding ``demos`` as close_box demonstrations."""
     store_mod = pytest.importorskip("keylfd.teach.store",
                                     reason="the teaching package provides the session store")
     from keylfd.teach.capture import CapturedKeyframe
 
-    demos = synthetic_demoset()
     db = tmp_path / "session.sqlite"
     with store_mod.Store(db) as store:
         session = store.begin_session("t1")
@@ -108,6 +108,12 @@ def test_learn_from_a_session_store(tmp_path, capsys):
                                     np.array([0.25, 0.25, 0.15]), np.zeros((0, 3), np.float32),
                                     np.zeros((0, 3), np.uint8), 0.0) for kf in d.keyframes]
             store.commit_demo(demo_id, kfs)
+    return db
+
+
+def test_learn_from_a_session_store(tmp_path, capsys):
+    demos = synthetic_demoset()
+    db = _session_store(tmp_path, demos)
     out = tmp_path / "skill.npz"
     assert main(["learn", str(db), "--teacher", "t1", "--skill", "close_box", "-o", str(out),
                  "--restarts", "2"]) == 0
@@ -116,6 +122,18 @@ def test_learn_from_a_session_store(tmp_path, capsys):
     assert info["info"]["n_goal_demonstrations"] == len(demos)
     assert main(["learn", str(db), "--teacher", "nobody", "-o", str(tmp_path / "x.npz")]) == 2
     assert "nobody" in capsys.readouterr().err
+
+
+def test_learn_from_a_store_loads_no_perception_nor_rich(tmp_path):
+    # issue 21: keylfd learn <= 1 s; importing perception, the robot interfaces and rich cost it ~0.2 s
+    db = _session_store(tmp_path, synthetic_demoset())
+    argv = ["learn", str(db), "-o", str(tmp_path / "s.npz"), "--restarts", "1"]
+    watched = ("keylfd.perception", "keylfd.robot", "rich")
+    code = (f"import sys\nfrom keylfd.cli import main\nassert main({argv!r}) == 0\n"
+            f"print('loaded:', *(m for m in {watched!r} if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.splitlines()[0].startswith("learned: action model")
+    assert out.stdout.splitlines()[-1] == "loaded:"
 
 
 def test_plan_without_output_prints_the_csv(skill_file, tmp_path, capsys, monkeypatch):
