@@ -5,9 +5,9 @@ Each study runs as a user runs it, ``keylfd study ... --no-progress`` in a fresh
 seconds, the CPU seconds its worker tasks used (summed over workers: the work done, whatever else
 the machine runs), the HMM selections run and those whose result was already known (content-keyed,
 :mod:`keylfd.tally`), the selections that repeated a computation made before, single Baum-Welch
-fits, the seconds inside goal-ridge searches and the goal judges fitted and known already.  The
-load average before and after is printed beside, since wall time on a shared machine says little
-without it.  The default study takes about 20 minutes on 2 cores.
+fits, the seconds inside goal-ridge searches, and the goal judges fitted, known already and the
+seconds inside their fits.  The load average before and after is printed beside, since wall time on
+a shared machine says little without it.  The default study takes about 20 minutes on 2 cores.
 
     MUJOCO_GL=egl python benchmarks/bench_study.py [--default] [--seed 1] [--jobs N] [--out DIR]
 """
@@ -60,7 +60,8 @@ def print_profile(name: str, timings: dict, seconds: float, load: tuple[str, str
                       str(_fits(p, "select_bic", "redundant")), str(_fits(p, "baum_welch")),
                       f"{_fits(p, 'choose_ridge')} (+{_fits(p, 'choose_ridge_reused')} known)",
                       f"{_fits(p, 'choose_ridge', 'seconds'):.1f}",
-                      f"{_fits(p, 'goal_judge')} (+{_fits(p, 'goal_judge_reused')} known)")
+                      f"{_fits(p, 'goal_judge')} (+{_fits(p, 'goal_judge_reused')} known), "
+                      f"{_fits(p, 'goal_judge', 'seconds'):.1f} s")
     console.print(table)
     planners = timings.get("trials_by_planner", {})
     if planners:
@@ -80,7 +81,8 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=None)
     parser.add_argument("--out", default=None, help="keep the studies' output here (default: a temp dir)")
     args = parser.parse_args()
-    console = Console()
+    # the table has ten columns: wide enough for them also when the output is a file or a pipe
+    console = Console(width=None if sys.stdout.isatty() else 150)
     console.print(f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, {platform.node()}, "
                   f"{os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
                   f"Python {platform.python_version()}")
