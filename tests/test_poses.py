@@ -78,3 +78,12 @@ def test_common_hemisphere_is_sign_independent():
     b = poses.common_hemisphere(q * flips)
     np.testing.assert_allclose(a, b)
     assert np.all(a @ a.mean(axis=0) > 0)
+
+
+def test_half_turn_canonical_puts_both_yaws_of_a_symmetric_hand_on_one():
+    # runs the rotation code itself: poses imports scipy only where a rotation is made
+    q = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [np.cos(0.1), 0.0, 0.0, np.sin(0.1)]])
+    out = poses.half_turn_canonical(q)
+    assert out.shape == (3, 4)
+    np.testing.assert_allclose(np.abs(out[:2] @ out[0]), 1.0, atol=1e-12)  # q and q * Rz(180 deg): one pose
+    np.testing.assert_allclose(np.abs(out[2] @ out[0]), np.cos(0.1), atol=1e-12)
