@@ -5,7 +5,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.heldout import MarginRule
 from keylfd.hmm import GaussianHMM
 from keylfd.monitoring.judge import GoalJudge, JudgeRule, course_score, end_score, reestimate_chain
@@ -129,7 +129,7 @@ def test_round_trip_and_damaged_files(judge):
 def test_too_few_demonstrations_and_bad_rules():
     with pytest.raises(DataError, match="at least 3"):
         GoalJudge.fit([np.zeros((2, 3)), np.ones((2, 3))])
-    with pytest.raises(DataError, match="judge part"):
+    with pytest.raises(InvalidChoiceError, match="judge part"):
         JudgeRule(parts=("end", "outcome"))
     rule = JudgeRule(floor=True, parts=("end",), inner_restarts=2)
     assert JudgeRule.from_dict(rule.as_dict()) == rule

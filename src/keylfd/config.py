@@ -83,17 +83,16 @@ class LearnConfig:
         if not isinstance(self.judge, JudgeRule):
             raise DataError(f"judge: expected a JudgeRule, got {type(self.judge).__name__}")
 
-    def fit_judge(self, goals: list[np.ndarray], random_state: int,
-                  goal_reg_covar: float) -> GoalJudge | None:
+    def fit_judge(self, goals: list[np.ndarray], random_state: int) -> GoalJudge | None:
         """The goal judge of goal keyframe sequences ``goals``, or None with fewer than 3 of them.
 
-        Its HMM is selected with this config's restarts and covariance and the goal model's ridge
-        ``goal_reg_covar`` (the same standardised units, on the chosen features).
+        Its HMM is selected with this config's restarts and covariance and the judge rule's own
+        ridge (:mod:`keylfd.monitoring.judge`).
         """
         if len(goals) < 3:
             return None
-        return GoalJudge.fit(goals, self.restarts, random_state, self.covariance, float(goal_reg_covar),
-                             self.judge, **self.goal_kwargs)
+        return GoalJudge.fit(goals, self.restarts, random_state, self.covariance, self.judge,
+                             **self.goal_kwargs)
 
     def goal_sequences(self, demoset: DemoSet) -> list[np.ndarray]:
         """The goal keyframe sequences of ``demoset`` the goal model learns from (``goal_from``)."""

@@ -132,7 +132,7 @@ class Skill:
         goal_model, goal_bic = select_bic(goals, restarts=restarts, covariance=covariance,
                                           random_state=int(seeds[1]), progress=progress,
                                           reg_covar=choice.ridge, **goal_kwargs)
-        judge = config.fit_judge(goals, int(seeds[2]), goal_model.reg_covar)
+        judge = config.fit_judge(goals, int(seeds[2]))
         search = {"search": ridge_search.as_dict()} if goal_ridge == "auto" else {}
         info = {
             "skills": demoset.skills, "teachers": demoset.teachers,

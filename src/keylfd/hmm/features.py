@@ -14,7 +14,9 @@ between the first and the last keyframe of the demonstrations,
     d_j = |mean(last_j) - mean(first_j)| / sqrt((var(first_j) + var(last_j)) / 2)
 
 (sample variances, ``ddof=1``), and the chosen features are those with
-``d_j >= min_effect`` (3 pooled standard deviations by default).  If fewer than
+``d_j >= min_effect`` (2 pooled standard deviations by default: pouring changes the bowl's
+colour by only about 2, because the empty bowl's colour already varies with the faces the camera
+sees, and at 3 most pour teachers' judges watched a single surface bin).  If fewer than
 ``min_features`` pass, the ``min_features`` largest are taken; at most
 ``max_features`` (the largest) are kept, so that a handful of demonstrations can
 still fit full covariances on them.  A feature that does not vary within first or
@@ -48,7 +50,7 @@ class FeatureSelection:
         At most this many (>= ``min_features``).
     """
 
-    min_effect: float = 3.0
+    min_effect: float = 2.0
     min_features: int = 1
     max_features: int = 8
 

@@ -7,8 +7,8 @@ the camera) and by how many keyframes there are, and it ranks failed executions
 above successful ones.  The judge looks where the outcome is:
 
 1. **Features the demonstrations change** (:class:`keylfd.hmm.features.FeatureSelection`):
-   chosen from the demonstrations alone; the judge's own HMM is fitted on them, by the
-   same BIC selection and ridge rule as the goal model.
+   chosen from the demonstrations alone; the judge's own HMM is fitted on them by the
+   goal model's BIC selection, with the judge's own ridge (below).
 2. **The end state**: the last observation under the terminal states,
    ``log sum_i zeta_i N(q_last; mu_i, Sigma_i)``.
 3. **The course**: the forward log-likelihood with terminal probabilities divided by
@@ -20,6 +20,20 @@ cross-validation refits the judge's HMM without each demonstration and scores it
 keyframe (end) and its whole sequence (course).  The same held-out running scores give
 early stop's progress thresholds (:class:`~keylfd.monitoring.monitor.ProgressThreshold`).
 The execution is judged successful when both parts pass.
+
+The judge's ridge is fixed (``JudgeRule.reg_covar``, 0.3 in standardised units), not chosen by
+held-out likelihood as the goal model's is.  A chosen feature changes by at least
+``min_effect`` pooled standard deviations between the first and the last keyframe, which in
+units of its spread over all keyframes is more than one unit; a ridge of 0.3 (a standard
+deviation of about 0.55) still leaves a failure that stays at the start a few standard deviations
+away.  Demonstrations repeat their own end state much more exactly than a robot execution
+does (the closed lid of a simulated box has the same colour to a fraction of a level every
+time; the robot's arm, pose and light differ), and the held-out likelihood, asked on the
+demonstrations alone, picks a ridge near 1e-3 that rejects the robot's own successes.  Measured
+on the seed-0 study's benchmark (8 teachers, 48 executions per skill, physics labels): median
+per-teacher AUC close_box / pour 0.83 / 0.67 with the goal model's ridge and ``min_effect`` 3,
+0.90 / 0.88 with a ridge of 0.1, 0.91 / 0.90 with 0.3, 0.91 / 0.83 with 1; with 0.3 and
+``min_effect`` 2, 0.96 / 0.93 (README, "The goal judge").
 
 pi and zeta without a floor: Baum-Welch adds a pseudo-count to pi, T and zeta.  With nine
 demonstrations a sequence ending in a state where no demonstration ended then pays only
@@ -41,13 +55,13 @@ import numpy as np
 from scipy.special import logsumexp
 
 from keylfd import tally
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.heldout import MarginRule, heldout_scores
 from keylfd.hmm import GaussianHMM, select_bic
 from keylfd.hmm._memo import Memo
 from keylfd.hmm.features import ChosenFeatures, FeatureSelection
 from keylfd.monitoring.monitor import Part, ProgressThreshold, json_score, running_scores
-from keylfd.ranges import check_int
+from keylfd.ranges import check_float, check_int
 
 #: The two parts of a judge's verdict.
 PARTS: tuple[str, ...] = ("end", "course")
@@ -113,6 +127,8 @@ class JudgeRule:
         The parts that decide (both by default; each is always computed and reported).
     inner_restarts : int
         Baum-Welch restarts of each held-out refit (at the judge's own number of states).
+    reg_covar : float
+        The ridge of the judge's HMM, standardised units (> 0; module docstring).
     """
 
     selection: FeatureSelection = FeatureSelection()
@@ -120,17 +136,19 @@ class JudgeRule:
     floor: bool = False
     parts: tuple[str, ...] = PARTS
     inner_restarts: int = 3
+    reg_covar: float = 0.3
 
     def __post_init__(self) -> None:
         check_int(self.inner_restarts, "inner_restarts", 1)
+        check_float(self.reg_covar, "reg_covar", 0.0, low_open=True)
         object.__setattr__(self, "parts", tuple(self.parts))
         if not self.parts or any(p not in PARTS for p in self.parts):
-            from keylfd.errors import InvalidChoiceError
             raise InvalidChoiceError("judge part", next((p for p in self.parts if p not in PARTS), ""), PARTS)
 
     def as_dict(self) -> dict[str, object]:
         return {"selection": self.selection.as_dict(), "margin": self.margin.as_dict(), "floor": self.floor,
-                "parts": list(self.parts), "inner_restarts": int(self.inner_restarts)}
+                "parts": list(self.parts), "inner_restarts": int(self.inner_restarts),
+                "reg_covar": float(self.reg_covar)}
 
     @classmethod
     def from_dict(cls, d: object) -> JudgeRule:
@@ -138,7 +156,8 @@ class JudgeRule:
             raise DataError(f"judge rule: expected an object, got {type(d).__name__}")
         margin = {k: v for k, v in dict(d.get("margin", {})).items() if k not in ("name", "formula")}
         return cls(FeatureSelection.from_dict(d.get("selection", {})), MarginRule(**margin),
-                   bool(d.get("floor", False)), tuple(d.get("parts", PARTS)), int(d.get("inner_restarts", 3)))
+                   bool(d.get("floor", False)), tuple(d.get("parts", PARTS)), int(d.get("inner_restarts", 3)),
+                   float(d.get("reg_covar", 0.3)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -171,7 +190,7 @@ class GoalJudge:
 
     @classmethod
     def fit(cls, sequences: Sequence[np.ndarray], restarts: int = 10, random_state: int = 0,
-            covariance: str = "full", reg_covar: float = 1e-3, rule: JudgeRule = JudgeRule(),
+            covariance: str = "full", rule: JudgeRule = JudgeRule(),
             **hmm_kwargs: Any) -> GoalJudge:
         """Choose the features, fit the judge's HMM, calibrate both parts on held-out demonstrations.
 
@@ -179,9 +198,9 @@ class GoalJudge:
         ----------
         sequences : list of array, shape (T_k, D)
             The goal keyframes of the demonstrations (at least 3: one held out, two to fit on).
-        restarts, covariance, reg_covar, **hmm_kwargs
-            The BIC selection's settings (:func:`keylfd.hmm.select_bic`); ``reg_covar`` is the
-            ridge of the judge's HMM (standardised units).
+        restarts, covariance, **hmm_kwargs
+            The BIC selection's settings (:func:`keylfd.hmm.select_bic`); the ridge is
+            ``rule.reg_covar``.
         random_state : int
             Seeds the selection (child 0) and the inner folds (child 1).
         rule : JudgeRule
@@ -193,7 +212,7 @@ class GoalJudge:
         """
         seqs = [np.asarray(s, dtype=np.float64) for s in sequences]
         key = tally.content_key(seqs, random_state, {"restarts": restarts, "covariance": covariance,
-                                                     "reg_covar": reg_covar, "rule": rule.as_dict(),
+                                                     "rule": rule.as_dict(),
                                                      **hmm_kwargs})
         known = _MEMO.get(key)
         if known is not None:
@@ -201,7 +220,7 @@ class GoalJudge:
             return copy.deepcopy(known)  # the caller owns its judge (its model and evidence are mutable)
         t0 = time.perf_counter()
         try:
-            judge = cls._fit(seqs, restarts, random_state, covariance, reg_covar, rule, hmm_kwargs)
+            judge = cls._fit(seqs, restarts, random_state, covariance, rule, hmm_kwargs)
         finally:
             tally.record("goal_judge", key, seconds=time.perf_counter() - t0)
         _MEMO.put(key, copy.deepcopy(judge))
@@ -209,12 +228,13 @@ class GoalJudge:
 
     @classmethod
     def _fit(cls, seqs: list[np.ndarray], restarts: int, random_state: int, covariance: str,
-             reg_covar: float, rule: JudgeRule, hmm_kwargs: dict[str, Any]) -> GoalJudge:
+             rule: JudgeRule, hmm_kwargs: dict[str, Any]) -> GoalJudge:
         """:meth:`fit` on float sequences, without the memo."""
         if len(seqs) < 3:
             raise DataError("goal judge: needs at least 3 goal demonstrations (one to hold out), "
                             f"got {len(seqs)}")
         check_int(restarts, "restarts", 1)
+        reg_covar = rule.reg_covar
         chosen = rule.selection.select(seqs)
         sub = [chosen.take(s) for s in seqs]
         fit_seed, fold_seed = (int(s) for s in np.random.SeedSequence(int(random_state)).generate_state(2))

@@ -158,7 +158,7 @@ def run_fold(task: FoldTask, config: CVConfig) -> FoldResult:
         judge = None
         if task.kind == "goal" and task.analysis != "teacher":
             judge = LearnConfig(restarts=config.restarts, covariance=config.covariance).fit_judge(
-                list(task.train), judge_seed, float(model.reg_covar))
+                list(task.train), judge_seed)
         tests = tuple(TestScore(i, t, k, thresholds.score(model, x, task.kind),
                                 None if judge is None else judge.accepts(judge.parts(x)))
                       for (i, t, k), x in zip(task.test_ids, task.test))
