@@ -49,18 +49,22 @@ def test_far_teacher_is_not_recognised_between_teachers(far_results):
     agg, one = far_results["aggregate"], far_results["table2a"]
     for variant in ("all", "reduced", "action"):
         for rule in ("paper", "calibrated"):
+            # the goal judge's held-out thresholds reject the odd demonstration of a teacher like a
+            # (a new sample falls below the lowest of n held-out ones about once in n + 1)
+            same = 1.0 if rule == "paper" or variant == "action" else 0.75
             assert agg[variant]["per_teacher"]["far"][rule] == 0.0
-            assert agg[variant]["per_teacher"]["a"][rule] == 1.0
-            assert agg[variant]["per_teacher"]["b"][rule] == 1.0
+            assert agg[variant]["per_teacher"]["a"][rule] >= same
+            assert agg[variant]["per_teacher"]["b"][rule] >= same
     for variant in ("all", "reduced"):
         per = one[variant]["per_teacher"]
         for rule in ("paper", "calibrated"):
+            same = 1.0 if rule == "paper" else 0.75
             assert per["far"][rule] == 0.0  # the far teacher's model recognises nobody else
             assert per["a"]["per_test_teacher"]["far"][rule] == 0.0
-            assert per["a"]["per_test_teacher"]["b"][rule] == 1.0
-            # pooled over the other teachers' demonstrations: b (all recognised) and far (none)
-            n_b = per["a"]["per_test_teacher"]["b"]["n_test"]
-            assert per["a"][rule] == pytest.approx(n_b / per["a"]["n_test"])
+            assert per["a"]["per_test_teacher"]["b"][rule] >= same
+            # pooled over the other teachers' demonstrations: b's recognised ones and none of far's
+            b = per["a"]["per_test_teacher"]["b"]
+            assert per["a"][rule] == pytest.approx(b[rule] * b["n_test"] / per["a"]["n_test"])
             assert one[variant]["average"][rule] == pytest.approx(np.mean([per[t][rule] for t in per]))
     assert one["all"]["per_teacher"]["a"]["n_test"] == 18
     assert one["reduced"]["per_teacher"]["a"]["n_test"] == 12
@@ -177,7 +181,8 @@ def test_calibrated_threshold_does_not_depend_on_the_test_teachers():
         (judge_near,) = [f["judge"] for f in near["close_box"][variant]["folds"] if f["teacher"] == "a"]
         (judge_far,) = [f["judge"] for f in far["close_box"][variant]["folds"] if f["teacher"] == "a"]
         assert judge_near == judge_far  # the same features and thresholds
-        assert near["close_box"][variant]["per_teacher"]["a"]["calibrated"] == 1.0
+        # b like a: most of b's demonstrations accepted (held-out thresholds, see above); b far: none
+        assert near["close_box"][variant]["per_teacher"]["a"]["calibrated"] >= 0.6
         assert far["close_box"][variant]["per_teacher"]["a"]["calibrated"] == 0.0
 
 
