@@ -11,7 +11,7 @@ variant it accepts.  No failure label is used to fit anything.  Usage::
     MUJOCO_GL=egl python benchmarks/judge_variants.py DIR [--variants JSON] [--skills close_box pour]
 
 ``JSON`` is a list of objects with any of ``name``, ``reg_covar``, ``min_effect``, ``max_features``,
-``rel_margin``, ``abs_margin``, ``parts`` (default: the variants the README's table reports).
+``rel_margin``, ``abs_margin``, ``parts``, ``floor`` (default: the variants the README's table reports).
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ DEFAULT_VARIANTS = [
     {"name": "ridge 1, effect 3", "reg_covar": 1.0, "min_effect": 3.0},
     {"name": "ridge 0.3, effect 2 (default)"},
     {"name": "ridge 0.3, effect 2, end only", "parts": ["end"]},
+    {"name": "ridge 0.3, effect 2, pi and zeta floored", "floor": True},
 ]
 
 
@@ -48,7 +49,7 @@ def rule_of(v: dict) -> JudgeRule:
                                       v.get("max_features", sel.max_features)),
                      MarginRule(margin.max_folds, v.get("rel_margin", margin.rel_margin),
                                 v.get("abs_margin", margin.abs_margin)),
-                     parts=tuple(v.get("parts", default.parts)),
+                     floor=bool(v.get("floor", default.floor)), parts=tuple(v.get("parts", default.parts)),
                      reg_covar=v.get("reg_covar", default.reg_covar))
 
 
