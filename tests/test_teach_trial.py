@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from _teach_fakes import FakeWorld
@@ -237,8 +239,23 @@ def test_bad_tries_are_refused(learned):
         try_skill(skill, world, world, world.perceive, tries=0)
 
 
+def test_progress_is_the_judges_own_with_a_judge(learned):
+    skill, progress = learned
+    assert skill.judge is not None and skill.judge.progress is not None
+    # With a goal judge: the judge's thresholds on its running course score, whatever the demonstrations.
+    got, note = learn_progress(demoset(MIN_EARLY_STOP_DEMOS - 1), skill)
+    assert got == skill.judge.progress == progress and "goal judge" in note
+    judge_less = dataclasses.replace(skill, judge=dataclasses.replace(skill.judge, progress=None))
+    got, note = learn_progress(demoset(), judge_less)
+    assert got is None and "no progress thresholds" in note
+    # The paper's monitor watches the 43-D running score: the judge's thresholds are not its.
+    got, note = learn_progress(demoset(), skill, monitor_="paper")
+    assert got is not None and got != skill.judge.progress and "goal judge" not in note
+
+
 def test_progress_needs_three_goal_demonstrations_and_a_skill(learned):
     skill, _ = learned
+    skill = dataclasses.replace(skill, judge=None)  # the paper's monitor: thresholds on the 43-D score
     few = demoset(MIN_EARLY_STOP_DEMOS - 1)
     progress, note = learn_progress(few, skill)
     assert progress is None and "at least 3 goal demonstrations, have 2" in note
@@ -252,6 +269,17 @@ def test_progress_needs_three_goal_demonstrations_and_a_skill(learned):
     saved = skill.fit_progress(demos)
     progress, note = learn_progress(few, saved)
     assert progress == saved.progress and "saved with the skill" in note
+
+
+def test_the_paper_monitor_stays_selectable(learned):
+    skill, _ = learned
+    world = ScriptedWorld(lambda i, k: good(k))
+    judged = try_skill(skill, world, world, world.perceive, tries=1).final
+    assert judged.monitor == "judge" and judged.margin is not None and "goal judge margin" in str(judged)
+    world = ScriptedWorld(lambda i, k: good(k))
+    paper = try_skill(skill, world, world, world.perceive, tries=1, monitor_="paper").final
+    assert paper.monitor == "paper" and paper.margin is None and "log-likelihood" in str(paper)
+    assert paper.log_likelihood == judged.log_likelihood  # the same observations, both monitors' figures
 
 
 def test_session_try_it_gives_feedback_on_each_try(learned):
@@ -288,6 +316,7 @@ def test_session_without_enough_goal_demonstrations_has_no_early_stop(learned):
     from keylfd.teach.session import Session
 
     skill, _ = learned
+    skill = dataclasses.replace(skill, judge=None)  # as learned from one demonstration: no goal judge
     world = ScriptedWorld(goes_wrong_at(1))
     session = Session(world, world, Store(":memory:"), skills=("close_box",), perceive=world.perceive,
                       learner=lambda demos: skill, tries=2)

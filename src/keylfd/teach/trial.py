@@ -8,19 +8,21 @@ for the goal model.  A keyframe where perception finds no object (e.g. the
 arm occludes it) gives no observation and is counted as missing rather than
 stopping the arm.
 
-*Early stop* (with a :class:`keylfd.monitoring.monitor.ProgressThreshold`, see
-:func:`keylfd.monitoring.progress.fit_progress_threshold`): after each observation an
-:class:`keylfd.monitoring.monitor.EarlyMonitor` compares the running log-likelihood with
-the threshold for that much progress; on an alarm the arm stops there
-(``keylfd.robot.STOP``).  Otherwise the goal model's verdict on all
-observations decides (``Skill.monitor``).
+*Early stop* (with a :class:`keylfd.monitoring.monitor.ProgressThreshold`): after each
+observation an :class:`keylfd.monitoring.monitor.EarlyMonitor` compares the running score
+with the threshold for that much progress; on an alarm the arm stops there
+(``keylfd.robot.STOP``).  With the skill's goal judge (the default, :mod:`keylfd.monitoring.judge`)
+the running score is the judge's course in the features it watches and the thresholds are
+the judge's own (learned with the skill from held-out demonstrations, :func:`learn_progress`);
+with the paper's monitor (``monitor_="paper"``, or a skill without a judge) it is the goal
+model's running log-likelihood (:func:`keylfd.monitoring.progress.fit_progress_threshold`).
+Otherwise the verdict on all observations decides (``Skill.monitor``: the judge's, or the paper's).
 
-*Retry*: after a monitored failure (an alarm, or a final verdict below the
-threshold) the scene is reset (``reset``: by default the arm returns to where
-it started) and the next plan is tried: the next plans of
-:func:`keylfd.execution.planning.retry_plans` that differ from those already tried, at
-most ``tries`` in all.  A success, or a try that cannot be judged (refused
-trajectory, nothing observed), ends the trying.
+*Retry*: after a monitored failure (an alarm, or a failed final verdict) the scene is
+reset (``reset``: by default the arm returns to where it started) and the next plan is
+tried: the next plans of :func:`keylfd.execution.planning.retry_plans` that differ from
+those already tried, at most ``tries`` in all.  A success, or a try that cannot be judged
+(refused trajectory, nothing observed), ends the trying.
 """
 
 from __future__ import annotations
@@ -55,10 +57,10 @@ class TrialResult:
     executed : bool
         False when the robot refused the trajectory (a pose out of reach).
     success : bool or None
-        The goal model's verdict (False after an early stop); None when nothing was executed or observed.
+        The monitor's verdict (False after an early stop); None when nothing was executed or observed.
     log_likelihood, threshold : float or None
-        The verdict's figures; after an early stop the running log-likelihood and the
-        progress threshold it fell below.
+        The paper's figures (43-D log-likelihood and log tau); after an early stop the running
+        score and the progress threshold it fell below.
     n_keyframes, n_missing : int
         Keyframes of the trajectory, and those passed without an observation.
     kind : str
@@ -78,6 +80,10 @@ class TrialResult:
     kind: str = "most_likely"
     stopped_at: int | None = None
     trajectory: Any = field(default=None, compare=False, repr=False)
+    #: Who judged: "judge" (the goal judge: ``margin`` and ``failed_parts`` say how) or "paper".
+    monitor: str = "paper"
+    margin: float | None = None
+    failed_parts: tuple[str, ...] = ()
 
     @property
     def failed(self) -> bool:
@@ -87,13 +93,18 @@ class TrialResult:
     def __str__(self) -> str:
         if not self.executed:
             return "not executed (a keyframe is out of reach)"
+        who = "the goal judge's running score" if self.monitor == "judge" else "running log-likelihood"
         if self.stopped_at is not None:
-            return (f"stopped early at keyframe {self.stopped_at + 1} of {self.n_keyframes} (running "
-                    f"log-likelihood {self.log_likelihood:.1f} below {self.threshold:.1f})")
+            return (f"stopped early at keyframe {self.stopped_at + 1} of {self.n_keyframes} ({who} "
+                    f"{self.log_likelihood:.1f} below {self.threshold:.1f})")
         if self.success is None:
             return f"executed, but no keyframe could be observed (of {self.n_keyframes})"
         word = "success" if self.success else "failure"
         missing = f", {self.n_missing} of {self.n_keyframes} keyframes unobserved" if self.n_missing else ""
+        if self.monitor == "judge":
+            failed = f", failed: {', '.join(self.failed_parts)}" if self.failed_parts else ""
+            margin = "?" if self.margin is None else f"{self.margin:.2f}"
+            return f"{word} (goal judge margin {margin}{failed}{missing})"
         return (f"{word} (log-likelihood {self.log_likelihood:.1f}, threshold {self.threshold:.1f}"
                 f"{missing})")
 
@@ -170,11 +181,19 @@ def _plans(skill: Any, start: np.ndarray, tries: int, random_state: Any, v_avg: 
         yield kind, lambda obj, kf=p.keyframes: action.trajectory_through(kf, obj, v_avg=v_avg, dt=dt)
 
 
+def _judge_of(skill: Any, monitor_: str | None) -> Any:
+    """The goal judge that decides for ``skill`` (None: the paper's monitor)."""
+    return None if monitor_ == "paper" else getattr(skill, "judge", None)
+
+
 def _execute(skill: Any, robot: Robot, camera: Camera, perceive: Any, kind: str, trajectory: Any,
-             object_pose: np.ndarray, progress: ProgressThreshold | None) -> TrialResult:
-    """One execution, watched by an EarlyMonitor when ``progress`` is given."""
+             object_pose: np.ndarray, progress: ProgressThreshold | None,
+             monitor_: str | None = None) -> TrialResult:
+    """One execution, watched by an EarlyMonitor when ``progress`` is given (the judge's, with a judge)."""
+    judge = _judge_of(skill, monitor_)
+    who = "paper" if judge is None else "judge"
     early = None if progress is None else EarlyMonitor(skill.goal_model, progress,
-                                                       threshold=skill.goal_threshold)
+                                                       threshold=skill.goal_threshold, judge=judge)
     seen: list[tuple[np.ndarray, np.ndarray]] = []
     state: dict[str, Any] = {"passed": 0, "alarm": None, "stop_at": None, "error": None}
 
@@ -211,15 +230,18 @@ def _execute(skill: Any, robot: Robot, camera: Camera, perceive: Any, kind: str,
     alarm = state["alarm"]
     if alarm is not None:
         return TrialResult(True, False, float(alarm.running), float(alarm.threshold), n,
-                           state["passed"] - len(seen), kind, state["stop_at"], trajectory)
+                           state["passed"] - len(seen), kind, state["stop_at"], trajectory, who)
     if not seen:
         return TrialResult(True, None, None, None, n, n, kind, trajectory=trajectory)
     obs = np.stack([_relative(f, b, seen[0][1]) for f, b in seen])
     if not np.isfinite(obs).all():
         raise DataError("try it: perception gave non-finite features")
-    verdict = skill.monitor(obs)
+    verdict = skill.monitor(obs) if monitor_ is None else skill.monitor(obs, monitor_=monitor_)
+    judged = getattr(verdict, "monitor", "paper") == "judge"
     return TrialResult(True, bool(verdict.success), float(verdict.log_likelihood), float(verdict.threshold),
-                       n, n - len(seen), kind, trajectory=trajectory)
+                       n, n - len(seen), kind, trajectory=trajectory, monitor="judge" if judged else "paper",
+                       margin=float(verdict.margin) if judged else None,
+                       failed_parts=tuple(verdict.failed_parts) if judged else ())
 
 
 def _relative(features: np.ndarray, box: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -233,17 +255,26 @@ def _relative(features: np.ndarray, box: np.ndarray, origin: np.ndarray) -> np.n
 MIN_EARLY_STOP_DEMOS = 3
 
 
-def learn_progress(demoset: Any, skill: Any) -> tuple[ProgressThreshold | None, str]:
+def learn_progress(demoset: Any, skill: Any,
+                   monitor_: str | None = None) -> tuple[ProgressThreshold | None, str]:
     """Early stop's progress thresholds for ``skill`` learned from ``demoset``, or None and why not.
 
-    A skill that carries its thresholds (:meth:`keylfd.skill.Skill.fit_progress`, ``keylfd learn
-    --early-stop``) uses those.  Otherwise they are learned now by :meth:`~keylfd.skill.Skill.fit_progress`:
-    the goal sequences the skill learned from, held-out fits with the skill's own
+    A skill with a goal judge uses the judge's own thresholds on its running course score
+    (learned with the skill from held-out demonstrations; none when too few scores were held
+    out).  With ``monitor_="paper"`` or without a judge (the paper's monitor: its running score
+    is the 43-D goal model's, which the judge's thresholds do not fit): a skill that carries its thresholds
+    (:meth:`keylfd.skill.Skill.fit_progress`, ``keylfd learn --early-stop``) uses those.  Otherwise
+    they are learned now by :meth:`~keylfd.skill.Skill.fit_progress`: the goal sequences the
+    skill learned from, held-out fits with the skill's own
     :class:`~keylfd.config.LearnConfig`.  Needs a ``keylfd.skill.Skill`` and at least
     :data:`MIN_EARLY_STOP_DEMOS` goal demonstrations.
     """
     if not isinstance(skill, Skill):
         return None, "early stop off: the learned skill has no goal model settings"
+    if _judge_of(skill, monitor_) is not None:
+        if skill.judge.progress is None:
+            return None, "early stop off: the goal judge has no progress thresholds (too few held-out scores)"
+        return skill.judge.progress, "early stop on (the goal judge's progress thresholds)"
     if skill.progress is not None:
         return skill.progress, "early stop on (the thresholds saved with the skill)"
     goals = skill.goal_sequences(demoset)
@@ -271,7 +302,7 @@ def try_skill(skill: Any, robot: Robot, camera: Camera, perceive: Any, *, near: 
               v_avg: float = 0.1, dt: float = 0.01, tries: int = 1, progress: ProgressThreshold | None = None,
               early_stop_note: str = "", reset: Callable[[], str | None] | None = None,
               on_try: Callable[[int, TrialResult, bool], None] | None = None,
-              random_state: int | np.random.Generator | None = 0) -> TryOutcome:
+              random_state: int | np.random.Generator | None = 0, monitor_: str | None = None) -> TryOutcome:
     """Execute ``skill`` (a ``keylfd.skill.Skill``) on the robot, judge it, and retry after a failure.
 
     Parameters
@@ -281,7 +312,8 @@ def try_skill(skill: Any, robot: Robot, camera: Camera, perceive: Any, *, near: 
     tries : int
         At most this many tries (each with another plan).
     progress : ProgressThreshold, optional
-        Early stop's thresholds; None turns early stop off (``early_stop_note`` says why).
+        Early stop's thresholds (on the goal judge's running score when the judge decides:
+        :func:`learn_progress`); None turns early stop off (``early_stop_note`` says why).
     reset : callable, optional
         ``reset() -> message`` puts the scene back before a retry; default: the arm returns
         to its pose at the start (:func:`return_to_start`).
@@ -289,6 +321,8 @@ def try_skill(skill: Any, robot: Robot, camera: Camera, perceive: Any, *, near: 
         ``on_try(i, result, retrying)`` after try i (0-based), for feedback to the teacher.
     random_state
         Seeds the sampled plans.
+    monitor_ : {"judge", "paper"}, optional
+        Who judges: the skill's goal judge (the default when it has one) or the paper's monitor.
 
     Raises ObjectNotFound when the object cannot be perceived before the first try.
     """
@@ -306,7 +340,8 @@ def try_skill(skill: Any, robot: Robot, camera: Camera, perceive: Any, *, near: 
             except KeylfdError as err:
                 note = "; ".join(s for s in (note, f"retry stopped: {err}") if s)
                 break
-        result = _execute(skill, robot, camera, perceive, kind, make(object_pose), object_pose, progress)
+        result = _execute(skill, robot, camera, perceive, kind, make(object_pose), object_pose, progress,
+                          monitor_)
         results.append(result)
         retrying = result.failed and i + 1 < tries
         if on_try is not None:
