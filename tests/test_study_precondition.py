@@ -15,7 +15,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from keylfd.sim.expert import SETTLE_SECONDS, prepare_hand, settle  # noqa: E402
 from keylfd.sim.scenes import close_box, make_scene, pour  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
-from keylfd.study.beyond.precondition_trials import (DONE_OPTION, PRIMARY_RULE, RULES,  # noqa: E402
+from keylfd.study.beyond.precondition_trials import (ALL_RULES, DONE_OPTION, PRIMARY_RULE,  # noqa: E402
                                                    precondition_stats, precondition_trials, scene_plan)
 from keylfd.study.report.precondition import markdown  # noqa: E402
 
@@ -65,7 +65,7 @@ def test_filled_bowl_grid_lies_inside_the_bowl():
 def _record(teacher: str, skill: str, accepted: list[bool]) -> dict:
     scenes = [{"kind": kind, "pose": pose, "valid": valid, "goal_holds": kind == "done", "found": True,
                "note": "",
-               "rules": {r: {"accepted": a} for r in RULES}}
+               "rules": {r: {"accepted": a} for r in ALL_RULES}}
               for (kind, pose, valid), a in zip(scene_plan(skill), accepted)]
     return {"teacher": teacher, "skill": skill, "checks": {}, "error": None, "scenes": scenes}
 
@@ -112,4 +112,8 @@ def test_check_from_a_collected_teacher_rejects_a_closed_box_and_accepts_the_ope
     json.dumps(rec, allow_nan=False)  # results-ready
     json.dumps(precondition_stats([rec]), allow_nan=False)
     absent = by_kind["absent"][0]
-    assert not absent["found"] and not any(absent["rules"][r]["accepted"] for r in RULES)
+    assert not absent["found"] and not any(absent["rules"][r]["accepted"] for r in ALL_RULES)
+    # The goal judge's rules were learned on the judge's own features and scored every scene.
+    assert rec["judge_features"] and {"judge_start", "judge_start_vs_goal"} <= set(rec["checks"])
+    assert rec["checks"]["judge_start_vs_goal"]["ratio_threshold"] is not None
+    assert all(s["rules"]["judge_start_vs_goal"]["score"] is not None for s in rec["scenes"] if s["found"])

@@ -11,7 +11,7 @@ build fresh scenes and read ONE camera frame each, with the arm in its start pos
 * invalid, "absent": a bare table (``make_scene("empty")``): the object of attention is not there.
   Perception then finds nothing (ObjectNotFound), which counts as "not executable".
 
-Four rules are scored side by side on the same observations (:mod:`keylfd.monitoring.precondition`):
+Six rules are scored side by side on the same observations (:mod:`keylfd.monitoring.precondition`):
 
 * ``start``: start score >= its held-out threshold, all 43 features (the check as first specified);
 * ``start_vs_goal``: also the start-minus-goal log ratio >= the threshold separating held-out first
@@ -19,7 +19,12 @@ Four rules are scored side by side on the same observations (:mod:`keylfd.monito
 * ``box_start`` / ``box_start_vs_goal``: the same on the marginal of the object's colour and box
   geometry only (``BOX_FEATURES``: mean colour, volume, surface area, sides, aspect ratio, area per
   volume), leaving out what depends on what else is in view (point count, volume per point, the
-  surface histogram) and the pose-relative features (0 in every first keyframe).
+  surface histogram) and the pose-relative features (0 in every first keyframe);
+* ``judge_start`` / ``judge_start_vs_goal`` (issue 20: the goal judge where the goal model judges):
+  the same two criteria on the features the skill's goal judge watches
+  (:mod:`keylfd.monitoring.judge`, chosen from the demonstrations alone), scored against the judge's
+  own HMM -- its start states (pi) and the states its demonstrations end in (zeta) -- with the
+  thresholds from held-out fits on the demonstrations restricted to those features.
 
 Seeds: scene k (0..6 in the order above) uses ``derived_seed(seed, teacher_index, code, 700 + k)``;
 the skill 790, the check's cross-validation 791 (same block, no collision with trials' 99 / 100+).
@@ -29,6 +34,8 @@ The report's section is :mod:`keylfd.study.report.precondition`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -64,6 +71,10 @@ RULES: dict[str, dict] = {
     "box_start": {"features": BOX_FEATURES},
     "box_start_vs_goal": {"versus_goal": True, "relative": RELATIVE, "features": BOX_FEATURES},
 }
+#: The rules on the goal judge's chosen features (fitted per teacher: the features are the judge's).
+JUDGE_RULES: dict[str, dict] = {"judge_start": {}, "judge_start_vs_goal": {"versus_goal": True}}
+#: Every rule reported.
+ALL_RULES = (*RULES, *JUDGE_RULES)
 #: The rule to quote first: best on the development data (see benchmarks/precondition.py).
 PRIMARY_RULE = "box_start_vs_goal"
 POSES = (1, 2, 3)
@@ -113,15 +124,28 @@ def precondition_trials(teacher: str, teacher_index: int, skill: str, demos: Dem
     """
     code = SKILL_CODES[skill]
     out: dict = {"teacher": teacher, "skill": skill, "checks": {}, "error": None, "scenes": []}
-    model = None
+    models: dict[str, tuple[Any, Callable[[np.ndarray], np.ndarray]]] = {}
     checks: dict[str, PreconditionCheck] = {}
     try:
-        model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 790),
-                            goal_ridge=PRECONDITION_RIDGE).goal_model
+        learned = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 790),
+                              goal_ridge=PRECONDITION_RIDGE)
         for rule, options in RULES.items():
             checks[rule] = PreconditionCheck.fit(demos, restarts=restarts, reg_covar=PRECONDITION_RIDGE,
                                                  random_state=derived_seed(seed, teacher_index, code, 791),
                                                  **options)
+            models[rule] = (learned.goal_model, lambda q: q)
+        judge = learned.judge
+        if judge is not None:
+            chosen = list(judge.features.indices)
+            seqs = [judge.features.take(np.asarray(g)) for g in demos.goal_sequences(include_goal_only=True)]
+            relative = [i for i, f in enumerate(chosen) if f in RELATIVE]
+            fold_seed = derived_seed(seed, teacher_index, code, 791)
+            for rule, options in JUDGE_RULES.items():
+                checks[rule] = PreconditionCheck.fit(seqs, restarts=restarts, reg_covar=PRECONDITION_RIDGE,
+                                                     random_state=fold_seed, relative=relative, **options)
+                # One observation (D,) in, its chosen features (d,) out.
+                models[rule] = (judge.model, lambda q, take=judge.features.take: take(np.atleast_2d(q))[0])
+            out["judge_features"] = judge.features.names(FEATURE_NAMES)
         out["checks"] = {rule: c.as_dict() for rule, c in checks.items()}
     except KeylfdError as err:
         out["error"] = f"learning failed: {err}"
@@ -131,13 +155,14 @@ def precondition_trials(teacher: str, teacher_index: int, skill: str, demos: Dem
                                             derived_seed(seed, teacher_index, code, 700 + k))
         rec = {"kind": kind, "pose": pose, "valid": valid, "goal_holds": goal_holds, "found": q is not None,
                "note": note, "rules": {}}
-        for rule in RULES:
+        for rule in ALL_RULES:
             r = {"accepted": False, "score": None, "ratio": None, "threshold": None, "ratio_threshold": None}
             if q is not None and rule in checks:
                 c = checks[rule]
-                ok, score, threshold = c.check(model, q)
-                r.update(accepted=ok, score=_json(score), ratio=_json(c.ratio(model, q)), threshold=threshold,
-                         ratio_threshold=c.ratio_threshold)
+                model, view = models[rule]
+                ok, score, threshold = c.check(model, view(q))
+                r.update(accepted=ok, score=_json(score), ratio=_json(c.ratio(model, view(q))),
+                         threshold=threshold, ratio_threshold=c.ratio_threshold)
             rec["rules"][rule] = r
         out["scenes"].append(rec)
     return out
@@ -150,12 +175,12 @@ def _accuracy(scenes: list[dict], rule: str) -> dict:
 
 def precondition_stats(records: list[dict]) -> dict:
     """Per skill and rule: accuracy on valid and invalid scenes (and per kind), overall, per teacher."""
-    out: dict = {"rules": list(RULES), "primary": PRIMARY_RULE, "skills": {}}
+    out: dict = {"rules": list(ALL_RULES), "primary": PRIMARY_RULE, "skills": {}}
     for skill in sorted({r["skill"] for r in records}):
         recs = [r for r in records if r["skill"] == skill]
         allsc = [s for r in recs for s in r["scenes"]]
         per_rule = {}
-        for rule in RULES:
+        for rule in ALL_RULES:
             per_rule[rule] = {
                 "valid": _accuracy([s for s in allsc if s["valid"]], rule),
                 "invalid": _accuracy([s for s in allsc if not s["valid"]], rule),

@@ -12,6 +12,9 @@ RULE_TEXT = {
                      "keyframes",
     "box_start": "as `start` on colour and box geometry only",
     "box_start_vs_goal": "as `start_vs_goal` on colour and box geometry only",
+    "judge_start": "as `start` on the features the goal judge watches, against the judge's start states",
+    "judge_start_vs_goal": "as `start_vs_goal` on the goal judge's features, against its start and end "
+                           "states",
 }
 
 
@@ -21,7 +24,7 @@ def _pct(a: dict) -> str:
 
 def markdown(stats: dict) -> str:
     """The report section: one table row per skill and rule, then notes."""
-    rules = "; ".join(f"`{r}`: {RULE_TEXT[r]}" for r in stats["rules"])
+    rules = "; ".join(f"`{r}`: {RULE_TEXT.get(r, r)}" for r in stats["rules"])
     lines = ["## Pre-condition check", "",
              "One camera frame per scene, arm in its start pose.  Valid: the normal scene at poses 1-3; "
              "invalid: the scene already in its goal state at poses 1-3 (\"done\"; the physics predicate "
