@@ -65,21 +65,25 @@ def predicate_calls(monkeypatch):
 
 
 def test_improvement_never_reads_the_predicate(model, demos, predicate_calls):
-    res = improve_skill(model, "close_box", demos, INDEX, SEED, rounds=1, per_round=2, threshold="calibrated",
-                        restarts=RESTARTS)
+    # The default: the goal judge decides what is kept.
+    assert model.judge is not None
+    res = improve_skill(model, "close_box", demos, INDEX, SEED, rounds=1, per_round=2, restarts=RESTARTS)
     assert predicate_calls == {"world": 0, "scene": 0}
+    assert res.threshold is None and len(res.by_round) == 1
+    for p in res.practice:  # the judge's verdict on every practice execution, kept only when it accepts
+        assert p.judged is not None and (not p.kept or p.judged)
     assert res.spent == 2 and [p.index for p in res.practice] == [0,
                                                                   1] and [p.pose for p in res.practice] == [1,
                                                                                                             2]
     assert len(res.kept) == sum(p.kept for p in res.practice) <= 2  # keep_best=2 per round
     assert res.skill.goal_model is model.goal_model  # the judge never learns from its own judgements
     assert len(res.n_states) == 2
-    # The audit does read it, once per kept execution, as does any judged trial: the counter sees reads.
+    # The audit does read it, once per practice execution that ran, as does any judged trial.
     truth = audit(res, model, "close_box")
-    assert len(truth) == len(res.kept)
-    assert predicate_calls["world"] == predicate_calls["scene"] == len(res.kept)
+    assert set(truth) == {p.index for p in res.practice if p.outcome.quantities.get("executed")}
+    assert predicate_calls["world"] == predicate_calls["scene"] == len(truth)
     run_trial(model, "close_box", 1, seed=7, judge=True)
-    assert predicate_calls["world"] == predicate_calls["scene"] == len(res.kept) + 1
+    assert predicate_calls["world"] == predicate_calls["scene"] == len(truth) + 1
 
 
 def test_replay_is_deterministic_and_matches_the_practice(model, demos):
@@ -130,6 +134,7 @@ def test_refit_adds_kept_executions_with_their_weight(model, demos):
 
 
 def test_judge_threshold_rules(demos):
+    assert judge_threshold("judge", demos, RESTARTS, 0) is None  # the goal judge decides, no log tau
     assert judge_threshold("paper", demos, RESTARTS, 0) == GOAL_THRESHOLD
     assert judge_threshold(-42, demos, RESTARTS, 0) == -42.0
     cal = judge_threshold("calibrated", demos, RESTARTS, 0)
@@ -147,16 +152,27 @@ def test_improvement_batch_record_and_report(demos, tmp_path):
     assert json.loads(json.dumps(batch)) == batch
     assert batch["spent"] == 2 and len(batch["practice"]) == 2 and len(batch["rounds"]) == 1
     assert batch["kept"] == sum(p["kept"] for p in batch["practice"])
-    # audited: exactly the kept ones
-    assert all((p["success"] is None) != p["kept"] for p in batch["practice"])
+    # audited: every practice execution that ran (the kept ones ran)
+    assert all(p["success"] is not None for p in batch["practice"] if p["kept"])
     assert batch["precision"] == (None if not batch["kept"] else batch["kept_successful"] / batch["kept"])
+    j = batch["judge"]
+    accepted = [p for p in batch["practice"] if p["judged"]]
+    good = [p for p in batch["practice"] if p["success"]]
+    assert j["accepted"] == len(accepted) and j["successes"] == len(good)
+    assert j["accepted_successful"] == sum(bool(p["success"]) for p in accepted)
     assert [r["trial"] for r in batch["before"]] == [r["trial"] for r in batch["after"]] == [0]
     assert all(isinstance(r["success"], bool) for r in batch["before"] + batch["after"])
+    # The default plan after each round on the Table-3 scenes; the last round's is "after".
+    assert len(batch["by_round"]) == 1 and batch["by_round"][-1] == batch["after"]
+    assert batch["rounds"][0]["success"] == float(batch["after"][0]["success"])
+    assert all("quantities" in r for r in batch["before"] + batch["after"])  # for the failure causes
     stats = improvement_stats([batch])
     t2 = stats["skills"]["close_box"]["teachers"]["T2"]
     assert t2["before"]["trials"] == 1 and t2["spent"] == 2
     assert stats["overall"]["after"] == t2["after"] == stats["teachers"]["T2"]["after"]
+    by_round = stats["skills"]["close_box"]["overall"]["by_round"]
+    assert [r["round"] for r in by_round] == [0] and by_round[0]["judge"]["accepted"] == j["accepted"]
     text = markdown(stats)
-    assert "| close_box | T2 |" in text and "Self-improvement" in text
+    assert "| close_box | T2 |" in text and "Self-improvement" in text and "judge precision" in text
     png = plot_before_after(stats, tmp_path / "improve.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -18,24 +18,20 @@ Exploration (:class:`SampledPlanner`)
 
 Judge
     An execution is eligible when it ran (reachable, not stopped), the object
-    was perceived at one keyframe at least, and its goal-model log-likelihood
-    (over the perceived keyframes, as the Table-3 monitor scores it) is at
-    least log tau.  log tau is learned from the training demonstrations only:
-    ``"calibrated"`` (the inner-CV rule of
-    :func:`keylfd.study.crossval.thresholds.calibrate_threshold` on the teacher's goal
-    demonstrations), ``"paper"`` (-500), ``"strict"`` (the larger of the two),
-    ``"median"`` (the median of that rule's held-out demonstration scores: half
-    of the teacher's own unseen demonstrations would pass) or a number.  Of a
-    round's eligible executions at most ``keep_best`` are kept, those with the
-    highest log-likelihood: the study's goal models are over-confident (held-out
-    successful demonstrations score anywhere from -1e2 to -1e7), so their scores
-    rank executions better than any fixed log tau separates them, and one kept
-    failure costs more than one missed success.  The default rule is
-    ``"paper"``: on the default study's close_box executions of the initial
-    models the calibrated log tau (-4e5 to -4e8 there) lets almost everything
-    through, so its precision is the base rate, while -500 kept few but mostly
-    successful ones.  The goal model itself stays fixed: it must not learn from
-    its own judgements.
+    was perceived at one keyframe at least, and the skill's goal judge
+    (:mod:`keylfd.monitoring.judge`: the end state and the course in the features
+    the demonstrations change, both against thresholds calibrated on held-out
+    demonstrations) accepts it -- ``threshold="judge"``, the default.  The judge's
+    verdict on every practice execution is recorded (``Practice.judged``), so that
+    precision *and* recall can be audited afterwards.  Of a round's eligible
+    executions at most ``keep_best`` are kept, those with the largest judge margin
+    (the smallest score-minus-threshold of its parts): one kept failure costs more
+    than one missed success.  The paper's monitor stays selectable: a log tau on the
+    43-D goal log-likelihood, ``"calibrated"`` (the inner-CV rule of
+    :func:`keylfd.study.crossval.thresholds.calibrate_threshold`), ``"paper"`` (-500),
+    ``"strict"`` (the larger of the two), ``"median"`` (the median of that rule's
+    held-out demonstration scores) or a number; ranked by log-likelihood then.  The
+    goal model and the judge stay fixed: they must not learn from their own judgements.
 
 Refit
     :func:`keylfd.hmm.select_bic` (same restarts as the skill) on the teacher's
@@ -54,10 +50,12 @@ refit of round r ``700 + r``; threshold calibration ``800``; evaluation trial k
 at ``trial_pose(k)`` with the Table-3 seed ``100 + k`` (so "before" are the
 Table-3 trials, paired scene by scene) and optional fresh trials ``900 + k``.
 
-Audit: after the last round each kept execution is replayed -- same scene
-seed, same robot-frame trajectory, which gives the same physics (tests check
-this) -- with ``judge=True``; precision = kept executions the physics calls
-successful / kept.  "Executions spent" counts the improvement executions only.
+Audit (:mod:`keylfd.study.beyond.improve_trials`): after the last round every
+practice execution that ran is replayed -- same scene seed, same robot-frame
+trajectory, which gives the same physics (tests check this) -- with
+``judge=True``; the judge's precision and recall on the practice executions and
+the precision of what was kept come from it.  "Executions spent" counts the
+improvement executions only.
 """
 
 from __future__ import annotations
@@ -83,8 +81,8 @@ from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, TrialOutcome, run_tr
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.execution.trajectory import Trajectory, spline
 
-#: Threshold rules of the judge (or pass a number).
-THRESHOLD_RULES = ("calibrated", "paper", "strict", "median")
+#: What keeps a practice execution: the goal judge, or a log tau rule of the paper's monitor (or a number).
+THRESHOLD_RULES = ("judge", "calibrated", "paper", "strict", "median")
 #: Seed offsets (see the module docstring).
 EXEC_SEED, PLAN_SEED, REFIT_SEED, CALIBRATION_SEED, TRIAL_SEED, FRESH_SEED = 500, 600, 700, 800, 100, 900
 
@@ -158,6 +156,9 @@ class Practice:
     kept: bool
     why: str
     outcome: TrialOutcome = field(repr=False)
+    #: The goal judge's verdict and margin on the execution (None: nothing to judge / no judge).
+    judged: bool | None = None
+    margin: float | None = None
     keyframes: np.ndarray | None = field(default=None, repr=False)
     goals: np.ndarray | None = field(default=None, repr=False)
 
@@ -183,8 +184,10 @@ class ImprovementResult:
     """The improved skill and the record of how it got there."""
 
     skill: Skill
-    threshold: float
+    threshold: float | None
     practice: list[Practice] = field(default_factory=list)
+    #: The skill after each round (``rounds`` entries; a round that kept nothing repeats the last).
+    by_round: list[Skill] = field(default_factory=list)
     kept: list[Demonstration] = field(default_factory=list)
     n_states: list[int] = field(default_factory=list)
     seconds: float = 0.0
@@ -194,8 +197,8 @@ class ImprovementResult:
         return len(self.practice)
 
 
-def judge_threshold(rule: str | float, demos: DemoSet, restarts: int, seed: int) -> float:
-    """log tau of the judge from the training demonstrations only (see the module docstring)."""
+def judge_threshold(rule: str | float, demos: DemoSet, restarts: int, seed: int) -> float | None:
+    """log tau of a paper's-monitor rule from the training demonstrations only; None for "judge"."""
     if not isinstance(rule, str):
         value = float(rule)
         if not np.isfinite(value):
@@ -203,6 +206,8 @@ def judge_threshold(rule: str | float, demos: DemoSet, restarts: int, seed: int)
         return value
     if rule not in THRESHOLD_RULES:
         raise InvalidChoiceError("threshold rule", rule, THRESHOLD_RULES)
+    if rule == "judge":
+        return None
     if rule == "paper":
         return GOAL_THRESHOLD
     cal = calibrate_threshold(demos.goal_sequences(include_goal_only=True), "goal", restarts, seed)
@@ -212,16 +217,29 @@ def judge_threshold(rule: str | float, demos: DemoSet, restarts: int, seed: int)
     return cal.threshold if rule == "calibrated" else max(cal.threshold, GOAL_THRESHOLD)
 
 
-def _eligible(t: TrialOutcome, keyframes: np.ndarray | None, threshold: float) -> tuple[bool, str]:
+def _eligible(t: TrialOutcome, keyframes: np.ndarray | None, threshold: float | None) -> tuple[bool, str]:
     if keyframes is None or not t.quantities.get("executed"):
         return False, "not executed"
     if t.stopped_at is not None:
         return False, "stopped"
     if not np.isfinite(t.log_likelihood):
         return False, "nothing observed"
+    if threshold is None:
+        if t.judge is None:
+            raise DataError("practice: the skill has no goal judge; use a log tau rule")
+        if not t.judge["success"]:
+            return False, "judge rejected (" + ", ".join(t.judge["failed_parts"]) + ")"
+        return True, "kept"
     if not t.log_likelihood >= threshold:
         return False, "below log tau"
     return True, "kept"
+
+
+def _rank(p: Practice, threshold: float | None) -> float:
+    """What orders a round's eligible executions: the judge's margin, or the 43-D log-likelihood."""
+    if threshold is None:
+        return -np.inf if p.margin is None else float(p.margin)
+    return float(p.log_likelihood)
 
 
 class _Observed:
@@ -259,9 +277,9 @@ def refit(skill: Skill, demos: DemoSet, kept: Sequence[Demonstration], restarts:
 
 
 def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, seed: int, rounds: int = 3,
-                  per_round: int = 6, threshold: str | float = "paper", restarts: int = 10,
+                  per_round: int = 6, threshold: str | float = "judge", restarts: int = 10,
                   scale: float = 1.0, weight: int = 2, keep_best: int = 2) -> ImprovementResult:
-    """Improve ``model``'s action model by practice judged by its own goal model (never the predicate).
+    """Improve ``model``'s action model by practice judged by its own goal judge (never the predicate).
 
     Parameters
     ----------
@@ -275,8 +293,8 @@ def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, 
         Seed the practice scenes and plans (module docstring).
     rounds, per_round : int
         Practice rounds and executions per round.
-    threshold : {"calibrated", "paper", "strict", "median"} or float
-        The judge's log tau rule.
+    threshold : {"judge", "calibrated", "paper", "strict", "median"} or float
+        What keeps an execution: the goal judge (default) or a log tau rule (module docstring).
     restarts : int
         Baum-Welch restarts per N in the refits (and the calibration).
     scale : float
@@ -284,8 +302,8 @@ def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, 
     weight : int
         Repetitions of each kept execution in the refit.
     keep_best : int
-        Of a round's executions that pass log tau, keep at most this many: those with the
-        highest goal log-likelihood (the goal model ranks better than it separates).
+        Of a round's eligible executions keep at most this many: those with the largest judge
+        margin (or goal log-likelihood under a log tau rule).
     """
     for name, value in (("rounds", rounds), ("per_round", per_round)):
         check_int(value, name, 1)
@@ -300,7 +318,7 @@ def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, 
     for r in range(rounds):
         batch = [_practise(current, skill, r, r * per_round + i, teacher_index, seed, scale, tau)
                  for i in range(per_round)]
-        passed = sorted((p for p in batch if p.kept), key=lambda p: -p.log_likelihood)
+        passed = sorted((p for p in batch if p.kept), key=lambda p: -_rank(p, tau))
         ranked_out = {p.index for p in passed[int(keep_best):]}
         batch = [dataclasses.replace(p, kept=False, why="not among the round's best") if p.index in ranked_out
                  else p for p in batch]
@@ -311,13 +329,14 @@ def improve_skill(model: Skill, skill: str, demos: DemoSet, teacher_index: int, 
             current = refit(current, demos, result.kept, restarts,
                             derived_seed(seed, teacher_index, code, REFIT_SEED + r), weight)
         result.n_states.append(current.action_model.n_states)
+        result.by_round.append(current)
     result.skill = current
     result.seconds = time.perf_counter() - t0
     return result
 
 
 def _practise(model: Skill, skill: str, r: int, j: int, teacher_index: int, seed: int, scale: float,
-              tau: float) -> Practice:
+              tau: float | None) -> Practice:
     """Improvement execution j (round r), without the predicate."""
     code = SKILL_CODES[skill]
     pose, s = trial_pose(j), derived_seed(seed, teacher_index, code, EXEC_SEED + j)
@@ -329,4 +348,7 @@ def _practise(model: Skill, skill: str, r: int, j: int, teacher_index: int, seed
         t = TrialOutcome(None, -np.inf, (), {"executed": 0.0}, np.zeros((0, 0)))
         return Practice(r, j, pose, s, -np.inf, False, f"error: {err}", t)
     ok, why = _eligible(t, planner.keyframes_, tau)
-    return Practice(r, j, pose, s, t.log_likelihood, ok, why, t, planner.keyframes_, seen.goals())
+    judged = None if t.judge is None else bool(t.judge["success"])  # nothing observed: judged failed
+    margin = None if t.judge is None or t.judge.get("margin") is None else float(t.judge["margin"])
+    return Practice(r, j, pose, s, t.log_likelihood, ok, why, t, judged=judged, margin=margin,
+                    keyframes=planner.keyframes_, goals=seen.goals())

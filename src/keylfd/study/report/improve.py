@@ -27,13 +27,17 @@ def _prec(s: dict) -> str:
 def markdown(stats: dict) -> str:
     """The report section: per skill and teacher, success before/after, executions spent, kept, precision."""
     st = stats.get("settings", {})
-    lines = ["## Self-improvement (goal model as the objective)", "",
-             f"Settings: {st.get('rounds', '?')} rounds x {st.get('per_round', '?')} practice executions, "
-             f"judge log tau rule `{st.get('threshold_rule', '?')}`, at most {st.get('keep_best', '?')} per "
-             "round kept (the highest goal log-likelihoods above log tau), each kept execution weighted "
-             f"x{st.get('weight', '?')} in the refit. The physics predicate is read only after improvement: "
-             "for the evaluation trials and to audit the kept executions (precision = kept executions the "
-             "physics calls successful).", ""]
+    rule = st.get("threshold_rule", "?")
+    by = "the goal judge accepts (the largest judge margins)" if rule == "judge" else \
+        f"log tau rule `{rule}` accepts (the highest goal log-likelihoods)"
+    lines = ["## Self-improvement (the goal judge as the objective)", "",
+             f"Settings: {st.get('rounds', '?')} rounds x {st.get('per_round', '?')} practice executions "
+             f"drawn from the action model; kept: at most {st.get('keep_best', '?')} per round that {by}, "
+             f"each kept execution weighted x{st.get('weight', '?')} in the refit. The physics predicate "
+             "is read only after practice: for the evaluation trials and to audit every practice execution "
+             "by a replay (precision = kept executions the physics calls successful; judge precision / "
+             "recall = of the practice executions the judge accepted, those physics calls successful / of "
+             "the successful ones, those the judge accepted).", ""]
     fresh = "fresh_before" in stats["overall"]
     head = "| skill | teacher | before | after |" + (" fresh before | fresh after |" if fresh else "") + \
         " spent | kept | precision |"
@@ -47,8 +51,28 @@ def markdown(stats: dict) -> str:
     o = stats["overall"]
     lines += ["", f"Average execution success: {_pct(o.get('before'))} before, {_pct(o.get('after'))} after "
               f"self-improvement (paper's action models: 66.25% without it); {o['spent']} practice "
-              f"executions, goal-model precision on the kept ones {_prec(o)}.", ""]
+              f"executions, precision on the kept ones {_prec(o)}.", ""]
+    lines += _rounds_table(stats)
     return "\n".join(lines)
+
+
+def _share(value: float | None) -> str:
+    return "-" if value is None else f"{100 * value:.0f}%"
+
+
+def _rounds_table(stats: dict) -> list[str]:
+    """Per skill and round: the default plan's success after the round, the judge's precision and recall."""
+    lines = ["Per round (round 0: after the first practice round; *before*: Table 3, default planner):", "",
+             "| skill | round | success after | judge precision | judge recall | accepted / practice |",
+             "|---|---|---|---|---|---|"]
+    for skill, block in stats["skills"].items():
+        o = block["overall"]
+        lines.append(f"| {skill} | before | {_pct(o.get('before'))} | | | |")
+        for r in o.get("by_round", []):
+            j = r["judge"]
+            lines.append(f"| {skill} | {r['round']} | {_share(r['success'])} | {_share(j['precision'])} | "
+                         f"{_share(j['recall'])} | {j['accepted']} / {j['executions']} |")
+    return lines + [""]
 
 
 def plot_before_after(stats: dict, path: str | os.PathLike) -> Path:
