@@ -119,9 +119,9 @@ def test_early_stop_triggers_on_an_early_failure_and_not_on_the_expert(learned):
     assert bad.quantities["n_keyframes"] == bad.stopped_at + 1  # the arm did not go on
     assert bad.success is False
     # Replaying the run's recorded running scores offline gives the same alarm (decisions use the past only).
-    d = early_decision(bad.running, bad.log_likelihood, progress, -500.0)
+    d = early_decision(bad.running, progress, bad.log_likelihood >= -500.0)
     assert d.alarm_at == len(bad_alarms) - 1 and not d.success
-    d_ok = early_decision(ok.running, ok.log_likelihood, progress, -math.inf)
+    d_ok = early_decision(ok.running, progress, True)
     assert d_ok.alarm_at is None and d_ok.success
 
 
@@ -169,7 +169,8 @@ def test_early_stop_stats_known_answers(tmp_path):
         _ex("B", 1, False, [], -math.inf),  # never observed
     ]
     st = early_stop_stats(execs, progress, {"paper": -500.0, "loose": {("A", "pour"): -1e9, ("B",
-                                                                                             "pour"): -1e9}})
+                                                                                             "pour"): -1e9}},
+                          score="paper")
     a = st["pour"]["per_teacher"]["A"]
     assert (a["failures"], a["successes"], a["failures_detected_early"], a["failures_alarmed"]) == (2, 2, 1,
                                                                                                     1)
@@ -185,21 +186,32 @@ def test_early_stop_stats_known_answers(tmp_path):
     assert o["n"] == 6 and o["failures_detected_early"] == 1 and o["false_alarm_rate"] == 0.5
     json.dumps(st)
     with pytest.raises(DataError, match="progress"):
-        early_stop_stats([_ex("C", 0, True, [-1.0], -1.0)], progress)
+        early_stop_stats([_ex("C", 0, True, [-1.0], -1.0)], progress, score="paper")
+    with pytest.raises(DataError, match="no judge entry"):  # the default replays the judge's running score
+        early_stop_stats([_ex("B", 0, True, [-1.0], -1.0)], progress)
     # The report renders both sections and the figures are written.
     batches = [{"teacher": "A", "skill": "pour", "episodes": [
         {"trial": 0, "success": True, "any_success": True, "n_tries": 2,
-         "tries": [{"success": False, "stopped_at": 1}, {"success": True, "stopped_at": None}]},
+         "tries": [{"success": False, "stopped_at": 1, "judged_success": False},
+                   {"success": True, "stopped_at": None, "judged_success": True}]},
         {"trial": 1, "success": False, "any_success": True, "n_tries": 3,
-         "tries": [{"success": True, "stopped_at": None}, {"success": False, "stopped_at": 0},
-                   {"success": False, "stopped_at": None}]}]}]
+         "tries": [{"success": True, "stopped_at": None, "judged_success": False},
+                   {"success": False, "stopped_at": 0, "judged_success": False},
+                   {"success": False, "stopped_at": None, "judged_success": False}]}]}]
     rs = retry_stats(batches, [_ex("A", 0, False, [], -1.0), _ex("A", 1, True, [], -1.0)])
     g = rs["pour"]["per_teacher"]["A"]
     assert g["success_within_k"] == 0.5 and g["any_try_succeeded"] == 1.0 and g["one_try_table3"] == 0.5
     assert g["first_try_online"] == 0.5 and g["first_try_run_to_end"] == 1.0
     assert g["mean_tries"] == 2.5 and g["stopped_early"] == 1
     assert g["physics_success_by_plan_kind"] == {"None": {"successes": 2, "tries": 5}}
+    # With 1 try trial 0 ends at its failed try 1 and trial 1 at its successful one; with 2, the reverse.
+    assert g["success_by_tries"] == [0.5, 0.5, 0.5]
+    assert g["judge"] == {"tries": 5, "accepted": 1, "accepted_successful": 1, "precision": 1.0,
+                          "recall": 0.5, "rejected_successes": 1}
+    assert "Without early stop" not in markdown(st, rs, tries=3)
+    st["pour"]["unwatched"] = ["Z"]  # a teacher whose judge has no progress thresholds is named
     text = markdown(st, rs, tries=3)
+    assert "Without early stop (their judge has no progress thresholds" in text and ": Z" in text
     assert "## Online monitoring with early stop" in text and "## Retry on failure" in text
     assert "| A |" in text
     assert plot_early(st, tmp_path / "e.png").stat().st_size > 0
@@ -216,8 +228,33 @@ def test_executions_from_results_reads_null_as_minus_infinity():
     execs, calibrated = executions_from_results(results)
     assert calibrated == {("A", "pour"): -1234.5}
     assert execs[0].log_likelihood == -math.inf and execs[1].running == (-1.0, -math.inf)
-    d = early_decision(execs[1].running, execs[1].log_likelihood, ProgressThreshold((-5.0,)), -500.0)
+    d = early_decision(execs[1].running, ProgressThreshold((-5.0,)), execs[1].log_likelihood >= -500.0)
     assert d.alarm_at == 1 and not d.early and d.lead == 0
+
+
+def _judged(teacher, trial, success, running, accepted):
+    entry = {"success": accepted, "margin": 0.0, "parts": {}, "failed_parts": [], "running": running}
+    return Execution(teacher, "pour", trial, 1, success, -1.0, [0.0] * len(running), {}, entry)
+
+
+def test_early_stop_replays_the_judges_running_score_and_verdict():
+    from keylfd.study.beyond.online import judge_progress
+
+    results = {"skills": {"pour": {"judge": {"per_teacher": {
+        "A": {"progress": {"thresholds": [-2.0, -4.0], "support": [5, 5]}}, "B": {"progress": None}}}}}}
+    progress = judge_progress(results)
+    assert list(progress) == [("A", "pour")] and progress[("A", "pour")].at(5) == -4.0
+    execs = [_judged("A", 0, False, [-1.0, -5.0, -6.0], True),  # alarm at 1, 1 keyframe before the end
+             _judged("A", 1, False, [-1.0, -3.0], False),  # no alarm, the judge's end verdict catches it
+             _judged("A", 2, True, [-1.0, None], True),  # None (-inf) at 1: a false alarm
+             _judged("A", 3, True, [-1.0, -3.0], True)]
+    st = early_stop_stats(execs, progress)
+    a = st["pour"]["overall"]
+    assert st["pour"]["score"] == "judge" and list(a["accuracy"]) == ["judge"]
+    assert (a["failures_detected_early"], a["failures_alarmed"], a["false_alarms"]) == (1, 1, 1)
+    # End verdict alone: trial 0 accepted wrongly; online: trial 0 caught, trial 2 stopped wrongly.
+    assert a["accuracy"]["judge"] == {"end": 0.75, "online": 0.75}
+    assert st["pour"]["executions"][0]["running"] == [-1.0, -5.0, -6.0]
 
 
 def test_try_one_from_table3_is_the_executed_try_one(learned):
@@ -230,14 +267,20 @@ def test_try_one_from_table3_is_the_executed_try_one(learned):
 
     table3 = batch.by_planner[DEFAULT_PLANNER]
     low = ProgressThreshold((-1e300,))  # never alarms: try 1 would run to the end
-    for final in (-math.inf, math.inf):  # accepted (one try) / rejected (the robot tries again)
+    # accepted (one try) / rejected (the robot tries again) / the goal judge decides
+    for final in (-math.inf, math.inf, None):
         ran = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=2,
                           final_threshold=final, progress=low)
         reused = retry_batch("expert", 0, SKILL, demos, n_trials=1, seed=5, restarts=2, tries=2,
                              final_threshold=final, progress=low, table3=table3)
         a, b = ran["episodes"][0], reused["episodes"][0]
         assert b["tries"][0].pop("from_table3") is True
-        assert a["n_tries"] == b["n_tries"] == (1 if final < 0 else 2)
+        if final is None:  # the judge's verdict is the Table-3 execution's
+            assert a["tries"][0]["judged_success"] == table3[0].judge["success"]
+            assert a["tries"][0]["judge"]["parts"] == table3[0].judge["parts"]
+            np.testing.assert_allclose(a["tries"][0]["running"], table3[0].judge["running"], rtol=1e-9)
+        expected = 1 if (final is None and a["tries"][0]["judged_success"]) or (final or 0) < 0 else 2
+        assert a["n_tries"] == b["n_tries"] == expected
         for key in ("kind", "states", "keyframes", "stopped_at", "alarm_at", "success", "judged_success",
                     "seed"):
             assert a["tries"][0][key] == b["tries"][0][key], key

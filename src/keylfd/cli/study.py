@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-benchmark", action="store_true", help="skip the monitoring benchmark")
     p.add_argument("--improve", action="store_true",
                    help="also run what goes beyond the paper on the same teachers and scenes: early stop, "
-                        "retry, self-improvement with the goal model as the objective, pre-condition check")
+                        "retry, self-improvement with the goal judge as the objective, pre-condition check")
     p.add_argument("--rounds", type=int_arg(1, 100), default=3,
                    help="self-improvement rounds with --improve, 1..100 (default 3)")
     p.add_argument("--tries", type=int_arg(1, 100), default=3,

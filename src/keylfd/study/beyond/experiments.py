@@ -3,14 +3,15 @@
 ``keylfd study --improve`` runs these after the paper's study, on the same
 teachers, demonstrations and scenes; every gain comes from the learner:
 
-- *early stop* (:mod:`keylfd.study.beyond.online`): progress thresholds from held-out
-  running scores of each teacher's demonstrations, replayed on the Table-3
-  executions (the decision after keyframe k needs only observations up to k);
-- *retry* (:mod:`keylfd.study.beyond.retry`): each Table-3 scene again, with online
-  early stop and up to ``tries`` plans, the robot deciding from its own monitor;
+- *early stop* (:mod:`keylfd.study.beyond.online`): each teacher's goal-judge progress
+  thresholds (learned with the skill, recorded in the results) replayed on the judge's
+  running course scores of the Table-3 executions (the decision after keyframe k needs
+  only observations up to k); nothing is refitted;
+- *retry* (:mod:`keylfd.study.beyond.retry`): each Table-3 scene again, with the judge's
+  early stop and up to ``tries`` plans, the robot deciding from its own judge;
 - *self-improvement* (:mod:`keylfd.study.beyond.improve`, run by
-  :mod:`keylfd.study.beyond.improve_trials`): practice executions judged by the goal model refit the
-  action model; evaluated on the Table-3 scenes;
+  :mod:`keylfd.study.beyond.improve_trials`): practice executions the goal judge accepts refit
+  the action model; evaluated on the Table-3 scenes after every round;
 - *pre-condition check* (:mod:`keylfd.study.beyond.precondition_trials`): valid scenes and
   scenes already in their goal state or without the object.
 
@@ -29,6 +30,7 @@ from keylfd.data.demonstration import DemoSet
 from keylfd.errors import InvalidChoiceError
 from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import GOAL_THRESHOLD
+from keylfd.study.crossval.thresholds import JUDGE, json_float
 from keylfd.execution.planning import DEFAULT_PLANNER
 from keylfd.study.beyond import improve, online, retry
 from keylfd.study.beyond import precondition_trials as precondition
@@ -46,17 +48,19 @@ class BeyondConfig:
         Self-improvement rounds and practice executions per round.
     tries : int
         At most this many plans per retry episode.
-    retry_rule : {"paper", "calibrated"}
-        Which end-of-execution log tau tells the retrying robot it is done.
-    judge : {"calibrated", "paper", "strict", "median"}
-        Self-improvement's log tau rule (see :mod:`keylfd.study.beyond.improve`).
+    retry_rule : {"judge", "paper", "calibrated"}
+        What tells the retrying robot it is done: the goal judge (default, with its early stop),
+        or a log tau of the paper's monitor (no early stop then).
+    judge : {"judge", "calibrated", "paper", "strict", "median"}
+        What keeps a practice execution: the goal judge (default), or one of the paper's log
+        tau rules (see :mod:`keylfd.study.beyond.improve`).
     """
 
     rounds: int = 3
     per_round: int = 6
     tries: int = 3
-    retry_rule: str = "calibrated"
-    judge: str = "paper"
+    retry_rule: str = "judge"
+    judge: str = "judge"
 
     def __post_init__(self) -> None:
         for name in ("rounds", "per_round", "tries"):
@@ -73,9 +77,9 @@ class BeyondConfig:
 
 def _retry(args: tuple) -> dict:
     quiet_worker()
-    teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, progress, table3 = args
+    teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final, table3 = args
     return retry.retry_batch(teacher, index, skill, demos, n_trials, seed, restarts, tries, rule, final,
-                              progress, table3)
+                             table3=table3)
 
 
 def _improve(args: tuple) -> dict:
@@ -89,11 +93,6 @@ def _precondition(args: tuple) -> dict:
     quiet_worker()
     teacher, index, skill, demos, seed, restarts = args
     return precondition.precondition_trials(teacher, index, skill, demos, seed, restarts)
-
-
-def _progress(args: tuple):
-    demos, restarts, seed, index, skill = args
-    return online.progress_threshold(demos, restarts, seed, index, skill)
 
 
 def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[str], cfg: BeyondConfig,
@@ -122,18 +121,23 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     seconds: dict[str, float] = {}
 
     t0 = time.perf_counter()
-    fitted = map_tasks(_progress, [(d, restarts, seed, i, s) for t, i, s, d in pairs], jobs,
-                       "progress thresholds (teacher x skill)", progress, backend)
-    thresholds = {(t, s): p for (t, _, s, _), p in zip(pairs, fitted)}
-    early = online.early_stop_stats(executions, thresholds,
-                                    {"paper": GOAL_THRESHOLD, "calibrated": calibrated})
+    by_progress = online.judge_progress(results)
+    # A teacher whose judge has no progress thresholds (too few held-out scores) has no early stop.
+    watched = [e for e in executions if (e.teacher, e.skill) in by_progress and e.judge is not None]
+    early = online.early_stop_stats(watched, by_progress,
+                                    {"judge": JUDGE, "paper": GOAL_THRESHOLD, "calibrated": calibrated})
+    for skill in early:
+        early[skill]["unwatched"] = sorted({e.teacher for e in executions if e.skill == skill} -
+                                           {e.teacher for e in watched if e.skill == skill})
     seconds["early_stop"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    final = {key: (GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in thresholds}
-    mine = {key: [e for e in planned if (e.teacher, e.skill) == key] for key in thresholds}
+    keys = [(t, s) for t, _, s, _ in pairs]
+    final = {key: (None if cfg.retry_rule == "judge" else
+                   GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in keys}
+    mine = {key: [e for e in planned if (e.teacher, e.skill) == key] for key in keys}
     episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule,
-                                   final[(t, s)], thresholds[(t, s)], mine[(t, s)] if by_planner else [])
+                                   final[(t, s)], mine[(t, s)] if by_planner else [])
                                   for t, i, s, d in pairs], jobs,
                          "retry episodes (teacher x skill)", progress, backend)
     retried = retry.retry_stats(episodes, planned)
@@ -143,8 +147,9 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     table3 = {(e.teacher, e.skill): [] for e in planned}
     for e in planned:
         table3[(e.teacher, e.skill)].append({"trial": e.trial, "pose": e.pose, "success": e.success,
-                                             "log_likelihood": None if e.log_likelihood == float("-inf")
-                                             else e.log_likelihood})
+                                             "log_likelihood": json_float(e.log_likelihood),
+                                             "quantities": {k: json_float(v)
+                                                            for k, v in e.quantities.items()}})
     batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
                                    for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
                         progress, backend)

@@ -1,17 +1,20 @@
-"""Beyond the paper: online monitoring with early failure detection (issue #7).
+"""Beyond the paper: online monitoring with early failure detection (issues #7, #19 item 5).
 
 Retrying with another plan when the monitor says "failed" is :mod:`keylfd.study.beyond.retry`.
 
-*Early stop.*  After every observed action keyframe k of an execution, the
-goal model's running log-likelihood r_k (forward variables summed, no terminal
-term) is compared with a progress-dependent threshold tau_k learned from the
-teacher's demonstrations (:func:`keylfd.monitoring.progress.fit_progress_threshold`: held-out
-running scores of an inner cross-validation, the same goal sequences and
-model settings as ``Skill.learn(goal_from="all")``).  An *alarm* at k stops the
-arm there.  The decision after keyframe k depends only on observations
-0..k, so replaying the recorded running scores of the Table-3 executions gives
-exactly the alarms online monitoring would have raised (:func:`early_stop_stats`);
-only the physical outcome after an early stop is not known offline.
+*Early stop.*  After every observed action keyframe k of an execution, the goal
+judge's running course score r_k (:meth:`keylfd.monitoring.judge.GoalJudge.running`: the
+forward log-likelihood in the judge's chosen features, no terminal term) is compared
+with that teacher's judge progress threshold tau_k (held-out running scores of the
+judge's inner cross-validation, :class:`keylfd.monitoring.monitor.ProgressThreshold`,
+recorded in ``results["skills"][skill]["judge"]["per_teacher"][t]["progress"]``).  An *alarm*
+at k stops the arm there.  The decision after keyframe k depends only on observations
+0..k, so replaying each Table-3 execution's recorded ``judge["running"]`` gives exactly
+the alarms online monitoring would have raised (:func:`early_stop_stats`); only the
+physical outcome after an early stop is not known offline.  Nothing is refitted here.
+
+The end-of-execution rules next to it: ``"judge"`` (the judge's verdict, the default),
+and the paper's log tau rules on the 43-D goal model (``"paper"``, ``"calibrated"``).
 
 Indices are *observation* indices: a keyframe at which the object could not be
 perceived gives no observation, the monitor skips it (as the Table-3 monitor
@@ -27,39 +30,32 @@ from typing import Any
 
 import numpy as np
 
-from keylfd.data.demonstration import DemoSet
-from keylfd.monitoring.progress import fit_progress_threshold
-from keylfd.errors import DataError
+from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.monitoring.monitor import GOAL_THRESHOLD, ProgressThreshold
-from keylfd.study.crossval.thresholds import json_float
-from keylfd.study.seeds import SKILL_CODES, derived_seed
+from keylfd.study.crossval.thresholds import JUDGE, json_float
 from keylfd.study.trials.monitoring import Execution, Thresholds, threshold_for
 
-#: Seed offsets of this module (Table 3 uses 99 for learning and 100 + k for trial k's scene).
-PROGRESS_SEED = 300
-#: Margins of the progress threshold: the same rule as the calibrated end-of-execution threshold
-#: (:class:`keylfd.study.crossval.thresholds.CalibrationRule` defaults), applied keyframe by keyframe.
-REL_MARGIN = 0.5
-ABS_MARGIN = 1.0
+#: Which running score early stop watches: the judge's course (default) or the 43-D goal model's.
+SCORES = ("judge", "paper")
 
 
-def progress_threshold(demos: DemoSet, restarts: int, seed: int, teacher_index: int, skill: str,
-                       rel_margin: float = REL_MARGIN, abs_margin: float = ABS_MARGIN) -> ProgressThreshold:
-    """The progress threshold of one teacher's skill from its demonstrations (training data only).
+def judge_progress(results: Mapping[str, Any]) -> dict[tuple[str, str], ProgressThreshold]:
+    """Each (teacher, skill)'s judge progress thresholds from a results dict (none: left out).
 
-    Seeded by ``derived_seed(seed, teacher_index, SKILL_CODES[skill], 300)``.
+    ``results["skills"][skill]["judge"]["per_teacher"][t]["progress"]``
+    (:mod:`keylfd.study.trials.judges`), the thresholds the judge learned with the skill.
     """
-    return fit_progress_threshold(demos.goal_sequences(include_goal_only=True), restarts=restarts,
-                                  random_state=derived_seed(seed, teacher_index, SKILL_CODES[skill],
-                                                            PROGRESS_SEED),
-                                  rel_margin=rel_margin, abs_margin=abs_margin)
+    out: dict[tuple[str, str], ProgressThreshold] = {}
+    for skill, entry in results["skills"].items():
+        for t, block in (entry.get("judge") or {}).get("per_teacher", {}).items():
+            if block.get("progress") is not None:
+                out[(t, skill)] = ProgressThreshold.from_dict(block["progress"],
+                                                              f"skills.{skill}.judge.per_teacher.{t}.progress")
+    return out
 
 
-def progress_thresholds(demoset: DemoSet, teachers: Sequence[str], skills: Sequence[str], restarts: int,
-                        seed: int) -> dict[tuple[str, str], ProgressThreshold]:
-    """:func:`progress_threshold` of every (teacher, skill); a teacher's index: its place in ``teachers``."""
-    return {(t, s): progress_threshold(demoset.filter(teacher=t, skill=s), restarts, seed, i, s)
-            for s in skills for i, t in enumerate(teachers)}
+def _num(v: float | None) -> float:
+    return -math.inf if v is None else float(v)  # results.json stores -inf as null
 
 
 def executions_from_results(results: Mapping[str, Any], planner: str | None = None
@@ -76,11 +72,9 @@ def executions_from_results(results: Mapping[str, Any], planner: str | None = No
         rows = (entry["executions"] if planner is None
                 else entry["execution_by_planner"][planner]["executions"])
         for e in rows:
-            def num(v: float | None) -> float:
-                return -math.inf if v is None else float(v)  # results.json stores -inf as null
             executions.append(Execution(e["teacher"], skill, e["trial"], e["pose"], e["success"],
-                                        num(e["log_likelihood"]), [num(v) for v in e["running"]],
-                                        e["quantities"]))
+                                        _num(e["log_likelihood"]), [_num(v) for v in e["running"]],
+                                        e["quantities"], e.get("judge")))
     return executions, calibrated
 
 
@@ -94,7 +88,7 @@ class EarlyDecision:
         First observation index k with r_k < tau_k (None: no alarm).
     n_observations : int
     end_success : bool
-        The end-of-execution verdict alone: log P(Q; M_G) >= log tau.
+        The end-of-execution verdict alone (the judge's, or log P(Q; M_G) >= log tau).
     """
 
     alarm_at: int | None
@@ -117,12 +111,21 @@ class EarlyDecision:
         return self.alarm_at is None and self.end_success
 
 
-def early_decision(running: Sequence[float], log_likelihood: float, progress: ProgressThreshold,
-                   threshold: float) -> EarlyDecision:
-    """Replay online monitoring on recorded running scores, shape (p,), and the final log-likelihood."""
-    r = [float(v) for v in running]
+def early_decision(running: Sequence[float | None], progress: ProgressThreshold,
+                   end_success: bool) -> EarlyDecision:
+    """Replay online monitoring on recorded running scores, shape (p,) (None: -inf), and the end verdict."""
+    r = [_num(v) for v in running]
     alarm = next((k for k, v in enumerate(r) if v < progress.at(k)), None)
-    return EarlyDecision(alarm, len(r), bool(float(log_likelihood) >= float(threshold)))
+    return EarlyDecision(alarm, len(r), bool(end_success))
+
+
+def running_of(e: Execution, score: str = "judge") -> list[float]:
+    """The running scores early stop watches: the judge's course (``"judge"``) or the goal model's."""
+    if score == "paper":
+        return list(e.running)
+    if e.judge is None:
+        raise DataError(f"execution {e.teacher}/{e.skill}/{e.trial}: no judge entry to replay early stop on")
+    return [_num(v) for v in e.judge.get("running", [])]
 
 
 def _summary(values: list[int]) -> dict[str, object]:
@@ -160,17 +163,23 @@ def _group(rows: list[tuple[Execution, EarlyDecision, dict[str, EarlyDecision]]]
 
 
 def early_stop_stats(executions: Iterable[Execution], progress: Mapping[tuple[str, str], ProgressThreshold],
-                     final_thresholds: Thresholds | None = None) -> dict[str, dict[str, object]]:
+                     final_thresholds: Thresholds | None = None,
+                     score: str = "judge") -> dict[str, dict[str, object]]:
     """Early failure detection on recorded executions, per skill and teacher.
 
     Parameters
     ----------
     executions : iterable of Execution
-        With ``running`` (one score per observation) and the final ``log_likelihood``.
+        With ``judge`` (its ``running``: one judge course score per observation, and its verdict),
+        or with ``running`` and ``log_likelihood`` for ``score="paper"``.
     progress : mapping (teacher, skill) -> ProgressThreshold
-    final_thresholds : mapping rule -> log tau or {(teacher, skill): log tau}
-        The end-of-execution rules (default ``{"paper": -500}``), as for
-        :func:`keylfd.study.trials.monitoring.monitoring_stats`.
+        Thresholds on that running score (the judge's own: :func:`judge_progress`).
+    final_thresholds : mapping rule -> log tau, {(teacher, skill): log tau} or JUDGE
+        The end-of-execution rules, as for :func:`keylfd.study.trials.monitoring.monitoring_stats`
+        (default ``{"judge": JUDGE}``, or ``{"paper": -500}`` with ``score="paper"``); the first
+        rule's decision is the one the alarm counts go with.
+    score : {"judge", "paper"}
+        Which running score is replayed (:func:`running_of`).
 
     Returns
     -------
@@ -180,22 +189,26 @@ def early_stop_stats(executions: Iterable[Execution], progress: Mapping[tuple[st
         keyframes_before_end: {mean, median, distribution}, false_alarms, false_alarms_early,
         false_alarm_rate, accuracy: {rule: {end, online}}}``.  ``failures_alarmed`` counts alarms at any
         keyframe, ``..._early`` only those before the last observation; a false alarm is an alarm on an
-        execution the physics calls successful; accuracy "end" is the paper's decision (final
-        log-likelihood >= log tau), "online" is "no alarm and final verdict above log tau".
+        execution the physics calls successful; accuracy "end" is the rule's end verdict alone,
+        "online" is "no alarm and the end verdict accepts".
     """
-    rules = {"paper": GOAL_THRESHOLD} if final_thresholds is None else dict(final_thresholds)
+    if score not in SCORES:
+        raise InvalidChoiceError("early stop score", score, SCORES)
+    default: Thresholds = {"judge": JUDGE} if score == "judge" else {"paper": GOAL_THRESHOLD}
+    rules = default if final_thresholds is None else dict(final_thresholds)
     if not rules:
         raise DataError("final_thresholds: expected at least one rule")
     rows: dict[str, dict[str, list]] = {}
+    runs: dict[tuple[str, str, int], list[float]] = {}
     for e in executions:
         if not isinstance(e, Execution):
             raise DataError(f"executions: expected Execution values, got {type(e).__name__}")
         if (e.teacher, e.skill) not in progress:
             raise DataError(f"progress: no progress threshold for teacher {e.teacher!r}, skill {e.skill!r}")
         p = progress[(e.teacher, e.skill)]
-        by_rule = {r: early_decision(e.running, e.log_likelihood, p,
-                                     threshold_for(rules, r, e.teacher, e.skill))
-                   for r in rules}
+        r = runs[(e.teacher, e.skill, e.trial)] = running_of(e, score)
+        by_rule = {rule: early_decision(r, p, e.judged(threshold_for(rules, rule, e.teacher, e.skill)))
+                   for rule in rules}
         first = next(iter(by_rule.values()))
         rows.setdefault(e.skill, {}).setdefault(e.teacher, []).append((e, first, by_rule))
     out: dict[str, dict[str, object]] = {}
@@ -206,14 +219,14 @@ def early_stop_stats(executions: Iterable[Execution], progress: Mapping[tuple[st
         for e, d, ds in sorted(everything, key=lambda row: (row[0].teacher, row[0].trial)):
             listing.append({"teacher": e.teacher, "trial": e.trial, "success": e.success,
                             "alarm_at": d.alarm_at, "n_observations": d.n_observations, "lead": d.lead,
-                            "running": [json_float(v) for v in e.running],
+                            "running": [json_float(v) for v in runs[(e.teacher, skill, e.trial)]],
                             "progress": [json_float(progress[(e.teacher, skill)].at(k))
-                                         for k in range(len(e.running))],
+                                         for k in range(d.n_observations)],
                             "judged": {r: {"end": x.end_success, "online": x.success}
                                        for r, x in ds.items()}})
         out[skill] = {"per_teacher": {t: _group(rs) for t, rs in teachers.items()},
                       "overall": _group(everything),
                       "progress": {t: [json_float(v) for v in progress[(t, skill)].thresholds]
                                    for t in teachers},
-                      "executions": listing}
+                      "score": score, "executions": listing}
     return out

@@ -1,14 +1,20 @@
-"""Beyond the paper: retrying with another plan when the robot's own online monitor says "failed" (issue #7).
+"""Beyond the paper: retrying with another plan when the robot's own judge says "failed" (issue 20 item 2).
 
-:func:`retry_batch` executes each Table-3 scene with the early
-monitor watching, first with the library's default planner (:mod:`keylfd.execution.planning`);
-when the robot's own monitoring says "failed" (an alarm, or
-the end-of-execution verdict below log tau) the scene is reset as a person
-would reset it (a new seeded jitter of the same object pose: the box re-opened,
-the beans back in the cup) and the next plan of :func:`keylfd.execution.planning.retry_plans`
-is tried: the other planners' complete paths, then keyframes sampled from the action
-model's emission Gaussians.  The physics predicate is read after every try
-only to score it; the robot's decision never sees it.
+:func:`retry_batch` executes each Table-3 scene with early stop watching, first with the
+library's default planner (:mod:`keylfd.execution.planning`).  When the robot's own
+monitoring says "failed" -- the goal judge's progress alarm (its running course score in
+its chosen features below the judge's progress threshold) or the judge's end verdict
+(:mod:`keylfd.monitoring.judge`) -- the scene is reset as a person would reset it (a new
+seeded jitter of the same object pose: the box re-opened, the beans back in the cup) and
+the next plan of :func:`keylfd.execution.planning.retry_plans` is tried: the other
+planners' complete paths, then keyframes drawn from the action model's state Gaussians
+(the paper's "variance on the action model"), so that each try differs.  The robot stops
+at the first try the judge accepts.  The physics predicate is read after every try only to
+score it; the robot's decision never sees it.
+
+The paper's monitor stays selectable (``threshold_rule="paper"`` or ``"calibrated"``, or an
+explicit ``final_threshold``): the 43-D goal model's running log-likelihood against
+``progress`` and its end log-likelihood against log tau.
 """
 
 from __future__ import annotations
@@ -25,18 +31,19 @@ from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.ranges import check_int
 from keylfd.monitoring.monitor import GOAL_THRESHOLD, EarlyMonitor, ProgressThreshold
 from keylfd.skill import Skill
-from keylfd.study.beyond.online import progress_threshold, rate
+from keylfd.study.beyond.online import rate
 from keylfd.study.beyond.retry_first import first_try
 from keylfd.study.crossval.thresholds import json_float
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.study.trials.monitoring import Execution
-from keylfd.study.trials.trial import ANGULAR_SPEED, V_AVG, learn_skill, run_trial, trial_pose
+from keylfd.study.trials.trial import (ANGULAR_SPEED, V_AVG, learn_skill, plan_quantities, run_trial,
+                                      trial_pose)
 
 #: Seed offsets of this module (Table 3 uses 99 for learning and 100 + k for trial k's scene, early stop 300).
 RESET_SEED = 400
 PLAN_SEED = 500
-#: Which end-of-execution log tau tells the retrying robot it is done.
-THRESHOLD_RULES = ("paper", "calibrated")
+#: What tells the retrying robot it is done: the goal judge, or a log tau of the paper's monitor.
+THRESHOLD_RULES = ("judge", "paper", "calibrated")
 
 
 def _nth_plan(t: int, tries: int, plan_seed: int, record: dict):
@@ -70,36 +77,55 @@ def _watcher(monitor: EarlyMonitor, record: dict):
 
 
 def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int],
-                  progress: ProgressThreshold, threshold: float, plan_seed: int, tries: int = 3,
+                  progress: ProgressThreshold | None, threshold: float | None, plan_seed: int, tries: int = 3,
                   first: dict | None = None) -> dict[str, object]:
     """Up to ``tries`` executions of ``skill`` at ``pose``, the t-th in the scene of ``scene_seeds[t]``.
 
-    The robot goes on to the next plan only when its own monitoring says the try failed (an
-    early alarm, or the end verdict < ``threshold``).  Returns a JSON-serialisable dict:
-    ``{"tries": [{try, seed, kind, states, keyframes, stopped_at, alarm_at, running, progress,
-    log_likelihood, judged_success, success, n_keyframes}], "success": physics success of the try
-    the robot stopped at, "any_success", "n_tries"}``.  ``stopped_at`` is the action keyframe after which
-    the arm stopped, ``alarm_at`` the observation index of the alarm (they differ when a keyframe was
-    unobservable); ``kind`` is None when the object was not found and nothing was planned.
-    ``first``: try 1's record when it is known without executing (:mod:`keylfd.study.beyond.retry_first`).
+    The robot goes on to the next plan only when its own monitoring says the try failed.  With
+    ``threshold=None`` the goal judge decides (``model.judge``): an alarm of its running course
+    score against ``progress`` (default the judge's own progress thresholds; none: no early
+    stop), or its end verdict.  With a number, the paper's monitor: the goal model's running
+    log-likelihood against ``progress`` and its end log-likelihood against ``threshold``.
+    Returns a JSON-serialisable dict: ``{"tries": [{try, seed, kind, states, keyframes,
+    stopped_at, alarm_at, running, progress, log_likelihood, judged_success, judge, success,
+    n_keyframes, quantities}], "success": physics success of the try the robot stopped at,
+    "any_success", "n_tries"}``.  ``stopped_at`` is the action keyframe after which the arm
+    stopped, ``alarm_at`` the observation index of the alarm (they differ when a keyframe was
+    unobservable); ``kind`` is None when the object was not found and nothing was planned;
+    ``judge`` the judge's entry (:func:`keylfd.study.trials.monitoring.judge_entry`);
+    ``quantities`` the trial's and its plan's (for failure causes).  ``first``: try 1's record
+    when it is known without executing (:mod:`keylfd.study.beyond.retry_first`).
     """
     check_int(tries, "tries", 1)
     if len(scene_seeds) < tries:
         raise DataError(f"scene_seeds: expected {tries} seeds (one per try), got {len(scene_seeds)}")
+    judge = model.judge if threshold is None else None
+    if threshold is None and judge is None:
+        raise DataError("retry: the skill has no goal judge; give a log tau (the paper's monitor)")
+    watched = progress if progress is not None else None if judge is None else judge.progress
     records: list[dict[str, object]] = [] if first is None else [dict(first)]
     accepted = bool(records and records[0]["judged_success"])  # the robot's own verdict on a known try 1
     for t in range(int(tries) if accepted else len(records), int(tries)):
         record: dict[str, Any] = {"try": t + 1, "seed": int(scene_seeds[t]), "kind": None, "states": [],
                                   "keyframes": [], "alarm_at": None, "running": [], "progress": []}
-        monitor = EarlyMonitor(model.goal_model, progress, threshold)
+        watch = None
+        if watched is not None:
+            end_tau = GOAL_THRESHOLD if threshold is None else threshold
+            monitor = EarlyMonitor(model.goal_model, watched, end_tau, judge=judge)
+            watch = _watcher(monitor, record)
         out = run_trial(model, skill, pose, int(scene_seeds[t]),
-                        plan=_nth_plan(t, int(tries), plan_seed, record), watch=_watcher(monitor, record),
-                        judge=True)
-        judged = (record["alarm_at"] is None and math.isfinite(out.log_likelihood)
-                  and out.log_likelihood >= threshold)
+                        plan=_nth_plan(t, int(tries), plan_seed, record), watch=watch, judge=True)
+        if threshold is None:
+            end_ok = bool(out.judge is not None and out.judge["success"])
+        else:
+            end_ok = math.isfinite(out.log_likelihood) and out.log_likelihood >= threshold
+        judged = record["alarm_at"] is None and end_ok
+        planned = plan_quantities(model, tuple(record["states"])) if record["states"] else {}
+        q = {**out.quantities, **planned}
         record.update(stopped_at=out.stopped_at, log_likelihood=json_float(out.log_likelihood),
-                      judged_success=bool(judged), success=bool(out.success),
-                      n_keyframes=int(out.quantities.get("n_keyframes", 0)))
+                      judged_success=bool(judged), judge=out.judge, success=bool(out.success),
+                      n_keyframes=int(out.quantities.get("n_keyframes", 0)),
+                      quantities={k: json_float(v) for k, v in q.items()})
         records.append(record)
         if judged:
             break
@@ -108,17 +134,19 @@ def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int
 
 
 def retry_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_trials: int, seed: int,
-                restarts: int = 10, tries: int = 3, threshold_rule: str = "calibrated",
+                restarts: int = 10, tries: int = 3, threshold_rule: str = "judge",
                 final_threshold: float | None = None, progress: ProgressThreshold | None = None,
                 table3: Sequence[Execution] = ()) -> dict[str, object]:
     """Every Table-3 trial of one teacher's skill as a retry episode (see the module docstring).
 
     Try 1 of trial k is the Table-3 scene (seed ``derived_seed(seed, teacher_index, code, 100 + k)``)
     with the Table-3 model and plan; try t > 1 a scene reset by a person,
-    ``derived_seed(seed, teacher_index, code, 400 + 10 k + t)``.  ``final_threshold`` overrides the
-    rule's log tau ("paper": -500; "calibrated": the teacher's inner-CV calibration, computed here
-    unless given); ``progress`` overrides the progress threshold fitted here.  ``table3``: the
-    default planner's executions of these scenes (by trial), whose try 1 is reused where exact.
+    ``derived_seed(seed, teacher_index, code, 400 + 10 k + t)``.  ``threshold_rule`` "judge" (default):
+    the skill's goal judge decides and watches (its own progress thresholds unless ``progress`` is
+    given).  "paper" (-500) / "calibrated" (the teacher's inner-CV calibration, computed here) or an
+    explicit ``final_threshold``: the paper's monitor, with ``progress`` on the 43-D running score
+    (none: no early stop).  ``table3``: the default planner's executions of these scenes (by trial),
+    whose try 1 is reused where exact.
     """
     if threshold_rule not in THRESHOLD_RULES:
         raise InvalidChoiceError("threshold rule", threshold_rule, THRESHOLD_RULES)
@@ -126,18 +154,19 @@ def retry_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_
         raise InvalidChoiceError("skill", skill, sorted(SKILL_CODES))
     code = SKILL_CODES[skill]
     model = learn_skill(demos, restarts, derived_seed(seed, teacher_index, code, 99))
-    if final_threshold is None:
-        if threshold_rule == "paper":
-            final_threshold = GOAL_THRESHOLD
-        else:
-            from keylfd.study.crossval.analysis import teacher_calibrations
+    if final_threshold is None and threshold_rule == "paper":
+        final_threshold = GOAL_THRESHOLD
+    elif final_threshold is None and threshold_rule == "calibrated":
+        from keylfd.study.crossval.analysis import teacher_calibrations
 
-            final_threshold = teacher_calibrations(demos, "all", skills=[skill], restarts=restarts, seed=seed,
-                                                   n_jobs=1)[skill][teacher].threshold
-    tau = float(final_threshold)
-    if math.isnan(tau):
+        final_threshold = teacher_calibrations(demos, "all", skills=[skill], restarts=restarts, seed=seed,
+                                               n_jobs=1)[skill][teacher].threshold
+    tau = None if final_threshold is None else float(final_threshold)
+    if tau is not None and math.isnan(tau):
         raise DataError("final_threshold: expected a number (log tau), got NaN")
-    progress = progress or progress_threshold(demos, restarts, seed, teacher_index, skill)
+    if tau is None and model.judge is None:
+        raise DataError(f"retry: {teacher}'s {skill} has no goal judge (fewer than 3 goal demonstrations)")
+    watched = progress if progress is not None else None if model.judge is None else model.judge.progress
     episodes = []
     for k in range(int(n_trials)):
         seeds = [derived_seed(seed, teacher_index, code, 100 + k)]
@@ -145,15 +174,42 @@ def retry_batch(teacher: str, teacher_index: int, skill: str, demos: DemoSet, n_
                   for t in range(2, tries + 1)]
         plan_seed = derived_seed(seed, teacher_index, code, PLAN_SEED + k)
         known = next((e for e in table3 if e.trial == k), None)
-        ep = retry_episode(model, skill, trial_pose(k), seeds, progress, tau, plan_seed, tries,
-                           first_try(model, known, seeds[0], progress, tau, tries, plan_seed))
+        ep = retry_episode(model, skill, trial_pose(k), seeds, watched, tau, plan_seed, tries,
+                           first_try(model, known, seeds[0], watched, tau, tries, plan_seed))
         episodes.append({"trial": k, "pose": trial_pose(k), **ep})
-    return {"teacher": teacher, "skill": skill, "tries": int(tries), "threshold_rule": threshold_rule,
-            "threshold": json_float(tau), "progress": [json_float(v) for v in progress.thresholds],
+    return {"teacher": teacher, "skill": skill, "tries": int(tries),
+            "threshold_rule": "fixed" if tau is not None and threshold_rule == "judge" else threshold_rule,
+            "threshold": None if tau is None else json_float(tau),
+            "progress": None if watched is None else [json_float(v) for v in watched.thresholds],
             "episodes": episodes}
 
 
-def _retry_group(episodes: list[dict], one_try: list[bool] | None) -> dict[str, object]:
+def within_tries(episodes: Sequence[Mapping[str, Any]], k: int) -> float | None:
+    """Success had the robot been allowed at most ``k`` tries: the physics of try min(n_tries, k).
+
+    The robot stops at the first try its judge accepts, so an episode cut to k tries ends at the
+    same try as the full one when that came within k, else at try k (a prefix of the same tries).
+    """
+    ok = [bool(ep["tries"][min(int(ep["n_tries"]), k) - 1]["success"]) for ep in episodes]
+    return rate(sum(ok), len(ok))
+
+
+def judge_accuracy(episodes: Sequence[Mapping[str, Any]]) -> dict[str, object]:
+    """How right the robot's "accepted" / "failed" was over every try (physics as the truth).
+
+    precision = accepted tries that physics calls successful / accepted tries; recall = accepted /
+    successful tries; "rejected_successes" are tries judged failed (alarm or end verdict) that
+    physics calls successful -- after an early stop physics sees the stopped execution.
+    """
+    tries = [t for ep in episodes for t in ep["tries"]]
+    acc = [bool(t["success"]) for t in tries if t["judged_success"]]
+    good = sum(bool(t["success"]) for t in tries)
+    return {"tries": len(tries), "accepted": len(acc), "accepted_successful": int(sum(acc)),
+            "precision": rate(sum(acc), len(acc)), "recall": rate(sum(acc), good),
+            "rejected_successes": int(good - sum(acc))}
+
+
+def _retry_group(episodes: list[dict], one_try: list[bool] | None, tries: int) -> dict[str, object]:
     n = len(episodes)
     first = [bool(ep["tries"][0]["success"]) for ep in episodes]
     first_full = [bool(ep["tries"][0]["success"]) for ep in episodes if ep["tries"][0]["stopped_at"] is None]
@@ -167,6 +223,8 @@ def _retry_group(episodes: list[dict], one_try: list[bool] | None) -> dict[str, 
     return {
         "episodes": n,
         "success_within_k": rate(sum(bool(ep["success"]) for ep in episodes), n),
+        "success_by_tries": [within_tries(episodes, k) for k in range(1, tries + 1)],
+        "judge": judge_accuracy(episodes),
         "any_try_succeeded": rate(sum(bool(ep["any_success"]) for ep in episodes), n),
         "first_try_online": rate(sum(first), n),
         "first_try_run_to_end": rate(sum(first_full), len(first_full)),
@@ -184,10 +242,15 @@ def retry_stats(batches: Iterable[Mapping[str, Any]], table3: Iterable[Execution
     ``one_try_table3`` is the Table-3 result of the same scenes (``table3`` executions, matched by
     teacher, skill and trial): try 1 is the same scene and plan run to the end without early stop.
     ``first_try_online`` is try 1 as executed here (an early stop can change its physical outcome),
-    ``first_try_run_to_end`` the same over the episodes whose try 1 was not stopped.
+    ``first_try_run_to_end`` the same over the episodes whose try 1 was not stopped;
+    ``success_by_tries`` the success within 1, 2, ... tries (:func:`within_tries`, up to the
+    batches' ``tries``); ``judge`` how right the robot's verdicts were (:func:`judge_accuracy`).
     """
     t3 = {(e.teacher, e.skill, e.trial): e.success for e in table3}
     grouped: dict[str, dict[str, list[dict]]] = {}
+    batches = list(batches)
+    tries = max((int(b.get("tries") or max((int(ep["n_tries"]) for ep in b["episodes"]), default=1))
+                 for b in batches), default=1)
     for b in batches:
         grouped.setdefault(str(b["skill"]), {}).setdefault(str(b["teacher"]), []).extend(b["episodes"])
     out: dict[str, object] = {}
@@ -198,9 +261,10 @@ def retry_stats(batches: Iterable[Mapping[str, Any]], table3: Iterable[Execution
         for t, eps in sorted(grouped[skill].items()):
             mine = [t3.get((t, skill, int(ep["trial"]))) for ep in eps]
             one = None if any(m is None for m in mine) else [bool(m) for m in mine]
-            per_teacher[t] = _retry_group(eps, one)
+            per_teacher[t] = _retry_group(eps, one, tries)
             every.extend(eps)
             every_t3.extend(one or [])
         out[skill] = {"per_teacher": per_teacher,
-                      "overall": _retry_group(every, every_t3 if len(every_t3) == len(every) else None)}
+                      "overall": _retry_group(every, every_t3 if len(every_t3) == len(every) else None,
+                                             tries)}
     return out

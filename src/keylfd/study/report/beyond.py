@@ -18,7 +18,8 @@ from keylfd.study.report import online as online_report
 from keylfd.study.report import precondition
 
 FIGURES = (("early_stop.png", "early_stop", online_report.plot_early,
-            "Running goal log-likelihood minus the progress threshold at each observation (below 0: alarm)."),
+            "The goal judge's running course score minus its progress threshold at each observation "
+            "(below 0: alarm)."),
            ("retry.png", "retry", online_report.plot_retry,
             "Execution success in one try (Table 3) and within k tries, per teacher."),
            ("improvement.png", "improvement", improve_report.plot_before_after,
@@ -30,8 +31,9 @@ def beyond_markdown(beyond: Mapping[str, Any]) -> str:
     s = beyond["settings"]
     head = ["# Beyond the paper", "",
             "Same teachers, demonstrations and scenes as above; every change is in the learner. Retry: at "
-            f"most {s['tries']} plans, done when the `{s['retry_rule']}` log tau accepts. Self-improvement: "
-            f"{s['rounds']} rounds x {s['per_round']} practice executions, judge rule `{s['judge']}`.", ""]
+            f"most {s['tries']} plans, done when `{s['retry_rule']}` accepts (`judge`: the goal judge). "
+            f"Self-improvement: {s['rounds']} rounds x {s['per_round']} practice executions, kept when "
+            f"`{s['judge']}` accepts.", ""]
     return ("\n".join(head) + "\n" + online_report.markdown(beyond["early_stop"], beyond["retry"], s["tries"])
             + "\n\n" + improve_report.markdown(beyond["improvement"]) + "\n"
             + precondition.markdown(beyond["precondition"]))

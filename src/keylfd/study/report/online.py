@@ -41,13 +41,15 @@ def _early_row(name: str, g: Mapping[str, Any], rules: list[str]) -> str:
 def early_markdown(early: Mapping[str, Any]) -> str:
     """The early-stop section: per skill, a table per teacher and overall."""
     lines = ["## Online monitoring with early stop", "",
-             "After each observed action keyframe k the goal model's running log-likelihood r_k is compared "
-             "with a progress threshold tau_k learned from held-out running scores of the teacher's "
-             "demonstrations; an alarm stops the arm.  Replayed on the Table-3 executions (the decision "
-             "after keyframe k depends on observations up to k only).  *Detected early*: physics failures "
-             "alarmed before the last observation; *lead*: observations still to come at the alarm "
-             "(mean / median); *false alarms*: alarms on physics successes; accuracy *end* is the paper's "
-             "end-of-execution decision, *online* is 'no alarm and end verdict above log tau'.", ""]
+             "After each observed action keyframe k the goal judge's running course score r_k (the "
+             "forward log-likelihood in the features the judge watches) is compared with the judge's "
+             "progress threshold tau_k, learned with the skill from held-out running scores of the "
+             "teacher's demonstrations; an alarm stops the arm.  Replayed on the Table-3 executions (the "
+             "decision after keyframe k depends on observations up to k only).  *Detected early*: physics "
+             "failures alarmed before the last observation; *lead*: observations still to come at the "
+             "alarm (mean / median); *false alarms*: alarms on physics successes; accuracy *end* is a "
+             "rule's end-of-execution decision (`judge`: the goal judge; `paper`, `calibrated`: the 43-D "
+             "log tau rules), *online* is 'no alarm and the end verdict accepts'.", ""]
     for skill, entry in early.items():
         rules = sorted(entry["overall"]["accuracy"])
         head = ["teacher", "n", "failures detected early", "lead (mean / median)", "false alarms / successes",
@@ -59,31 +61,40 @@ def early_markdown(early: Mapping[str, Any]) -> str:
         if dist:
             lines += ["Keyframes before the end at detection: " +
                       ", ".join(f"{k}: {v}" for k, v in dist.items()), ""]
+        if entry.get("unwatched"):
+            lines += ["Without early stop (their judge has no progress thresholds, too few held-out "
+                      "scores; left out above): " + ", ".join(entry["unwatched"]), ""]
     return "\n".join(lines)
 
 
-def _retry_row(name: str, g: Mapping[str, Any]) -> str:
+def _retry_row(name: str, g: Mapping[str, Any], tries: int) -> str:
+    by = list(g.get("success_by_tries") or [])
+    judge = g.get("judge") or {}
     return "| " + " | ".join([name, str(g["episodes"]), pct(g["one_try_table3"]), pct(g["first_try_online"]),
-                              pct(g["success_within_k"]), pct(g["any_try_succeeded"]),
-                              _num(g["mean_tries"], 2), str(g["stopped_early"])]) + " |"
+                              *(pct(by[i] if i < len(by) else None) for i in range(tries)),
+                              pct(g["any_try_succeeded"]), _num(g["mean_tries"], 2), str(g["stopped_early"]),
+                              pct(judge.get("precision")), pct(judge.get("recall"))]) + " |"
 
 
 def retry_markdown(retry: Mapping[str, Any], tries: int | None = None) -> str:
     """The retry section: success in one try against within k tries, per skill and teacher."""
-    k = "k" if tries is None else str(tries)
+    n = tries if tries is not None else max(
+        (len(e["overall"].get("success_by_tries") or []) for e in retry.values()), default=1)
     lines = ["## Retry on failure", "",
-             "After a failure the robot's own monitoring reports (alarm, or end verdict below log tau), the "
-             "scene is reset as a person would and the next plan is tried (the default planner's path "
-             "first, then the other planners' complete paths, then keyframes sampled from the emission "
-             f"Gaussians), at most {k} tries.  *1 try*: the Table-3 result of the same scene with the "
-             f"default planner; *try 1 online*: try 1 as executed with early stop; *within {k}*: physics "
-             "success of the try the robot stopped at; *any*: some try succeeded.", ""]
-    head = ["teacher", "episodes", "1 try", "try 1 online", f"within {k}", "any try", "mean tries",
-            "try 1 stopped early"]
+             "After a failure the robot's own goal judge reports (an early-stop alarm, or its end verdict), "
+             "the scene is reset as a person would and the next plan is tried (the default planner's path "
+             "first, then the other planners' complete paths, then keyframes drawn from the action model's "
+             f"state Gaussians), at most {n} tries, until the judge accepts.  *1 try*: the Table-3 result of "
+             "the same scene with the default planner; *try 1 online*: try 1 as executed with early stop; "
+             "*within j*: physics success of the try the robot would have stopped at with j tries allowed; "
+             "*any*: some try succeeded; *judge precision*: tries the judge accepted that physics calls "
+             "successful, *recall*: successful tries the judge accepted.", ""]
+    head = ["teacher", "episodes", "1 try", "try 1 online", *(f"within {j}" for j in range(1, n + 1)),
+            "any try", "mean tries", "try 1 stopped early", "judge precision", "judge recall"]
     for skill, entry in retry.items():
         lines += [f"### {skill}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        lines += [_retry_row(t, g) for t, g in entry["per_teacher"].items()]
-        lines += [_retry_row("**All**", entry["overall"]), ""]
+        lines += [_retry_row(t, g, n) for t, g in entry["per_teacher"].items()]
+        lines += [_retry_row("**All**", entry["overall"], n), ""]
     return "\n".join(lines)
 
 
@@ -117,8 +128,8 @@ def plot_early(early: Mapping[str, Any], path: str | os.PathLike) -> Path:
         ax.set_yscale("symlog", linthresh=100.0)
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
         ax.set_xlabel("observation keyframe k")
-        ax.set_ylabel("r_k - tau_k (log-likelihood)")
-        ax.set_title(f"{skill}: running score over the progress threshold")
+        ax.set_ylabel("r_k - tau_k (judge's running log-likelihood)")
+        ax.set_title(f"{skill}: judge's running score over its progress threshold")
         ax.plot([], [], color=_SUCCESS, label="physics success")
         ax.plot([], [], color=_FAILURE, label="physics failure")
         ax.legend(loc="lower left", fontsize=8)
