@@ -116,7 +116,9 @@ def test_summary_takes_the_headline_figures_as_fractions():
                                       "paper_monitor": {"median_auc": 0.3}},
              "judge": {"per_teacher": {"T1": {"features": ["mean_b", "centroid_z"]}}},
              "execution_planner": {"alg1": 0.4, "coverage": 0.6},
-             "planned_beyond": {"retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}}
+             "planned_beyond": {"retry": 0.7, "retry_by_tries": [0.5, 0.6, 0.7],
+                                "retry_judge": {"precision": 0.9},
+                                "improvement": {"before": 0.6, "after": 0.8}}}
     results = {"skills": {"pour": entry, "close_box": {k: v for k, v in entry.items()
                                                        if k not in ("monitoring_benchmark",
                                                                     "planned_beyond")}},
@@ -131,10 +133,12 @@ def test_summary_takes_the_headline_figures_as_fractions():
                          "table2b_all": {"paper": 0.2, "calibrated": 0.8},
                          "execution_planner": {"alg1": 0.4, "coverage": 0.6},
                          "early_stop": {"caught_before_end": 0.25, "false_alarms": 0.1},
-                         "retry": 0.7, "improvement": {"before": 0.6, "after": 0.8}}
+                         "retry": 0.7, "retry_by_tries": [0.5, 0.6, 0.7], "retry_precision": 0.9,
+                         "improvement": {"before": 0.6, "after": 0.8}}
     assert s["close_box"]["monitoring_benchmark"] == {"median_auc": None, "paper": None, "calibrated": None,
                                                       "paper_monitor": {"median_auc": None}}
     assert s["close_box"]["judge"] == {"features": {"T1": ["mean_b", "centroid_z"]}}
     assert "early_stop" not in s["close_box"] and "retry" not in s["close_box"]
     lines = summary_lines(s)
     assert len(lines) == 2 and "median AUC 0.75" in lines[0] and "55.0 %" in lines[0]
+    assert "60.0 % within 2" in lines[0] and "right for 90.0 %" in lines[0]

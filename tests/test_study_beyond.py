@@ -35,14 +35,40 @@ def test_every_section_is_in_results_and_report(improved):
     assert beyond["settings"]["rounds"] == 1 and beyond["settings"]["tries"] == 2
     early = beyond["early_stop"]["close_box"]
     assert set(early["per_teacher"]) == {"T1", "T2"}
-    # Every Table-3 execution is replayed through the progress thresholds.
-    assert len(early["executions"]) == 4
+    # Every Table-3 execution is replayed through its teacher's judge progress thresholds (from results).
+    assert len(early["executions"]) == 4 and early["score"] == "judge" and early["unwatched"] == []
+    results = read_results(out / "results.json")
+    judges = results["skills"]["close_box"]["judge"]["per_teacher"]
+    for t, thresholds in early["progress"].items():
+        assert thresholds == judges[t]["progress"]["thresholds"]
+    table3 = {(e["teacher"], e["trial"]): e for e in results["skills"]["close_box"]["executions"]}
+    for e in early["executions"]:
+        assert e["running"] == table3[(e["teacher"], e["trial"])]["judge"]["running"]
     retry = beyond["retry"]["close_box"]
     assert set(retry["per_teacher"]) == {"T1", "T2"}
     for episode in (e for b in beyond["retry_episodes"] for e in b["episodes"]):
         assert 1 <= len(episode["tries"]) <= 2
+        # The robot stops at the first try its judge accepts, and only there.
+        assert [t["judged_success"] for t in episode["tries"][:-1]] == [False] * (len(episode["tries"]) - 1)
+        # Each try that planned is another plan: another state path or other keyframes.
+        planned = [(tuple(t["states"]), str(t["keyframes"])) for t in episode["tries"] if t["kind"]]
+        assert len(set(planned)) == len(planned)
+    summary = results["summary"]["close_box"]
+    assert len(summary["retry_by_tries"]) == 2 and summary["retry_by_tries"][-1] == summary["retry"]
+    assert summary["retry_precision"] == retry["overall"]["judge"]["precision"]
+    assert set(summary) >= {"execution", "execution_planner", "retry", "improvement", "early_stop"}
+    causes = results["skills"]["close_box"]["failure_causes_beyond"]
+    assert set(causes) == {"one_try", "retry", "practice"}
+    # Every failure has one cause: each column adds up to that stage's failures.
+    episodes = [e for b in beyond["retry_episodes"] for e in b["episodes"]]
+    practised = [r for b in beyond["improvement_batches"] for r in b["after"]]
+    entry = results["skills"]["close_box"]
+    one_try = entry["execution_by_planner"][entry["default_planner"]]["executions"]
+    for stage, rows in (("one_try", one_try), ("retry", episodes), ("practice", practised)):
+        assert sum(causes[stage]["overall"].values()) == sum(not r["success"] for r in rows), stage
     for batch in beyond["improvement_batches"]:
         assert batch["spent"] == 2 and len(batch["after"]) == 2
+        assert batch["settings"]["threshold_rule"] == "judge" and len(batch["by_round"]) == 1
     pre = beyond["precondition"]["skills"]["close_box"]
     assert pre["rules"]
     md = (out / "report.md").read_text()
@@ -76,8 +102,10 @@ def test_split_timings_and_markdown_subset():
 def test_bad_settings_are_one_clear_error():
     with pytest.raises(DataError, match="rounds"):
         BeyondConfig(rounds=0)
-    with pytest.raises(InvalidChoiceError, match="calibrated"):
+    with pytest.raises(InvalidChoiceError, match="judge"):
         BeyondConfig(retry_rule="never")
+    with pytest.raises(InvalidChoiceError, match="judge"):
+        BeyondConfig(judge="oracle")
 
 
 def test_scene_overlay_draws_each_teachers_states_inside_the_image(improved):

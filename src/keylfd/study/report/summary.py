@@ -17,9 +17,11 @@
 - ``execution_planner.<name>``: Table 3's scenes executed with each of the study's planners
   (:mod:`keylfd.execution.planning`; ``alg1`` is the paper's, and ``execution``);
 - with ``--improve``: ``early_stop.{caught_before_end,false_alarms}``, the fraction of failed Table-3
-  executions alarmed before their last keyframe and of successful ones alarmed at all; ``retry`` (success
-  within the tries, the robot deciding from its own goal model) and ``improvement.{before,after}``
-  (the default planner's success before and after self-improvement).
+  executions alarmed before their last keyframe by the goal judge's early stop and of successful ones
+  alarmed at all; ``retry`` (success within the tries, the robot deciding from its own goal judge),
+  ``retry_by_tries`` (within 1, 2, ... tries), ``retry_precision`` (of the tries the judge accepted,
+  those physics calls successful) and ``improvement.{before,after}`` (the default planner's success
+  before and after self-improvement).
 
 A figure that was not measured is None.  New headline figures are added to :func:`skill_summary`.
 """
@@ -66,6 +68,8 @@ def skill_summary(results: Mapping[str, Any], skill: str) -> dict[str, Any]:
     planned = entry.get("planned_beyond")
     if planned is not None:
         out["retry"] = planned.get("retry")
+        out["retry_by_tries"] = planned.get("retry_by_tries")
+        out["retry_precision"] = (planned.get("retry_judge") or {}).get("precision")
         out["improvement"] = dict(planned.get("improvement") or {})
     return out
 
@@ -96,7 +100,10 @@ def summary_lines(summary: Mapping[str, Any]) -> list[str]:
             text += (f"; early stop caught {pct(s['early_stop']['caught_before_end'])} of failures before "
                      f"the end, false alarms on {pct(s['early_stop']['false_alarms'])} of successes")
         if "retry" in s:
-            text += f"; retry {pct(s['retry'])} within the tries"
+            by = s.get("retry_by_tries") or []
+            text += (f"; retry {pct(s['retry'])} within the tries ("
+                     + ", ".join(f"{pct(v)} within {k}" for k, v in enumerate(by, 1))
+                     + f"; the judge's 'accepted' right for {pct(s.get('retry_precision'))} of the tries)")
         if "improvement" in s:
             text += (f"; self-improvement {pct(s['improvement'].get('before'))} → "
                      f"{pct(s['improvement'].get('after'))}")

@@ -170,11 +170,29 @@ def cause_text_table(results: Mapping[str, Any], skill: str, planner: str) -> Te
                      ("teacher", *used), tuple(rows))
 
 
+#: The stages of ``failure_causes_beyond`` (:func:`keylfd.study.trials.planner_results.beyond_causes`).
+BEYOND_STAGES = (("one_try", "one try"), ("retry", "after retry"), ("practice", "after practice"))
+
+
+def beyond_cause_table(results: Mapping[str, Any], skill: str) -> TextTable | None:
+    """Failed executions per cause (rows) after one try, after retry and after practice (columns)."""
+    stages = results["skills"][skill].get("failure_causes_beyond")
+    if not stages:
+        return None
+    names = [(k, label) for k, label in BEYOND_STAGES if k in stages]
+    used = [c for c in CAUSES if any(c in stages[k]["overall"] for k, _ in names)]
+    rows = [(c, *(str(stages[k]["overall"].get(c, 0)) for k, _ in names)) for c in used]
+    rows.append(("All", *(str(sum(stages[k]["overall"].values())) for k, _ in names)))
+    return TextTable(f"Failures by cause on Table 3's scenes (default planner): which causes retry and "
+                     f"practice remove: {skill}", ("cause", *(label for _, label in names)), tuple(rows))
+
+
 def planner_tables(results: Mapping[str, Any], skill: str) -> list[TextTable]:
-    """The planner table and the cause tables of Alg. 1 and the default planner, where present."""
+    """The planner table, the cause tables of Alg. 1 and the default planner, and the beyond causes."""
     entry = results["skills"][skill]
     names = dict.fromkeys(["alg1", entry.get("default_planner", "alg1")])
     found = [planner_table(results, skill)] + [cause_text_table(results, skill, n) for n in names]
+    found.append(beyond_cause_table(results, skill))
     return [t for t in found if t is not None]
 
 

@@ -11,12 +11,13 @@ Adds to ``results["skills"][skill]``:
 - ``failure_causes.<name>``: counts of failure causes per teacher and overall
 (:mod:`keylfd.study.trials.causes`);
 - ``failure_cause`` and ``failure_causes`` on every entry of ``executions`` (Table 3, Alg. 1);
-- with ``--improve``, ``planned_beyond``: retry and self-improvement figures (:func:`add_beyond_figures`).
+- with ``--improve``, ``planned_beyond``: retry and self-improvement figures, and
+  ``failure_causes_beyond``: the causes left after one try, retry and practice (:func:`add_beyond_figures`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, MutableMapping
+from collections.abc import Iterable, Mapping, MutableMapping
 from typing import Any
 
 from keylfd.execution.planning import DEFAULT_PLANNER
@@ -53,13 +54,47 @@ def add_planner_results(results: MutableMapping[str, Any], batches: Iterable[Tri
         add_causes(entry["executions"], skill)
 
 
+def beyond_causes(results: Mapping[str, Any], skill: str) -> dict[str, Any] | None:
+    """Failure causes of the default plan's one try, of the try retry stopped at, and after practice.
+
+    ``{"one_try", "retry", "practice"}``, each a :func:`~keylfd.study.trials.monitoring.cause_table`
+    over the Table-3 scenes: the default planner's execution (one try), the try each retry episode
+    ended with, and the improved skill's default plan (``improvement_batches`` ``after``).  A stage
+    without its rows (no ``quantities`` recorded) is left out.  None without ``results["beyond"]``.
+    """
+    beyond = results.get("beyond")
+    entry = results["skills"][skill]
+    if not beyond:
+        return None
+    stages: dict[str, list[dict[str, Any]]] = {}
+    one = entry.get("execution_by_planner", {}).get(DEFAULT_PLANNER, {}).get("executions")
+    if one is not None:
+        stages["one_try"] = [dict(e) for e in one]
+    mine = [b for b in beyond.get("retry_episodes", []) if b["skill"] == skill]
+    stages["retry"] = [{"teacher": b["teacher"], "success": ep["tries"][-1]["success"],
+                        "quantities": ep["tries"][-1].get("quantities", {})}
+                       for b in mine for ep in b["episodes"]]
+    practised = [b for b in beyond.get("improvement_batches", []) if b["skill"] == skill]
+    stages["practice"] = [{"teacher": b["teacher"], "success": r["success"],
+                           "quantities": r.get("quantities", {})} for b in practised for r in b["after"]]
+    out = {}
+    for name, rows in stages.items():
+        if rows and all(r.get("quantities") for r in rows):
+            add_causes(rows, skill)
+            out[name] = cause_table(rows)
+    return out
+
+
 def add_beyond_figures(results: MutableMapping[str, Any]) -> None:
     """``skills.<skill>.planned_beyond`` from ``results["beyond"]`` (``keylfd study --improve``), in place.
 
     ``{"planner": the default planner retry and self-improvement start from, "tries": k,
-    "retry": success within k tries (the try the robot's own monitor stopped at; a fraction),
-    "improvement": {"before", "after"}: the default planner's success on Table 3's scenes before and
-    after self-improvement (fractions)}``.
+    "retry": success within k tries (the try the robot's own judge stopped at; a fraction),
+    "retry_by_tries": success within 1, 2, ..., k tries, "retry_judge": the judge's precision and
+    recall over every try, "improvement": {"before", "after"}: the default planner's success on
+    Table 3's scenes before and after self-improvement (fractions), "improvement_by_round": per
+    round the default plan's success after it and the judge's precision / recall on its practice}``;
+    and ``skills.<skill>.failure_causes_beyond`` (:func:`beyond_causes`).
     """
     beyond = results.get("beyond") or {}
     for skill, entry in results["skills"].items():
@@ -69,7 +104,12 @@ def add_beyond_figures(results: MutableMapping[str, Any]) -> None:
             continue
         entry["planned_beyond"] = {
             "planner": DEFAULT_PLANNER, "tries": beyond.get("settings", {}).get("tries"),
-            "retry": retry.get("success_within_k"),
+            "retry": retry.get("success_within_k"), "retry_by_tries": retry.get("success_by_tries"),
+            "retry_judge": retry.get("judge"),
             "improvement": {"before": imp.get("before", {}).get("rate"),
                             "after": imp.get("after", {}).get("rate")},
+            "improvement_by_round": imp.get("by_round"), "improvement_judge": imp.get("judge"),
         }
+        causes = beyond_causes(results, skill)
+        if causes:
+            entry["failure_causes_beyond"] = causes
