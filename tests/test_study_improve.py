@@ -174,5 +174,7 @@ def test_improvement_batch_record_and_report(demos, tmp_path):
     assert [r["round"] for r in by_round] == [0] and by_round[0]["judge"]["accepted"] == j["accepted"]
     text = markdown(stats)
     assert "| close_box | T2 |" in text and "Self-improvement" in text and "judge precision" in text
+    won = int(batch["after"][0]["success"])
+    assert f"| close_box | 0 | {100 * won}% ({won}/1) |" in text  # the round's success, with its counts
     png = plot_before_after(stats, tmp_path / "improve.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -70,7 +70,9 @@ def _rounds_table(stats: dict) -> list[str]:
         lines.append(f"| {skill} | before | {_pct(o.get('before'))} | | | |")
         for r in o.get("by_round", []):
             j = r["judge"]
-            lines.append(f"| {skill} | {r['round']} | {_share(r['success'])} | {_share(j['precision'])} | "
+            hits = "" if r["success"] is None else f" ({round(r['success'] * r['trials'])}/{r['trials']})"
+            lines.append(f"| {skill} | {r['round']} | {_share(r['success'])}{hits} | "
+                         f"{_share(j['precision'])} | "
                          f"{_share(j['recall'])} | {j['accepted']} / {j['executions']} |")
     return lines + [""]
 

@@ -129,7 +129,7 @@ def plot_early(early: Mapping[str, Any], path: str | os.PathLike) -> Path:
         ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
         ax.set_xlabel("observation keyframe k")
         ax.set_ylabel("r_k - tau_k (judge's running log-likelihood)")
-        ax.set_title(f"{skill}: judge's running score over its progress threshold")
+        ax.set_title(f"{skill}: judge's running score over its threshold")
         ax.plot([], [], color=_SUCCESS, label="physics success")
         ax.plot([], [], color=_FAILURE, label="physics failure")
         ax.legend(loc="lower left", fontsize=8)
