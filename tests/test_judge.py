@@ -5,7 +5,7 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.heldout import MarginRule
 from keylfd.hmm import GaussianHMM
 from keylfd.monitoring.judge import GoalJudge, JudgeRule, course_score, end_score, reestimate_chain
@@ -129,7 +129,25 @@ def test_round_trip_and_damaged_files(judge):
 def test_too_few_demonstrations_and_bad_rules():
     with pytest.raises(DataError, match="at least 3"):
         GoalJudge.fit([np.zeros((2, 3)), np.ones((2, 3))])
-    with pytest.raises(DataError, match="judge part"):
+    with pytest.raises(InvalidChoiceError, match="judge part"):
         JudgeRule(parts=("end", "outcome"))
     rule = JudgeRule(floor=True, parts=("end",), inner_restarts=2)
     assert JudgeRule.from_dict(rule.as_dict()) == rule
+
+
+def test_a_remembered_judge_is_the_one_fitted_and_a_fresh_copy(judge):
+    from keylfd import tally
+
+    j, goals = judge
+    with tally.remembering(), tally.isolated() as t:
+        first = GoalJudge.fit(goals, restarts=2, random_state=0)
+        second = GoalJudge.fit(goals, restarts=2, random_state=0)
+        other = GoalJudge.fit(goals, restarts=2, random_state=1)  # another seed: fitted
+    # the module fixture fitted it outside remembering: remembered, not answered there
+    assert t.calls["goal_judge_reused"] == 2 and t.calls["goal_judge"] == 1
+    for k in (first, second):
+        assert k is not j and k.model is not j.model
+        assert (k.end, k.course, k.evidence) == (j.end, j.course, j.evidence)
+        assert all(v.tobytes() == j.arrays()[n].tobytes() for n, v in k.arrays().items())
+    first.evidence["n_folds"] = -1  # changing one copy changes no other
+    assert second.evidence["n_folds"] == j.evidence["n_folds"] and other is not first

@@ -36,6 +36,7 @@ from keylfd.study.beyond import improve, online, retry
 from keylfd.study.beyond import precondition_trials as precondition
 from keylfd.study.beyond.improve_trials import improvement_batch, improvement_stats
 from keylfd.study.parallel import Backend, map_tasks, quiet_worker
+from keylfd.study.profile import Profile
 
 
 @dataclass(frozen=True)
@@ -97,7 +98,7 @@ def _precondition(args: tuple) -> dict:
 
 def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[str], cfg: BeyondConfig,
                jobs: int | None = None, progress: bool = False,
-               backend: Backend | None = None) -> dict[str, Any]:
+               backend: Backend | None = None, profile: Profile | None = None) -> dict[str, Any]:
     """All four experiments on a finished study; a JSON-serialisable dict (``results["beyond"]``).
 
     Parameters
@@ -108,6 +109,8 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
         The demonstrations the study kept.
     teachers : sequence of str
         Teacher names in the study's order (a teacher's index seeds its work).
+    profile : Profile or None
+        Receives one phase per experiment (``beyond.<name>``).
     """
     conf = results["meta"]["config"]
     seed, restarts, n_trials = int(conf["seed"]), int(conf["restarts"]), int(conf["n_trials"])
@@ -119,13 +122,15 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     planned = online.executions_from_results(results, DEFAULT_PLANNER)[0] if by_planner else executions
     pairs = [(t, i, s, demoset.filter(teacher=t, skill=s)) for s in skills for i, t in enumerate(teachers)]
     seconds: dict[str, float] = {}
+    profile = profile if profile is not None else Profile()
 
     t0 = time.perf_counter()
-    by_progress = online.judge_progress(results)
-    # A teacher whose judge has no progress thresholds (too few held-out scores) has no early stop.
-    watched = [e for e in executions if (e.teacher, e.skill) in by_progress and e.judge is not None]
-    early = online.early_stop_stats(watched, by_progress,
-                                    {"judge": JUDGE, "paper": GOAL_THRESHOLD, "calibrated": calibrated})
+    with profile.phase("beyond.early_stop"):
+        by_progress = online.judge_progress(results)
+        # A teacher whose judge has no progress thresholds (too few held-out scores) has no early stop.
+        watched = [e for e in executions if (e.teacher, e.skill) in by_progress and e.judge is not None]
+        early = online.early_stop_stats(watched, by_progress,
+                                        {"judge": JUDGE, "paper": GOAL_THRESHOLD, "calibrated": calibrated})
     for skill in early:
         early[skill]["unwatched"] = sorted({e.teacher for e in executions if e.skill == skill} -
                                            {e.teacher for e in watched if e.skill == skill})
@@ -136,10 +141,11 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
     final = {key: (None if cfg.retry_rule == "judge" else
                    GOAL_THRESHOLD if cfg.retry_rule == "paper" else calibrated[key]) for key in keys}
     mine = {key: [e for e in planned if (e.teacher, e.skill) == key] for key in keys}
-    episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule,
-                                   final[(t, s)], mine[(t, s)] if by_planner else [])
-                                  for t, i, s, d in pairs], jobs,
-                         "retry episodes (teacher x skill)", progress, backend)
+    with profile.phase("beyond.retry"):
+        episodes = map_tasks(_retry, [(t, i, s, d, n_trials, seed, restarts, cfg.tries, cfg.retry_rule,
+                                       final[(t, s)], mine[(t, s)] if by_planner else [])
+                                      for t, i, s, d in pairs], jobs,
+                             "retry episodes (teacher x skill)", progress, backend)
     retried = retry.retry_stats(episodes, planned)
     seconds["retry"] = time.perf_counter() - t0
 
@@ -150,15 +156,17 @@ def run_beyond(results: Mapping[str, Any], demoset: DemoSet, teachers: Sequence[
                                              "log_likelihood": json_float(e.log_likelihood),
                                              "quantities": {k: json_float(v)
                                                             for k, v in e.quantities.items()}})
-    batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
-                                   for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
-                        progress, backend)
+    with profile.phase("beyond.improvement"):
+        batches = map_tasks(_improve, [(t, i, s, d, n_trials, seed, restarts, cfg, table3.get((t, s)))
+                                       for t, i, s, d in pairs], jobs, "self-improvement (teacher x skill)",
+                            progress, backend)
     improvement = improvement_stats(batches)
     seconds["improvement"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    records = map_tasks(_precondition, [(t, i, s, d, seed, restarts) for t, i, s, d in pairs], jobs,
-                        "pre-condition scenes (teacher x skill)", progress, backend)
+    with profile.phase("beyond.precondition"):
+        records = map_tasks(_precondition, [(t, i, s, d, seed, restarts) for t, i, s, d in pairs], jobs,
+                            "pre-condition scenes (teacher x skill)", progress, backend)
     pre = precondition.precondition_stats(records)
     seconds["precondition"] = time.perf_counter() - t0
 
