@@ -6,7 +6,8 @@ from keylfd.hmm.features import ChosenFeatures, FeatureSelection, effect_sizes
 
 
 def _demos(rng, n=8, moves=(0, 3), d=6, shift=5.0):
-    """n sequences of 3 keyframes over d features; the ``moves`` features shift by ``shift`` sd first -> last."""
+    """n sequences of 3 keyframes over d features; the ``moves`` features shift by ``shift`` sd
+    first -> last."""
     seqs = []
     for _ in range(n):
         x = rng.normal(size=(3, d))

@@ -4,7 +4,11 @@ Every unit of work the study hands out (a teaching session, a batch of robot
 trials, a cross-validation fold) is a picklable callable applied to a
 self-contained item whose seeds derive from its identity, so the results do
 not depend on the backend, the number of workers or the order tasks finish in.
-:func:`map_tasks` returns the results in input order with a rich progress bar.
+:func:`map_tasks` returns the results in input order with a rich progress bar.  It also brings
+back what each task fitted (:mod:`keylfd.tally`: the counts of the study's phase profile) and the
+goal-ridge choices it made, and hands every task the choices its caller knows
+(:func:`keylfd.ridge.known_choices`, content-keyed), so a later phase does not repeat the ridge
+search of a training set an earlier one already searched.
 
 Backends
 --------
@@ -34,11 +38,13 @@ Backends
 
 from __future__ import annotations
 
+import functools
 import ipaddress
 import multiprocessing
 import os
 import socket
 import sys
+import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -46,6 +52,7 @@ from contextlib import contextmanager
 from typing import Any, Protocol
 
 from keylfd.errors import BackendError, DataError, KeylfdError
+from keylfd import tally
 
 #: Object store of a private local instance: the study passes kilobytes to megabytes per task.
 LOCAL_OBJECT_STORE_BYTES = 512 * 2**20
@@ -321,4 +328,43 @@ def map_tasks(fn: Callable[[Any], Any], items: Sequence[Any], jobs: int | None =
     workers = backend.workers(jobs)
     with _progress(progress) as bar:
         task = bar.add_task(label, total=len(items))
-        return backend.run(fn, items, workers, lambda: bar.advance(task))
+        traced = functools.partial(_tallied, fn, _known_choices())
+        triples = backend.run(traced, items, workers, lambda: bar.advance(task))
+    for _, counted, choices in triples:  # what each task fitted and chose, wherever it ran, kept here
+        tally.merge(counted)
+        if choices:
+            _ridge().remember_choices(choices)
+    return [result for result, _, _ in triples]
+
+
+def _ridge() -> Any:
+    import keylfd.ridge
+
+    return keylfd.ridge
+
+
+def _known_choices() -> dict[str, Any]:
+    """This process's goal-ridge choices; none if it never loaded the ridge search (nor the HMM code)."""
+    return _ridge().known_choices() if "keylfd.ridge" in sys.modules else {}
+
+
+def _tallied(fn: Callable[[Any], Any], known: dict[str, Any], item: Any) -> tuple[Any, tally.Tally, dict]:
+    """``fn(item)``, the HMM fits it ran (:mod:`keylfd.tally`) and the goal ridges it chose.
+
+    ``known`` are the ridge choices the caller's process has made (content-keyed, so a task that
+    meets the same training set again reuses the choice instead of repeating the search); the
+    choices this task adds go back with its result.  The task runs inside
+    :func:`keylfd.tally.remembering`: its selections may reuse those its worker already made.
+    A task that never fits a model does not load the HMM code for this.
+    """
+    if known:
+        _ridge().remember_choices(known)
+    before = set(_known_choices())
+    wall, cpu = time.perf_counter(), time.process_time()
+    with tally.isolated() as counted, tally.remembering():
+        result = fn(item)
+    # the tasks' own time, summed over workers: the work a phase did, whatever the machine's load
+    counted.seconds["task_wall"] = time.perf_counter() - wall
+    counted.seconds["task_cpu"] = time.process_time() - cpu
+    added = {k: v for k, v in _known_choices().items() if k not in before}
+    return result, counted, added

@@ -282,7 +282,9 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
         t1 = time.perf_counter()
         trial_seed = derived_seed(seed, teacher_index, code, 100 + k)
         done: dict[tuple | None, tuple] = {}
+        spent: dict[str, float] = {}  # wall seconds per planner (0 when it shared another's execution)
         for name in names:
+            t2 = time.perf_counter()
             missing = None  # what the robot lacks to move: nothing learned, or no path for this planner
             if model is None:
                 key, missing = None, "learned"
@@ -301,6 +303,7 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
                 t = run_trial(model, skill, pose, trial_seed, plan=planner_named(name))
                 q = {**t.quantities, **plan_quantities(model, states)}
                 done[key] = (t.success, t.log_likelihood, t.running, q, t.observations, t.judge)
+            spent[name] = time.perf_counter() - t2
             success, ll, running, q, seen, judged = done[key]
             batch.by_planner[name].append(Execution(teacher, skill, k, pose, success, ll, running, dict(q),
                                                     judged))
@@ -308,7 +311,7 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
                 batch.observations.append(seen)
                 batch.executions.append(batch.by_planner[name][-1])
         batch.notes.append({"trial": k, "pose": pose, "success": batch.executions[-1].success,
-                            "seconds": time.perf_counter() - t1})
+                            "seconds": time.perf_counter() - t1, "planner_seconds": spent})
     return batch
 
 
