@@ -78,6 +78,9 @@ def test_dropped_demonstration_is_reported(study):
     assert len(run.demoset.filter(teacher="T2")) == 9 - statuses.count("abandoned")
 
 
+# A whole second reduced study: by default the Ray equivalence (test_study_parallel.py) is the same-seed rerun
+# of the shared study, byte for byte; this in-process one is its slower variant.
+@pytest.mark.slow
 def test_same_seed_same_results(study, tmp_path):
     out, _ = study
     config, profiles = reduced_study_settings()
