@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import math
 
 import numpy as np
 import pytest
@@ -86,8 +87,9 @@ def test_results_layout_and_schema(results):
     for rule in ("paper", "calibrated"):
         row = s["monitoring"][rule]["per_teacher"]["p1"]
         assert (row["tp"], row["tn"], row["fp"], row["fn"], row["accuracy"]) == (0, 5, 0, 0, 1.0)
-    cal = results["skills"]["close_box"]["calibrations"]["p1"]["threshold"]
-    assert s["monitoring"]["calibrated"]["per_teacher"]["p1"]["threshold"] == cal
+    # tau_c of Table 3 is the goal judge; the teacher's whole-sequence calibration stays beside it
+    assert s["monitoring"]["calibrated"]["per_teacher"]["p1"]["threshold"] == "judge"
+    assert math.isfinite(results["skills"]["close_box"]["calibrations"]["p1"]["threshold"])
     assert results["skills"]["pour"]["dropped"] == [{"teacher": "p2", "skill": "pour", "kind": "kinesthetic",
                                                      "index": 4,
                                                      "reason": "object fully occluded at keyframe 3"}]
