@@ -39,11 +39,17 @@ def test_planner_blocks_rates_and_causes():
 def test_beyond_figures_for_the_summary():
     results = {"skills": {"pour": {}, "close_box": {}},
                "beyond": {"settings": {"tries": 3},
-                          "retry": {"pour": {"overall": {"success_within_k": 0.75}}},
+                          "retry": {"pour": {"overall": {"success_within_k": 0.75,
+                                                         "success_by_tries": [0.5, 0.625, 0.75],
+                                                         "judge": {"precision": 1.0}}}},
                           "improvement": {"skills": {"pour": {"overall": {"before": {"rate": 0.5},
-                                                                          "after": {"rate": 0.625}}}}}}}
+                                                                          "after": {"rate": 0.625},
+                                                                          "by_round": [{"round": 0}],
+                                                                          "judge": {"recall": 0.5}}}}}}}
     add_beyond_figures(results)
     got = results["skills"]["pour"]["planned_beyond"]
     assert got == {"planner": DEFAULT_PLANNER, "tries": 3, "retry": 0.75,
-                   "improvement": {"before": 0.5, "after": pytest.approx(0.625)}}
+                   "retry_by_tries": [0.5, 0.625, 0.75], "retry_judge": {"precision": 1.0},
+                   "improvement": {"before": 0.5, "after": pytest.approx(0.625)},
+                   "improvement_by_round": [{"round": 0}], "improvement_judge": {"recall": 0.5}}
     assert "planned_beyond" not in results["skills"]["close_box"]

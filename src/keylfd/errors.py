@@ -37,6 +37,11 @@ class InvalidChoiceError(KeylfdError):
         listed = ", ".join(repr(c) for c in self.choices)
         super().__init__(f"{what}: got {value!r}, expected one of {listed}")
 
+    def __reduce__(self) -> tuple[object, ...]:
+        # An error raised in a study worker is pickled back to the parent; the default reduction
+        # would call __init__ with the message alone.
+        return (type(self), (self.what, self.value, self.choices))
+
 
 class ObjectNotFound(KeylfdError):
     """Perception found no plausible object of attention (occluded, empty, no table)."""

@@ -39,6 +39,10 @@ class MotionLimitError(KeylfdError):
         self.sample = int(sample)
         self.time = float(time)
 
+    def __reduce__(self) -> tuple[object, ...]:
+        # Raised in a study worker, it is pickled back to the parent (the default passes the message only).
+        return (type(self), (str(self), self.sample, self.time))
+
 
 @dataclass(frozen=True)
 class MotionLimits:

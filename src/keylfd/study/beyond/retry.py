@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from keylfd.data.demonstration import DemoSet
+from keylfd.execution.limits import MotionLimitError
 from keylfd.execution.planning import Plan, retry_plans
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.ranges import check_int
@@ -37,7 +38,7 @@ from keylfd.study.crossval.thresholds import json_float
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.study.trials.monitoring import Execution
 from keylfd.study.trials.trial import (ANGULAR_SPEED, V_AVG, learn_skill, plan_quantities, run_trial,
-                                      trial_pose)
+                                      trial_pose, untouched)
 
 #: Seed offsets of this module (Table 3 uses 99 for learning and 100 + k for trial k's scene, early stop 300).
 RESET_SEED = 400
@@ -113,8 +114,18 @@ def retry_episode(model: Skill, skill: str, pose: int, scene_seeds: Sequence[int
             end_tau = GOAL_THRESHOLD if threshold is None else threshold
             monitor = EarlyMonitor(model.goal_model, watched, end_tau, judge=judge)
             watch = _watcher(monitor, record)
-        out = run_trial(model, skill, pose, int(scene_seeds[t]),
-                        plan=_nth_plan(t, int(tries), plan_seed, record), watch=watch, judge=True)
+        try:
+            out = run_trial(model, skill, pose, int(scene_seeds[t]),
+                            plan=_nth_plan(t, int(tries), plan_seed, record), watch=watch, judge=True)
+        except MotionLimitError as err:
+            # A plan the arm refuses (a sampled keyframe out of the workspace or too fast to reach):
+            # the robot does not move, physics judges the scene as it stands, the next plan is tried.
+            success, _, _, q = untouched(skill, pose, int(scene_seeds[t]))
+            record.update(stopped_at=None, log_likelihood=None, judged_success=False, judge=None,
+                          success=bool(success), n_keyframes=0, refused=str(err),
+                          quantities={k: json_float(v) for k, v in {**q, "limits": 0.0}.items()})
+            records.append(record)
+            continue
         if threshold is None:
             end_ok = bool(out.judge is not None and out.judge["success"])
         else:

@@ -296,7 +296,7 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
                     key, missing = ("no path", name), "planned"
             # nothing moves: the physics judges the untouched scene
             if key not in done and missing is not None:
-                success, ll, running, q = _untouched(skill, pose, trial_seed)
+                success, ll, running, q = untouched(skill, pose, trial_seed)
                 unjudged = None if model is None or model.judge is None else dict(UNOBSERVED_JUDGE)
                 done[key] = (success, ll, running, {**q, missing: 0.0}, np.zeros((0, N_FEATURES)), unjudged)
             elif key not in done:
@@ -315,7 +315,11 @@ def run_trials(teacher: str, skill: str, demos: DemoSet, n_trials: int, seed: in
     return batch
 
 
-def _untouched(skill: str, pose: int, seed: int) -> tuple[bool, float, tuple[float, ...], dict]:
+def untouched(skill: str, pose: int, seed: int) -> tuple[bool, float, tuple[float, ...], dict]:
+    """(success, log-likelihood, running, quantities) of trial ``seed``'s scene when the robot does not move.
+
+    Physics judges the scene as it stands (``executed`` = 0 in the quantities); nothing was observed.
+    """
     world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2),
                   camera=False)
     try:
