@@ -29,7 +29,7 @@ from keylfd.errors import KeylfdError
 from keylfd.study.parallel import map_tasks, quiet_worker
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.study.trials.trial import learn_skill, planner_named, run_trial, trial_pose
-from keylfd.teach.store import Store
+from keylfd.study.run import read_sessions
 
 
 def canonical(demos: DemoSet) -> tuple[DemoSet, int]:
@@ -89,15 +89,10 @@ def main() -> None:
     ap.add_argument("--planners", nargs="+", default=["coverage", "split"], choices=PLANNERS)
     ap.add_argument("--json", help="write the per-teacher figures here")
     args = ap.parse_args()
-    stores = sorted(Path(args.dir, "sessions").glob("*.sqlite"), key=lambda p: int(p.stem.lstrip("T") or 0))
-    demos = []
-    for path in stores:
-        with Store(path, recover=False) as store:
-            demos.extend(store.to_demoset(teacher=path.stem))
-    demoset = DemoSet(demos)
-    work = [(p.stem, i, args.skill, demoset.filter(teacher=p.stem, skill=args.skill), args.trials,
+    teachers, demoset = read_sessions(args.dir)
+    work = [(t, i, args.skill, demoset.filter(teacher=t, skill=args.skill), args.trials,
              args.seed, args.restarts, tuple(args.planners), turn)
-            for turn in (False, True) for i, p in enumerate(stores)]
+            for turn in (False, True) for i, t in enumerate(teachers)]
     rows = map_tasks(_task, work, args.jobs, "trials (teacher x yaw rule)", True)
     names = list(rows[0]["success"])
     print(f"{'teacher':7s} turned  N as recorded / canonical   " + "  ".join(f"{n:>13s}" for n in names))

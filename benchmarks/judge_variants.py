@@ -27,8 +27,8 @@ from keylfd.heldout import MarginRule
 from keylfd.hmm.features import FeatureSelection
 from keylfd.monitoring.judge import GoalJudge, JudgeRule
 from keylfd.perception import FEATURE_NAMES
+from keylfd.study.run import read_sessions
 from keylfd.study.trials.benchmark import roc_auc
-from keylfd.teach.store import Store
 
 #: The README's table (issue 19): the goal model's usual ridge and the old selection, then ridges, then both.
 DEFAULT_VARIANTS = [
@@ -61,12 +61,9 @@ def load(directory: Path, skills: list[str]) -> tuple[dict, dict]:
         skill, _pose, _index, variant, success = key.split("/")
         if skill in runs:
             runs[skill].append((bench[key], bool(int(success)), variant))
-    demos = {}
-    for path in sorted((directory / "sessions").glob("*.sqlite")):
-        with Store.open_readonly(path) as store:
-            ds = store.to_demoset(teacher=path.stem)
-        for s in skills:
-            demos[(path.stem, s)] = ds.filter(skill=s).goal_sequences(include_goal_only=True)
+    teachers, ds = read_sessions(directory)
+    demos = {(t, s): ds.filter(teacher=t, skill=s).goal_sequences(include_goal_only=True)
+             for t in teachers for s in skills}
     return demos, runs
 
 

@@ -18,12 +18,11 @@ import argparse
 import json
 from pathlib import Path
 
-from keylfd.data.demonstration import DemoSet
 from keylfd.execution.planning import PLANNERS
 from keylfd.study.parallel import map_tasks, quiet_worker
 from keylfd.study.trials.planner_results import planner_block
 from keylfd.study.trials.trial import TrialBatch, run_trials
-from keylfd.teach.store import Store
+from keylfd.study.run import read_sessions
 
 
 def _trials(args: tuple) -> TrialBatch:
@@ -44,15 +43,10 @@ def main() -> None:
     ap.add_argument("--only", nargs="+", help="these teachers only (e.g. T1 T2)")
     ap.add_argument("--json", help="write the per-planner blocks here")
     args = ap.parse_args()
-    stores = sorted(Path(args.dir, "sessions").glob("*.sqlite"), key=lambda p: int(p.stem.lstrip("T") or 0))
-    demos = []
-    for path in stores:
-        with Store(path, recover=False) as store:
-            demos.extend(store.to_demoset(teacher=path.stem))
-    demoset = DemoSet(demos)
-    work = [(p.stem, i, skill, demoset.filter(teacher=p.stem, skill=skill), args.trials, args.seed,
-             args.restarts, tuple(args.planners)) for skill in args.skills for i, p in enumerate(stores)
-            if not args.only or p.stem in args.only]
+    teachers, demoset = read_sessions(args.dir)
+    work = [(t, i, skill, demoset.filter(teacher=t, skill=skill), args.trials, args.seed,
+             args.restarts, tuple(args.planners)) for skill in args.skills for i, t in enumerate(teachers)
+            if not args.only or t in args.only]
     batches = map_tasks(_trials, work, args.jobs, "trials (teacher x skill)", True)
     out = {}
     for skill in args.skills:

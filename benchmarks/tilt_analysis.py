@@ -40,7 +40,7 @@ from keylfd.skill import Skill, prepare_actions
 from keylfd.study.parallel import map_tasks, quiet_worker
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.study.trials.trial import learn_skill
-from keylfd.teach.store import Store
+from keylfd.study.run import read_sessions
 
 #: A demonstration "tilts" when one of its keyframes is tilted by more than this (degrees).
 TILTED = 20.0
@@ -114,14 +114,9 @@ def main() -> None:
     ap.add_argument("--drop", type=float, default=10.0, help="degrees that count as lost (default 10)")
     ap.add_argument("--json", help="write the per-teacher figures here")
     args = ap.parse_args()
-    stores = sorted(Path(args.dir, "sessions").glob("*.sqlite"), key=lambda p: int(p.stem.lstrip("T") or 0))
-    demos = []
-    for path in stores:
-        with Store(path, recover=False) as store:
-            demos.extend(store.to_demoset(teacher=path.stem))
-    demoset = DemoSet(demos)
-    work = [(p.stem, i, args.skill, demoset.filter(teacher=p.stem, skill=args.skill), args.seed,
-             args.restarts, tuple(args.planners)) for i, p in enumerate(stores)]
+    teachers, demoset = read_sessions(args.dir)
+    work = [(t, i, args.skill, demoset.filter(teacher=t, skill=args.skill), args.seed,
+             args.restarts, tuple(args.planners)) for i, t in enumerate(teachers)]
     rows = dict(map_tasks(_task, work, args.jobs, "skills (teacher)", True))
     print(f"{'teacher':7s} N  tilting  demo med/max  top state (tilt: its keyframes)")
     for t, r in rows.items():

@@ -125,6 +125,24 @@ def save_benchmark_observations(path: Path, runs: Sequence[BenchmarkRun]) -> Non
                      for r in runs})
 
 
+def read_sessions(out_dir: str | os.PathLike,
+                  teachers: Sequence[str] | None = None) -> tuple[list[str], DemoSet]:
+    """(teachers, their demonstrations) of a study's ``out_dir/sessions/<teacher>.sqlite`` stores.
+
+    ``teachers`` None: every store, in study order (T1, T2, ..., by number), as benchmarks that
+    re-run a finished study's teachers need, each at its index among them.
+    """
+    sessions = Path(out_dir) / "sessions"
+    if teachers is None:
+        teachers = [p.stem for p in sorted(sessions.glob("*.sqlite"),
+                                           key=lambda p: int(p.stem.lstrip("T") or 0))]
+    demos = []
+    for t in teachers:
+        with Store(sessions / f"{t}.sqlite", recover=False) as store:
+            demos.extend(store.to_demoset(teacher=t))
+    return list(teachers), DemoSet(demos)
+
+
 def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None = None,
               progress: bool = True, profiles: Sequence[TeacherProfile] | None = None,
               backend: Backend | None = None, beyond: BeyondConfig | None = None,
@@ -157,11 +175,8 @@ def run_study(config: StudyConfig, out_dir: str | os.PathLike, jobs: int | None 
     with profile.phase("collect"):
         logs = map_tasks(_collect, items, jobs, "demonstrations (teachers)", progress, backend)
     seconds["collect"] = time.perf_counter() - t0
-    demos = []
-    for p in profiles:
-        with Store(out / "sessions" / f"{p.name}.sqlite", recover=False) as store:
-            demos.extend(d for d in store.to_demoset(teacher=p.name) if d.skill in config.skills)
-    demoset = DemoSet(demos)
+    _, everything = read_sessions(out, [p.name for p in profiles])
+    demoset = DemoSet([d for d in everything if d.skill in config.skills])
     t1 = time.perf_counter()
     with profile.phase("cross_validation"):
         cv = cross_validate(demoset, skills=config.skills, restarts=config.restarts, seed=config.seed,
