@@ -10,7 +10,8 @@ variant it accepts.  No failure label is used to fit anything.  Usage::
 
     MUJOCO_GL=egl python benchmarks/judge_variants.py DIR [--variants JSON] [--skills close_box pour]
 
-``JSON`` is a list of objects with any of ``name``, ``reg_covar``, ``min_effect``, ``max_features``,
+``JSON`` is a list of objects with any of ``name``, ``reg_covar``, ``min_effect``, ``min_features``,
+``max_features``, ``statistic``,
 ``rel_margin``, ``abs_margin``, ``parts``, ``floor`` (default: the variants the README's table reports).
 """
 
@@ -30,23 +31,27 @@ from keylfd.perception import FEATURE_NAMES
 from keylfd.study.run import read_sessions
 from keylfd.study.trials.benchmark import roc_auc
 
-#: The README's table (issue 19): the goal model's usual ridge and the old selection, then ridges, then both.
+#: The README's table (issue 19): the goal model's ridge, the first judge (end and course), the default
+#: (the change part added), the robust selection, then the default's ridge, effect and parts varied.
 DEFAULT_VARIANTS = [
-    {"name": "ridge 1e-3, effect 3", "reg_covar": 1e-3, "min_effect": 3.0},
-    {"name": "ridge 0.1, effect 3", "reg_covar": 0.1, "min_effect": 3.0},
-    {"name": "ridge 0.3, effect 3", "reg_covar": 0.3, "min_effect": 3.0},
-    {"name": "ridge 1, effect 3", "reg_covar": 1.0, "min_effect": 3.0},
-    {"name": "ridge 0.3, effect 2 (default)"},
-    {"name": "ridge 0.3, effect 2, end only", "parts": ["end"]},
-    {"name": "ridge 0.3, effect 2, pi and zeta floored", "floor": True},
+    {"name": "goal model's ridge 1e-3, end + course", "reg_covar": 1e-3, "parts": ["end", "course"]},
+    {"name": "end + course (the first judge)", "parts": ["end", "course"]},
+    {"name": "end + course + change (default)"},
+    {"name": "default, effect 3", "min_effect": 3.0},
+    {"name": "default, medians, effect 3", "statistic": "median", "min_effect": 3.0},
+    {"name": "default, ridge 0.1", "reg_covar": 0.1},
+    {"name": "default, ridge 1", "reg_covar": 1.0},
+    {"name": "default, end + change", "parts": ["end", "change"]},
+    {"name": "default, pi and zeta floored", "floor": True},
 ]
 
 
 def rule_of(v: dict) -> JudgeRule:
     default = JudgeRule()
     sel, margin = default.selection, default.margin
-    return JudgeRule(FeatureSelection(v.get("min_effect", sel.min_effect), sel.min_features,
-                                      v.get("max_features", sel.max_features)),
+    selection = FeatureSelection(**{k: v.get(k, getattr(sel, k))
+                                    for k in ("min_effect", "min_features", "max_features", "statistic")})
+    return JudgeRule(selection,
                      MarginRule(margin.max_folds, v.get("rel_margin", margin.rel_margin),
                                 v.get("abs_margin", margin.abs_margin)),
                      floor=bool(v.get("floor", default.floor)), parts=tuple(v.get("parts", default.parts)),

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.hmm.features import ChosenFeatures, FeatureSelection, effect_sizes
 
 
@@ -24,7 +24,24 @@ def test_effect_size_matches_its_formula_by_hand():
     j = 3
     expected = abs(last[:, j].mean() - first[:, j].mean()) / np.sqrt(
         (np.var(first[:, j], ddof=1) + np.var(last[:, j], ddof=1)) / 2)
-    assert effect_sizes(seqs)[j] == pytest.approx(expected)
+    assert effect_sizes(seqs, "mean")[j] == pytest.approx(expected)
+
+    def mad(a):
+        return 1.4826 * np.median(np.abs(a - np.median(a)))
+
+    robust = abs(np.median(last[:, j]) - np.median(first[:, j])) / np.sqrt(
+        (mad(first[:, j]) ** 2 + mad(last[:, j]) ** 2) / 2)
+    assert effect_sizes(seqs, "median")[j] == pytest.approx(robust)
+    assert effect_sizes(seqs)[j] == effect_sizes(seqs, "mean")[j]  # means by default
+
+
+def test_one_odd_demonstration_hides_a_change_from_means_but_not_from_medians():
+    rng = np.random.default_rng(0)
+    seqs = _demos(rng, n=9, moves=(2,), shift=5.0)
+    seqs[0][-1, 2] -= 5.0  # this teacher's last keyframe caught the object before it changed
+    seqs[1][0, 2] += 5.0  # and this first one after
+    assert effect_sizes(seqs, "mean")[2] < 3.0 < effect_sizes(seqs, "median")[2]
+    assert FeatureSelection(3.0, statistic="median").select(seqs).indices == (2,)
 
 
 def test_selects_the_features_that_change_and_no_others():
@@ -59,8 +76,11 @@ def test_take_names_and_round_trip():
         chosen.take(np.zeros((2, 5)))
     with pytest.raises(FormatError, match="features"):
         ChosenFeatures.from_dict({"indices": [4, 1], "effects": [1, 1], "n_features": 6})
-    rule = FeatureSelection(2.0, 1, 3)
+    rule = FeatureSelection(2.0, 1, 3, "mean")
     assert FeatureSelection.from_dict(rule.as_dict()) == rule
+    # A selection saved before the robust form existed named no statistic: it used means.
+    old = {"min_effect": 2.0, "min_features": 1, "max_features": 8}
+    assert FeatureSelection.from_dict(old).statistic == "mean"
 
 
 def test_bad_rules_and_too_few_demonstrations_are_refused():
@@ -70,3 +90,7 @@ def test_bad_rules_and_too_few_demonstrations_are_refused():
         FeatureSelection(min_features=3, max_features=2)
     with pytest.raises(DataError, match="at least 2"):
         FeatureSelection().select([np.zeros((2, 3))])
+    with pytest.raises(InvalidChoiceError, match="'mean', 'median'"):
+        FeatureSelection(statistic="trimmed")
+    with pytest.raises(InvalidChoiceError, match="statistic"):
+        effect_sizes([np.zeros((2, 3))] * 2, "mode")

@@ -7,8 +7,10 @@ from scipy.stats import multivariate_normal
 from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.heldout import MarginRule
+from keylfd.hmm.features import FeatureSelection
 from keylfd.hmm import GaussianHMM
-from keylfd.monitoring.judge import GoalJudge, JudgeRule, course_score, end_score, reestimate_chain
+from keylfd.monitoring.judge import (CHANGE_THRESHOLD, GoalJudge, JudgeRule, change_score, course_score,
+                                    end_score, reestimate_chain)
 from keylfd.monitoring.monitor import EarlyMonitor, Monitor, monitor
 
 
@@ -54,6 +56,26 @@ def test_end_and_course_scores_against_scipy_and_the_forward_score():
     dens = [multivariate_normal(model.means_[i], model.covars_[i]).pdf(x[-1]) for i in range(3)]
     assert end_score(model, x) == pytest.approx(np.log(np.dot(model.endprob_, dens)), rel=1e-10)
     assert course_score(model, x) == pytest.approx(model.score(x) / 3, rel=1e-12)
+    ratio = np.dot(model.endprob_, dens) / np.dot(model.startprob_, dens)
+    assert change_score(model, x) == pytest.approx(np.log(ratio), rel=1e-10)
+
+
+def test_an_object_left_as_it_started_fails_the_change_part_however_wide_the_end_states():
+    # Demonstrations whose last keyframes spread over their start: the end part's held-out threshold
+    # is low, the change part still asks for the end states to explain the last observation better.
+    rng = np.random.default_rng(4)
+    demos = []
+    for k in range(9):
+        start = rng.normal(0.0, 0.3, size=2)
+        end = rng.normal([3.0, 3.0], 1.5 if k % 3 else 0.3, size=2)
+        demos.append(np.vstack([start, (start + end) / 2, end]))
+    j = GoalJudge.fit(demos, restarts=3, random_state=0,
+                      rule=JudgeRule(selection=FeatureSelection(max_features=2)))
+    s0 = demos[0][0]
+    unchanged = j.parts(np.vstack([s0, (s0 + [3.0, 3.0]) / 2, s0 + 0.05]))  # went there, came back
+    assert unchanged["change"].score < CHANGE_THRESHOLD and not j.accepts(unchanged)
+    done = j.parts(np.vstack([s0, (s0 + [3.0, 3.0]) / 2, [3.0, 3.0]]))
+    assert done["change"].passed and j.accepts(done)
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +109,7 @@ def test_verdict_reports_both_parts_and_which_failed(judge):
     model = GaussianHMM(2, random_state=0).fit(goals)
     bad = synthetic_observations(False, seed=3)
     v = monitor(model, bad, -500.0, j)
-    assert v.monitor == "judge" and set(v.parts) == {"end", "course"}
+    assert v.monitor == "judge" and set(v.parts) == {"end", "course", "change"}
     assert not v.success and "end" in v.failed_parts and v.margin < 0
     assert v.paper_success == (v.log_likelihood >= -500.0)
     d = v.as_dict()

@@ -292,7 +292,8 @@ def print_skill(skill) -> None:
         j = skill.judge
         _console.print(f"goal judge: watches {', '.join(judge_feature_names(j))} "
                        f"(effect sizes {_fmt(j.features.effects)}); {j.model.n_states} states; end state "
-                       f">= {j.end:.2f}, course >= {j.course:.2f} per keyframe")
+                       f">= {j.end:.2f}, course >= {j.course:.2f} per keyframe, end states likelier than "
+                       f"start states ({'deciding' if 'change' in j.rule.parts else 'reported only'})")
     else:
         _console.print("goal judge: none (fewer than 3 goal demonstrations, or an older file): the "
                        "paper's monitor judges")

@@ -16,7 +16,14 @@ between the first and the last keyframe of the demonstrations,
 (sample variances, ``ddof=1``), and the chosen features are those with
 ``d_j >= min_effect`` (2 pooled standard deviations by default: pouring changes the bowl's
 colour by only about 2, because the empty bowl's colour already varies with the faces the camera
-sees, and at 3 most pour teachers' judges watched a single surface bin).  If fewer than
+sees, and at 3 most pour teachers' judges watched a single surface bin).
+
+``statistic="median"`` is the robust form, medians and ``1.4826 * MAD`` (the median absolute
+deviation scaled to a normal's standard deviation) in place of means and standard deviations:
+one or two odd demonstrations of a handful (a last keyframe with few beans in the bowl) no longer
+inflate the spread of a feature the skill changes.  Measured on the study's benchmark at seeds 0
+and 1 (README, "The goal judge") it helps close_box's judges a little and pour's not, so it is
+an option, not the default.  If fewer than
 ``min_features`` pass, the ``min_features`` largest are taken; at most
 ``max_features`` (the largest) are kept, so that a handful of demonstrations can
 still fit full covariances on them.  A feature that does not vary within first or
@@ -31,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from keylfd.errors import DataError, FormatError
+from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.hmm._checks import check_sequences
 from keylfd.ranges import check_float, check_int
 
@@ -48,23 +55,28 @@ class FeatureSelection:
         At least this many features are chosen (>= 1).
     max_features : int
         At most this many (>= ``min_features``).
+    statistic : {"median", "mean"}
+        The effect size's centre and spread: median and scaled MAD, or mean and standard deviation.
     """
 
     min_effect: float = 2.0
     min_features: int = 1
     max_features: int = 8
+    statistic: str = "mean"
 
     def __post_init__(self) -> None:
         check_float(self.min_effect, "min_effect", 0.0, low_open=True)
         check_int(self.min_features, "min_features", 1)
         check_int(self.max_features, "max_features", int(self.min_features))
+        if self.statistic not in STATISTICS:
+            raise InvalidChoiceError("feature selection statistic", self.statistic, STATISTICS)
 
     def select(self, sequences: Sequence[np.ndarray]) -> ChosenFeatures:
         """The features ``sequences`` (keyframe sequences, shape (T_k, D) each) change from first to last."""
         seqs = check_sequences(sequences)
         if len(seqs) < 2:
             raise DataError(f"feature selection: needs at least 2 demonstrations, got {len(seqs)}")
-        effect = effect_sizes(seqs)
+        effect = effect_sizes(seqs, self.statistic)
         order = sorted(range(effect.size), key=lambda j: (-effect[j], j))  # largest first, stable
         passed = [j for j in order if effect[j] >= self.min_effect]
         n = min(max(len(passed), self.min_features), self.max_features, effect.size)
@@ -72,26 +84,43 @@ class FeatureSelection:
         return ChosenFeatures(tuple(chosen), tuple(float(effect[j]) for j in chosen), effect.size)
 
     def as_dict(self) -> dict[str, object]:
+        centre, spread = ("median", "(1.4826 MAD)^2") if self.statistic == "median" else ("mean", "var")
         return {"min_effect": float(self.min_effect), "min_features": int(self.min_features),
-                "max_features": int(self.max_features),
-                "rule": "|mean(last) - mean(first)| / sqrt((var(first) + var(last)) / 2) >= min_effect "
-                        "over the demonstrations' first and last keyframes; at least min_features, "
-                        "at most max_features (the largest)"}
+                "max_features": int(self.max_features), "statistic": self.statistic,
+                "rule": f"|{centre}(last) - {centre}(first)| / sqrt(({spread}(first) + {spread}(last)) / 2) "
+                        ">= min_effect over the demonstrations' first and last keyframes; at least "
+                        "min_features, at most max_features (the largest)"}
 
     @classmethod
     def from_dict(cls, d: object) -> FeatureSelection:
         """Inverse of :meth:`as_dict` (its ``rule`` text is ignored)."""
         if not isinstance(d, Mapping):
             raise DataError(f"feature selection: expected an object, got {type(d).__name__}")
-        return cls(**{k: v for k, v in d.items() if k != "rule"})
+        kwargs = {k: v for k, v in d.items() if k != "rule"}  # a selection saved before "statistic": means
+        return cls(**kwargs)
 
 
-def effect_sizes(sequences: Sequence[np.ndarray]) -> np.ndarray:
+#: The effect size's forms (:class:`FeatureSelection`'s ``statistic``).
+STATISTICS: tuple[str, ...] = ("mean", "median")
+#: MAD to a normal distribution's standard deviation.
+MAD_TO_SD = 1.4826
+
+
+def effect_sizes(sequences: Sequence[np.ndarray], statistic: str = "mean") -> np.ndarray:
     """d_j of every feature (module docstring), shape (D,); ``inf`` where only the change varies."""
+    if statistic not in STATISTICS:
+        raise InvalidChoiceError("feature selection statistic", statistic, STATISTICS)
     first = np.stack([np.asarray(s, dtype=np.float64)[0] for s in sequences])
     last = np.stack([np.asarray(s, dtype=np.float64)[-1] for s in sequences])
-    diff = np.abs(last.mean(axis=0) - first.mean(axis=0))
-    pooled = np.sqrt(0.5 * (first.var(axis=0, ddof=1) + last.var(axis=0, ddof=1)))
+    if statistic == "median":
+        def spread2(a: np.ndarray) -> np.ndarray:
+            return (MAD_TO_SD * np.median(np.abs(a - np.median(a, axis=0)), axis=0)) ** 2
+
+        diff = np.abs(np.median(last, axis=0) - np.median(first, axis=0))
+        pooled = np.sqrt(0.5 * (spread2(first) + spread2(last)))
+    else:
+        diff = np.abs(last.mean(axis=0) - first.mean(axis=0))
+        pooled = np.sqrt(0.5 * (first.var(axis=0, ddof=1) + last.var(axis=0, ddof=1)))
     # Below this the spread is rounding noise of the feature's own magnitude, not variation.
     tiny = 1e-12 * (1.0 + np.abs(np.concatenate([first, last])).max(axis=0))
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -13,13 +13,24 @@ above successful ones.  The judge looks where the outcome is:
    ``log sum_i zeta_i N(q_last; mu_i, Sigma_i)``.
 3. **The course**: the forward log-likelihood with terminal probabilities divided by
    the number of observations, so that fewer keyframes are not rewarded.
+4. **The change**: ``log sum_i zeta_i N(q_last; mu_i, Sigma_i) - log sum_i pi_i N(q_last; mu_i, Sigma_i)``,
+   whether the last observation is likelier under the states the demonstrations ended in than
+   under those they started in; it passes above 0, the boundary between the two with equal
+   priors, a threshold no calibration moves.  The end part alone is soft where the
+   demonstrations' end states spread widely and overlap their start (an empty bowl's colour
+   and surface depend on the faces in view; a teacher's last keyframe may come with few beans
+   in the bowl): a held-out threshold then sits low enough to accept an execution that changed
+   nothing.  An object left as it started is what this part rejects, whatever the spread.
+   Measured on the study's benchmark (8 teachers, 48 executions per skill, physics labels), pour's
+   accuracy rose from 69.0 % to 91.9 % at seed 0 and from 70.8 % to 86.2 % at seed 1, close_box's
+   did not move (README, "The goal judge").
 
-Both parts have a threshold calibrated on *held-out* demonstrations (the one held-out
+The end and course parts have a threshold calibrated on *held-out* demonstrations (the one held-out
 engine, :mod:`keylfd.heldout`, with its :class:`~keylfd.heldout.MarginRule`): an inner
 cross-validation refits the judge's HMM without each demonstration and scores its last
 keyframe (end) and its whole sequence (course).  The same held-out running scores give
 early stop's progress thresholds (:class:`~keylfd.monitoring.monitor.ProgressThreshold`).
-The execution is judged successful when both parts pass.
+The execution is judged successful when every deciding part passes (``JudgeRule.parts``).
 
 The judge's ridge is fixed (``JudgeRule.reg_covar``, 0.3 in standardised units), not chosen by
 held-out likelihood as the goal model's is.  A chosen feature changes by at least
@@ -33,7 +44,8 @@ demonstrations alone, picks a ridge near 1e-3 that rejects the robot's own succe
 on the seed-0 study's benchmark (8 teachers, 48 executions per skill, physics labels): median
 per-teacher AUC close_box / pour 0.83 / 0.67 with the goal model's ridge and ``min_effect`` 3,
 0.90 / 0.88 with a ridge of 0.1, 0.91 / 0.90 with 0.3, 0.91 / 0.83 with 1; with 0.3 and
-``min_effect`` 2, 0.96 / 0.93 (README, "The goal judge").
+``min_effect`` 2, 0.96 / 0.93 (end and course parts; with the change part 0.96 / 0.96, and
+0.97 / 0.92 at seed 1, where ridges 0.1 and 1 measure within a few points of 0.3).
 
 pi and zeta without a floor: Baum-Welch adds a pseudo-count to pi, T and zeta.  With nine
 demonstrations a sequence ending in a state where no demonstration ended then pays only
@@ -60,11 +72,13 @@ from keylfd.heldout import MarginRule, heldout_scores
 from keylfd.hmm import GaussianHMM, select_bic
 from keylfd.hmm._memo import Memo
 from keylfd.hmm.features import ChosenFeatures, FeatureSelection
-from keylfd.monitoring.monitor import Part, ProgressThreshold, json_score, running_scores
+from keylfd.monitoring.monitor import Part, ProgressThreshold, json_score, running_scores, start_score
 from keylfd.ranges import check_float, check_int
 
-#: The two parts of a judge's verdict.
-PARTS: tuple[str, ...] = ("end", "course")
+#: The parts of a judge's verdict (module docstring).
+PARTS: tuple[str, ...] = ("end", "course", "change")
+#: The change part's threshold: the end states as likely as the start states (module docstring).
+CHANGE_THRESHOLD = 0.0
 
 #: Judges fitted in this process by content key (sequences, settings, seed); answers only inside
 #: :func:`keylfd.tally.remembering`, as the selections' memo (:meth:`GoalJudge.fit`).
@@ -107,6 +121,12 @@ def end_score(model: GaussianHMM, observations: np.ndarray) -> float:
     return float(logsumexp(log_zeta + model.log_emission(observations[-1:])[0]))
 
 
+def change_score(model: GaussianHMM, observations: np.ndarray) -> float:
+    """log of zeta- over pi-weighted densities of the last row of ``observations`` (p, d): > 0 where the
+    end states explain it better than the start states."""
+    return end_score(model, observations) - start_score(model, observations[-1:])
+
+
 def course_score(model: GaussianHMM, observations: np.ndarray) -> float:
     """log P(Q; M) with terminal probabilities, divided by the number of observations p."""
     return float(model.score(observations)) / len(observations)
@@ -124,7 +144,7 @@ class JudgeRule:
     floor : bool
         Keep Baum-Welch's pseudo-count floor on pi and zeta (module docstring); default False.
     parts : tuple of str
-        The parts that decide (both by default; each is always computed and reported).
+        The parts that decide (all of :data:`PARTS` by default; each is always computed and reported).
     inner_restarts : int
         Baum-Welch restarts of each held-out refit (at the judge's own number of states).
     reg_covar : float
@@ -171,7 +191,8 @@ class GoalJudge:
     model : GaussianHMM
         The judge's HMM over those features (pi and zeta re-estimated unless ``rule.floor``).
     end, course : float
-        The calibrated thresholds of the end-state score and of the per-keyframe course score.
+        The calibrated thresholds of the end-state score and of the per-keyframe course score
+        (the change part's is :data:`CHANGE_THRESHOLD`).
     progress : ProgressThreshold or None
         Thresholds on the running course score by keyframe (early stop); None with too few
         held-out scores.
@@ -263,14 +284,16 @@ class GoalJudge:
                 raise DataError(f"goal judge: every inner fit with {selected.n_states} states failed")
             return chain(best, train)
 
-        def score(model: GaussianHMM, x: np.ndarray) -> tuple[float, float, np.ndarray]:
-            return end_score(model, x), course_score(model, x), running_scores(model, x)
+        def score(model: GaussianHMM, x: np.ndarray) -> tuple[float, float, np.ndarray, float]:
+            return (end_score(model, x), course_score(model, x), running_scores(model, x),
+                    change_score(model, x))
 
         held, n_folds = heldout_scores(sub, score, fit, rule.margin.max_folds, fold_seed)
         # A fold whose fits all failed leaves its demonstrations unexplained: they do not set the threshold.
         scored = [h for h in held if h is not None]
         ends = np.array([h[0] for h in scored])
         courses = np.array([h[1] for h in scored])
+        changes = np.array([h[3] for h in scored])  # reported only: the change part's threshold is fixed
         if not np.isfinite(ends).any() or not np.isfinite(courses).any():
             raise DataError("goal judge: no held-out demonstration got a finite score")
         end = rule.margin.threshold(ends[np.isfinite(ends)])
@@ -283,14 +306,16 @@ class GoalJudge:
             progress = None
         evidence = {"end_scores": [json_score(v) for v in ends],
                     "course_scores": [json_score(v) for v in courses],
+                    "change_scores": [json_score(v) for v in changes],
                     "n_folds": int(n_folds), "n_unscored": len(held) - len(scored)}
         return cls(chosen, model, float(end), float(course), progress, rule, evidence)
 
     def parts(self, observations: np.ndarray) -> dict[str, Part]:
-        """Both parts of the verdict on observation keyframes, shape (p, D) of the goal model's D features."""
+        """Every part of the verdict on observation keyframes, shape (p, D) of the goal model's D features."""
         x = self.features.take(np.atleast_2d(observations))
         return {"end": Part(end_score(self.model, x), self.end),
-                "course": Part(course_score(self.model, x), self.course)}
+                "course": Part(course_score(self.model, x), self.course),
+                "change": Part(change_score(self.model, x), CHANGE_THRESHOLD)}
 
     def accepts(self, parts: Mapping[str, Part]) -> bool:
         """Whether every deciding part (``rule.parts``) passed."""

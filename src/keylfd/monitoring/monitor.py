@@ -104,7 +104,7 @@ class Verdict:
         Which monitor decided ``success``: the paper's (``log_likelihood >= threshold``) or the
         goal judge (:mod:`keylfd.monitoring.judge`: every deciding part of ``parts`` passed).
     parts : dict of str -> Part
-        The judge's parts ("end", "course"), empty for the paper's monitor.
+        The judge's parts ("end", "course", "change"), empty for the paper's monitor.
     """
 
     log_likelihood: float
@@ -123,7 +123,7 @@ class Verdict:
 
     @property
     def failed_parts(self) -> tuple[str, ...]:
-        """The judge's parts that did not pass ("end", "course"), in that order."""
+        """The judge's parts that did not pass ("end", "course", "change"), in that order."""
         return tuple(name for name, part in self.parts.items() if not part.passed)
 
     @property

@@ -141,7 +141,7 @@ def judge_lines(results: Mapping[str, Any]) -> list[str]:
             feats = ", ".join(f"{n} ({'∞' if e is None else f'{e:.1f}'})"
                               for n, e in zip(j["features"], j["effects"]))
             out.append(f"{skill}, {t}: {feats}; end state ≥ {j['end']:.2f}, course ≥ {j['course']:.2f} "
-                       f"nats per keyframe, {j['n_states']} states.")
+                       f"nats per keyframe, end states likelier than start states, {j['n_states']} states.")
     return out
 
 
