@@ -23,8 +23,9 @@ deviation scaled to a normal's standard deviation) in place of means and standar
 one or two odd demonstrations of a handful (a last keyframe with few beans in the bowl) no longer
 inflate the spread of a feature the skill changes.  Measured on the study's benchmark at seeds 0
 and 1 (README, "The goal judge") it helps close_box's judges a little and pour's not, so it is
-an option, not the default.  If fewer than
-``min_features`` pass, the ``min_features`` largest are taken; at most
+an option, not the default.
+
+If fewer than ``min_features`` pass, the ``min_features`` largest are taken; at most
 ``max_features`` (the largest) are kept, so that a handful of demonstrations can
 still fit full covariances on them.  A feature that does not vary within first or
 within last keyframes but differs between them has an infinite effect; one that
@@ -55,8 +56,9 @@ class FeatureSelection:
         At least this many features are chosen (>= 1).
     max_features : int
         At most this many (>= ``min_features``).
-    statistic : {"median", "mean"}
-        The effect size's centre and spread: median and scaled MAD, or mean and standard deviation.
+    statistic : {"mean", "median"}
+        The effect size's centre and spread: mean and standard deviation (default), or median and
+        scaled MAD.
     """
 
     min_effect: float = 2.0
