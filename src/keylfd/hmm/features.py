@@ -98,8 +98,8 @@ class FeatureSelection:
         """Inverse of :meth:`as_dict` (its ``rule`` text is ignored)."""
         if not isinstance(d, Mapping):
             raise DataError(f"feature selection: expected an object, got {type(d).__name__}")
-        kwargs = {k: v for k, v in d.items() if k != "rule"}  # a selection saved before "statistic": means
-        return cls(**kwargs)
+        # A selection saved before "statistic" existed has no such key and gets the default it used, means.
+        return cls(**{k: v for k, v in d.items() if k != "rule"})
 
 
 #: The effect size's forms (:class:`FeatureSelection`'s ``statistic``).
