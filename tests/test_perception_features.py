@@ -8,6 +8,7 @@ from raycast import Box, cloud_of, solid_box
 
 from keylfd.perception import FEATURE_NAMES, darboux_angles, grid_normals, perceive, surface_histogram
 from keylfd.perception.features import HISTOGRAM_START
+from keylfd.perception.normals import normal_planes
 
 BOX_FEATURES = [0, 1, 2, 8, 9, 10, 11, 12, 13, 14, 15]  # all but n_points, centroid and yaw
 
@@ -129,3 +130,13 @@ def test_grid_normals_on_a_tilted_plane_and_guards():
     assert np.isnan(ns[:, 24:26]).all()
     fine = ~np.isnan(ns[..., 0])
     np.testing.assert_allclose(ns[fine], np.broadcast_to(true, ns[fine].shape), atol=2e-5)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_patch_of_one_repeated_point_has_no_normals_and_no_nan():
+    # Every smoothed difference is 0, so the discontinuity rule (relative to the median one) leaves no
+    # pixel: no normals, rather than a row step that is the median of nothing.
+    xyz = np.broadcast_to(np.array([0.5, 0.1, 0.8]), (30, 30, 3)).copy()
+    mask = np.ones((30, 30), dtype=bool)
+    assert normal_planes(xyz, mask, None, np.array([0.0, 0.0, 1.0])) is None
+    assert np.isnan(grid_normals(xyz, mask, None, np.array([0.0, 0.0, 1.0]))).all()

@@ -1,5 +1,5 @@
-"""Self-improvement on a reduced study: the loop never reads the predicate, replays are deterministic,
-records."""
+"""Self-improvement on a reduced study: the loop never reads the predicate, the audit reads what a replay
+would, records."""
 
 from __future__ import annotations
 
@@ -17,8 +17,7 @@ from keylfd.monitoring.monitor import GOAL_THRESHOLD  # noqa: E402
 from keylfd.sim.scenes.close_box import CloseBoxScene  # noqa: E402
 from keylfd.sim.world import World  # noqa: E402
 from keylfd.study.beyond import improve  # noqa: E402
-from keylfd.study.beyond.improve import (ReplayPlanner, SampledPlanner, improve_skill,  # noqa: E402
-                                         judge_threshold, refit)
+from keylfd.study.beyond.improve import SampledPlanner, improve_skill, judge_threshold, refit  # noqa: E402
 from keylfd.study.beyond.improve_trials import audit, improvement_batch, improvement_stats  # noqa: E402
 from keylfd.study.report.improve import markdown, plot_before_after  # noqa: E402
 from keylfd.study.collect.protocol import collect_teacher  # noqa: E402
@@ -79,27 +78,32 @@ def test_improvement_never_reads_the_predicate(model, demos, predicate_calls):
     assert res.skill.goal_model is model.goal_model  # the judge never learns from its own judgements
     assert len(res.n_states) == 2
     # The audit does read it, once per practice execution that ran, as does any judged trial.
-    truth = audit(res, model, "close_box")
+    truth = audit(res)
     assert set(truth) == {p.index for p in res.practice if p.outcome.quantities.get("executed")}
     assert predicate_calls["world"] == predicate_calls["scene"] == len(truth)
     run_trial(model, "close_box", 1, seed=7, judge=True)
     assert predicate_calls["world"] == predicate_calls["scene"] == len(truth) + 1
 
 
-def test_replay_is_deterministic_and_matches_the_practice(model, demos):
+def test_the_kept_world_gives_the_predicate_a_replay_gives(model, demos):
     planner = SampledPlanner(random_state=11)
-    first = run_trial(model, "close_box", 2, seed=123, plan=planner, judge=False)
+    first = run_trial(model, "close_box", 2, seed=123, plan=planner, judge=False, keep_world=True)
     assert first.trajectory is not None and first.quantities["executed"] == 1.0
+    assert first.success is None and first.final_world is not None
     # The planner's keyframes are the commanded ones, in the perceived object's frame.
     placed = poses.object_to_robot(first.object_pose, planner.keyframes_)
     np.testing.assert_allclose(first.trajectory.keyframe_poses()[:, :3], placed[:, :3], atol=1e-9)
-    replays = [run_trial(model, "close_box", 2, seed=123, plan=ReplayPlanner(first.trajectory), judge=j)
+    replays = [run_trial(model, "close_box", 2, seed=123, plan=lambda m, o: first.trajectory, judge=j)
                for j in (False, True, True)]
     for r in replays:
         np.testing.assert_array_equal(r.observations, first.observations)
-        assert r.log_likelihood == first.log_likelihood
+        assert r.log_likelihood == first.log_likelihood and r.final_world is None
     assert replays[1].success == replays[2].success
     assert replays[1].quantities == replays[2].quantities
+    # What the audit reads on the kept World is what the judged replay read at its end.
+    kept = first.final_world.outcome()
+    assert kept.success == replays[1].success
+    assert {k: v for k, v in replays[1].quantities.items() if k in kept.quantities} == kept.quantities
 
 
 def test_sampled_planner_without_noise_follows_a_candidate_path_of_means(model):

@@ -156,6 +156,8 @@ def normal_planes(
         return None
     typical = np.median(lx[ok][::4])  # squared lengths: compare with discontinuity**2
     ok &= (lx < discontinuity**2 * typical) & (ly < discontinuity**2 * typical)
+    if not ok.any():  # e.g. a patch of one repeated point (typical 0): no step to measure, no normal
+        return None
     row_step = np.array([np.median(d[ok][::4]) for d in dx], dtype=np.float64) / (2 * r)
     nx = dx[1] * dy[2] - dx[2] * dy[1]
     ny = dx[2] * dy[0] - dx[0] * dy[2]

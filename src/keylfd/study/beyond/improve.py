@@ -50,11 +50,12 @@ refit of round r ``700 + r``; threshold calibration ``800``; evaluation trial k
 at ``trial_pose(k)`` with the Table-3 seed ``100 + k`` (so "before" are the
 Table-3 trials, paired scene by scene) and optional fresh trials ``900 + k``.
 
-Audit (:mod:`keylfd.study.beyond.improve_trials`): after the last round every
-practice execution that ran is replayed -- same scene seed, same robot-frame
-trajectory, which gives the same physics (tests check this) -- with
-``judge=True``; the judge's precision and recall on the practice executions and
-the precision of what was kept come from it.  "Executions spent" counts the
+Audit (:mod:`keylfd.study.beyond.improve_trials`): each practice execution keeps its World as the
+execution left it (``run_trial(..., keep_world=True)``, nothing read from it during practice); after
+the last round the predicate is read once on each practice execution that ran -- the state it would
+have been read on at the end of the execution, where a replay of the same scene and trajectory
+would reach it again (tests check both) -- and the judge's precision and recall on the practice
+executions and the precision of what was kept come from it.  "Executions spent" counts the
 improvement executions only.
 """
 
@@ -132,16 +133,6 @@ class SampledPlanner:
         placed = poses.object_to_robot(poses.check_pose(object_pose, "object_pose"), keyframes)
         placed[:, 3:] = poses.align_quaternion_signs(placed[:, 3:])
         return spline(placed, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, frame="robot")
-
-
-class ReplayPlanner:
-    """``plan`` that returns one recorded robot-frame trajectory (the audit replays)."""
-
-    def __init__(self, trajectory: Trajectory):
-        self.trajectory = trajectory
-
-    def __call__(self, model: Skill, object_pose: np.ndarray) -> Trajectory:
-        return self.trajectory
 
 
 @dataclass(frozen=True)
@@ -343,7 +334,7 @@ def _practise(model: Skill, skill: str, r: int, j: int, teacher_index: int, seed
     planner = SampledPlanner(derived_seed(seed, teacher_index, code, PLAN_SEED + j), scale)
     seen = _Observed()
     try:
-        t = run_trial(model, skill, pose, s, plan=planner, watch=seen, judge=False)
+        t = run_trial(model, skill, pose, s, plan=planner, watch=seen, judge=False, keep_world=True)
     except KeylfdError as err:  # an unplannable sample is a failed practice, not a crash
         t = TrialOutcome(None, -np.inf, (), {"executed": 0.0}, np.zeros((0, 0)))
         return Practice(r, j, pose, s, -np.inf, False, f"error: {err}", t)

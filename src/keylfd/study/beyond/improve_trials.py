@@ -15,25 +15,20 @@ from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError, KeylfdError
 from keylfd.execution.planning import DEFAULT_PLANNER
 from keylfd.skill import Skill
-from keylfd.study.beyond.improve import (FRESH_SEED, TRIAL_SEED, ImprovementResult, ReplayPlanner,
-                                         improve_skill)
+from keylfd.study.beyond.improve import FRESH_SEED, TRIAL_SEED, ImprovementResult, improve_skill
 from keylfd.study.crossval.thresholds import json_float
 from keylfd.study.seeds import SKILL_CODES, derived_seed
 from keylfd.study.trials.trial import learn_skill, plan_default, plan_quantities, run_trial, trial_pose
 
 
-def audit(result: ImprovementResult, model: Skill, skill: str) -> dict[int, bool]:
-    """Physics verdict on every practice execution that ran, by a deterministic replay (after practice only).
+def audit(result: ImprovementResult) -> dict[int, bool]:
+    """Physics verdict on every practice execution that ran, read on the World it left (after practice only).
 
     Keyed by the execution's index.  An execution whose plan never ran (unplannable, unreachable)
     moved nothing: it is left out (the report counts it as a failure the judge rejected).
     """
-    out = {}
-    for p in result.practice:
-        if p.outcome.trajectory is not None and p.outcome.quantities.get("executed"):
-            t = run_trial(model, skill, p.pose, p.seed, plan=ReplayPlanner(p.outcome.trajectory), judge=True)
-            out[p.index] = bool(t.success)
-    return out
+    return {p.index: bool(p.outcome.final_world.outcome().success) for p in result.practice
+            if p.outcome.final_world is not None and p.outcome.quantities.get("executed")}
 
 
 def judge_counts(practice: Sequence, truth: dict[int, bool]) -> dict:
@@ -88,7 +83,7 @@ def improvement_batch(teacher: str, teacher_index: int, skill: str, demos: DemoS
     res = improve_skill(model, skill, demos, teacher_index, seed, rounds, per_round, threshold, restarts,
                         scale, weight, keep_best)
     # Everything below reads the predicate: the improvement is over.
-    truth = audit(res, model, skill)
+    truth = audit(res)
     first = [dict(r) for r in before] if before is not None else \
         _trials(model, skill, teacher_index, seed, n_trials, TRIAL_SEED)
     # The default plan on the Table-3 scenes after each round; a round that kept nothing left the skill

@@ -35,9 +35,9 @@ def markdown(stats: dict) -> str:
              f"drawn from the action model; kept: at most {st.get('keep_best', '?')} per round that {by}, "
              f"each kept execution weighted x{st.get('weight', '?')} in the refit. The physics predicate "
              "is read only after practice: for the evaluation trials and to audit every practice execution "
-             "by a replay (precision = kept executions the physics calls successful; judge precision / "
-             "recall = of the practice executions the judge accepted, those physics calls successful / of "
-             "the successful ones, those the judge accepted).", ""]
+             "on the world it left (precision = kept executions the physics calls successful; judge "
+             "precision / recall = of the practice executions the judge accepted, those physics calls "
+             "successful / of the successful ones, those the judge accepted).", ""]
     fresh = "fresh_before" in stats["overall"]
     head = "| skill | teacher | before | after |" + (" fresh before | fresh after |" if fresh else "") + \
         " spent | kept | precision |"

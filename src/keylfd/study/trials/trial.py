@@ -145,6 +145,10 @@ class TrialOutcome:
     judge : dict or None
         The skill's goal judge on ``observations`` (:func:`keylfd.study.trials.monitoring.judge_entry`;
         judged failed when nothing was observed); None without a skill or a judge.
+    final_world : World or None
+        With ``keep_world=True``: the World as the execution left it, its renderer freed, so that the
+        physics predicate can be read after the fact (``final_world.outcome()``, the self-improvement
+        audit once practice is over) instead of running the same execution again; None otherwise.
     """
 
     success: bool | None
@@ -158,10 +162,11 @@ class TrialOutcome:
     true_object_pose: np.ndarray | None = None
     verdict: str | None = None
     judge: dict | None = None
+    final_world: World | None = field(default=None, repr=False, compare=False)
 
 
 def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan: Planner = plan_most_likely,
-              watch: Watcher | None = None, judge: bool = True) -> TrialOutcome:
+              watch: Watcher | None = None, judge: bool = True, keep_world: bool = False) -> TrialOutcome:
     """Execute once from ``pose`` in a fresh world; the physics alone judges the result.
 
     ``plan`` makes the trajectory for the perceived object (``plan(skill_model, object_pose)``;
@@ -170,6 +175,7 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
     execution after any keyframe (online monitoring).  The predicate is read once, at
     the end, and not at all with ``judge=False`` (``success`` is then None and
     ``quantities`` holds only what the robot knows): for a learner that must not see it.
+    ``keep_world`` keeps the World in ``final_world`` (nothing steps it after the settle time).
     """
     world = World(make_scene(skill, pose, seed=derived_seed(seed, 1)), seed=derived_seed(seed, 2))
     try:
@@ -228,9 +234,9 @@ def run_trial(skill_model: Skill | None, skill: str, pose: int, seed: int, plan:
                             np.stack(seen) if seen else np.zeros((0, N_FEATURES)), object_pose, traj, stopped,
                             truth,
                             None if seen else NOT_OBSERVED if (object_pose is None or obs) else NOT_EXECUTED,
-                            judged)
+                            judged, world if keep_world else None)
     finally:
-        world.close()
+        world.close()  # the renderer only: a kept World can still be read
 
 
 def pose_error_quantities(perceived: np.ndarray, true: np.ndarray) -> dict[str, float]:
