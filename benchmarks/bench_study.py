@@ -7,7 +7,8 @@ the machine runs), the HMM selections run and those whose result was already kno
 :mod:`keylfd.tally`), the selections that repeated a computation made before, single Baum-Welch
 fits, the seconds inside goal-ridge searches, and the goal judges fitted, known already and the
 seconds inside their fits.  The load average before and after is printed beside, since wall time on
-a shared machine says little without it.  The default study takes about 20 minutes on 2 cores.
+a shared machine says little without it.  The default study takes about 6 minutes on 2 idle cores
+(20 when this VM's cores are in their slow state).
 
     MUJOCO_GL=egl python benchmarks/bench_study.py [--default] [--seed 1] [--jobs N] [--out DIR]
 """
@@ -75,7 +76,7 @@ def _load() -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--default", action="store_true", help="also the default study (~20 min on 2 cores)")
+    parser.add_argument("--default", action="store_true", help="also the default study (~6 min on 2 cores)")
     parser.add_argument("--quick", action="store_true", help="the --quick study instead of the reduced one")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=None)
