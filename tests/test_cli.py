@@ -7,6 +7,7 @@ import pytest
 
 from keylfd.cli import build_parser, main
 from keylfd.data.synthetic import synthetic_demoset, synthetic_observations
+from keylfd.execution.planning import PLANNERS
 from keylfd.execution.trajectory import Trajectory
 
 
@@ -283,7 +284,7 @@ def test_observation_width_error_names_the_file(skill_file, tmp_path):
 
 
 def test_plan_with_each_planner_and_a_bad_name(skill_file, tmp_path, capsys):
-    for name in ("alg1", "viterbi", "coverage", "medoid", "split", "demo"):
+    for name in PLANNERS:
         assert main(["plan", str(skill_file), "--planner", name, "-o", str(tmp_path / f"{name}.csv")]) == 0
         assert Trajectory.read_csv(tmp_path / f"{name}.csv").frame == "object"
     capsys.readouterr()

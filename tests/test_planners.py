@@ -256,3 +256,41 @@ def test_a_tilt_split_between_two_states_is_kept_by_a_demonstrated_path():
     assert planners.demonstrated_path(model, info, start_state=0) is None
     # No demonstrated path visits the common states: coverage's path.
     assert planners.plan_path(model, {**info, "action_paths": [[3, 3]] * 6}, "demo").states == (3, 0, 3)
+
+
+def test_split_means_keeps_the_means_except_where_a_state_holds_two_kinds():
+    model, info, _ = _pour_skill()
+    path = planners.plan_path(model, info, "demo_means")
+    assert path.states == (0, 1, 2, 1, 0)
+    got = planners.plan_keyframes(model, info, path, "demo_means")
+    split = planners.plan_keyframes(model, info, path, "split")
+    assert len(got) == 6
+    np.testing.assert_array_equal(got[[0, 1, 4, 5]], model.means_[[0, 1, 1, 0]])  # one kind: its mean
+    np.testing.assert_array_equal(got[2:4], split[2:4])  # 55 then fully tipped, as demonstrated
+    assert abs(_tilt(got)[2] - 55) < 8 and _tilt(got)[3] > 95
+    rng = np.random.default_rng(1)
+    points = np.array([_pose(rng.normal(0, 0.02, 3), abs(rng.normal(0, 4)), rng.normal(0, 4))
+                       for _ in range(10)])
+    one_kind = SimpleNamespace(means_=points.mean(axis=0, keepdims=True))
+    noise = {"action_paths": [[0] * 5, [0] * 5],
+             "action_keyframes": [points[:5].tolist(), points[5:].tolist()]}
+    np.testing.assert_array_equal(kfs.state_keyframes(one_kind, noise, "split_means")[0], one_kind.means_)
+
+
+def test_sampled_keyframes_move_each_planned_keyframe_by_its_visits_draw():
+    model, info, _ = _pour_skill()
+    dev = np.random.default_rng(2).normal(0.0, 0.01, (5, 7))
+    model.sample = lambda random_state, path: (model.means_[path] + dev[:len(path)], path)
+    path = planners.plan_path(model, info, "demo_means")
+    planned = planners.plan_keyframes(model, info, path, "demo_means")
+    got = planners.sampled_keyframes(model, info, path, "demo_means", random_state=0)
+    # The split state's two keyframes (rows 2 and 3) are one visit and move by one draw.
+    want = planners.action.keyframe_poses(planned + dev[[0, 1, 2, 2, 3, 4]])
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    assert len(got) == 6 and _tilt(got)[3] > 90
+    np.testing.assert_allclose(planners.sampled_keyframes(model, info, path, "demo_means", 0, scale=0.0),
+                               planners.action.keyframe_poses(planned), atol=1e-12)
+    # With the means the keyframes are the draws themselves.
+    np.testing.assert_allclose(planners.sampled_keyframes(model, info, path, "coverage", 0),
+                               planners.action.keyframe_poses(model.means_[list(path.states)] + dev),
+                               atol=1e-12)

@@ -5,6 +5,7 @@ import pytest
 
 from keylfd.execution import action
 from keylfd.execution import poses
+from keylfd.execution.planning import PLANNERS
 from keylfd.data.demonstration import DemoSet
 from keylfd.errors import DataError, FormatError, InvalidChoiceError
 from keylfd.skill import Skill
@@ -113,7 +114,7 @@ def test_degenerate_but_valid_data_learns():
 
 
 def test_every_planner_plans_and_names_are_validated(skill):
-    from keylfd.execution.planning import KEYFRAMES, PLANNERS
+    from keylfd.execution.planning import KEYFRAMES
 
     n_demo = sorted(d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic")
     lengths = [d.n_keyframes for d in synthetic_demoset() if d.kind == "kinesthetic"]
@@ -122,13 +123,13 @@ def test_every_planner_plans_and_names_are_validated(skill):
     for name in PLANNERS:
         traj = skill.plan(planner=name)
         n_states = len(skill.state_path(planner=name))
-        if KEYFRAMES[name] == "clusters":  # a split state is gone through as two keyframes
+        if KEYFRAMES[name] in ("clusters", "split_means"):  # a split state is gone through as two keyframes
             assert len(traj.keyframe_index) >= n_states
         else:
             assert len(traj.keyframe_index) == n_states
     assert skill.state_path(planner="alg1") == action.state_path(skill.action_model)
     expected = ("planner: got 'fastest', expected one of 'alg1', 'viterbi', 'coverage', 'medoid', 'split', "
-                "'demo'")
+                "'demo', 'demo_means'")
     with pytest.raises(InvalidChoiceError, match=expected):
         skill.plan(planner="fastest")
 
@@ -139,7 +140,7 @@ def test_a_skill_saved_without_the_demonstrations_structure_still_plans(skill, t
     dropped = ("action_lengths", "action_paths", "action_keyframes")
     old = dataclasses.replace(skill, info={k: v for k, v in skill.info.items() if k not in dropped})
     back = Skill.load(old.save(tmp_path / "old.npz"))
-    for name in ("alg1", "viterbi", "coverage", "medoid", "split", "demo"):
+    for name in PLANNERS:
         assert len(back.plan(planner=name).keyframe_index) >= 2
 
 

@@ -106,14 +106,15 @@ def test_the_kept_world_gives_the_predicate_a_replay_gives(model, demos):
     assert {k: v for k, v in replays[1].quantities.items() if k in kept.quantities} == kept.quantities
 
 
-def test_sampled_planner_without_noise_follows_a_candidate_path_of_means(model):
+def test_sampled_planner_without_noise_follows_the_default_plan(model):
     planner = SampledPlanner(random_state=3, scale=0.0)
     obj = np.array([0.5, 0.1, 0.0, np.cos(0.3), 0.0, 0.0, np.sin(0.3)])
     traj = planner(model, obj)
-    means = poses.project_to_se3(np.asarray(model.action_model.means_)[list(planner.states_)], "means")
-    np.testing.assert_allclose(planner.keyframes_[:, :3], means[:, :3], atol=1e-12)
-    assert planner.states_ == model.state_path().states  # the default planner's path
-    np.testing.assert_allclose(traj.keyframe_poses()[:, :3], poses.object_to_robot(obj, means)[:, :3],
+    assert planner.states_ == model.state_path().states  # the default planner's path and keyframes
+    planned = poses.project_to_se3(improve.planners.plan_keyframes(model.action_model, model.info,
+                                                                   planner.states_), "planned")
+    np.testing.assert_allclose(planner.keyframes_[:, :3], planned[:, :3], atol=1e-12)
+    np.testing.assert_allclose(traj.keyframe_poses()[:, :3], poses.object_to_robot(obj, planned)[:, :3],
                                atol=1e-9)
     paper = SampledPlanner(random_state=3, scale=0.0, planner="alg1")
     paper(model, obj)

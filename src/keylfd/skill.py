@@ -185,7 +185,7 @@ class Skill:
             nearest prior state are considered.
         path : StatePath, optional
             A path to execute instead of the planner's (e.g. Alg. 1's next best).
-        planner : {"alg1", "viterbi", "coverage", "medoid", "split", "demo"}
+        planner : {"alg1", "viterbi", "coverage", "medoid", "split", "demo", "demo_means"}
             ``"alg1"`` is the paper's Algorithm 1; the planner also decides the keyframes along the
             path (:func:`keylfd.execution.planning.plan_keyframes`: the means, or demonstrated ones).
         """

@@ -24,6 +24,13 @@ keyframes a teacher actually showed instead:
     frequent such order; upright -> tipped -> upright is one).  When no
     demonstration shows both clusters in one visit they are alternatives, and the
     larger cluster's medoid is taken.
+``"split_means"``
+    The emission means, except a state whose keyframes form two clusters (the test of
+    ``"clusters"``), which is gone through as there.  A mean stands for keyframes of
+    one kind and smooths a teacher's noise; where it averages two kinds it is no pose
+    a teacher showed.  Measured on the seed-1 study's close_box demonstrations
+    (``benchmarks/planners.py``, 40 scenes), where no state splits: the medoids of
+    ``"clusters"`` pushed the box where the means did not (8 against 17 successes).
 
 Orientation only decides a split: the teachers' position noise (1-2 cm) weighs as much as a 45
 degree difference in pose distance (measured: pose-distance silhouettes of 0.54 for a state of
@@ -48,11 +55,11 @@ from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.execution import poses
 from keylfd.execution.action import ROTATION_WEIGHT
 
-__all__ = ["KEYFRAME_RULES", "MIN_CLUSTER", "SPLIT_ANGLE_DEG", "SPLIT_SILHOUETTE", "path_keyframes",
-           "pose_distances", "rotation_distances", "state_keyframes", "two_medoids"]
+__all__ = ["KEYFRAME_RULES", "MIN_CLUSTER", "SPLIT_ANGLE_DEG", "SPLIT_SILHOUETTE", "path_keyframe_visits",
+           "path_keyframes", "pose_distances", "rotation_distances", "state_keyframes", "two_medoids"]
 
 #: Where a plan's keyframes come from (see the module docstring).
-KEYFRAME_RULES: tuple[str, ...] = ("means", "medoids", "clusters")
+KEYFRAME_RULES: tuple[str, ...] = ("means", "medoids", "clusters", "split_means")
 #: Mean silhouette from which a state's two clusters count as two keyframes ("reasonable structure",
 #: Rousseeuw 1987); the angle gate :data:`SPLIT_ANGLE_DEG` keeps noise from splitting (upright states
 #: with a few degrees of noise reach 0.7).
@@ -171,8 +178,9 @@ def state_keyframes(model: Any, info: Mapping[str, Any], rule: str = "medoids") 
         if not mem:
             continue
         points = np.stack([keyframes[d][k] for d, k in mem])
-        out[s] = points[[_medoid(points)]]
-        if rule != "clusters" or len(points) < 2 * MIN_CLUSTER:
+        if rule != "split_means":
+            out[s] = points[[_medoid(points)]]
+        if rule == "medoids" or len(points) < 2 * MIN_CLUSTER:
             continue
         angles = rotation_distances(points, points)
         labels, pair, silhouette = two_medoids(angles)
@@ -191,12 +199,20 @@ def path_keyframes(model: Any, info: Mapping[str, Any], states: Sequence[int],
     Consecutive repeats of one pose (a split state's last cluster followed by the same cluster) are
     merged.
     """
+    return path_keyframe_visits(model, info, states, rule)[0]
+
+
+def path_keyframe_visits(model: Any, info: Mapping[str, Any], states: Sequence[int],
+                         rule: str = "medoids") -> tuple[np.ndarray, np.ndarray]:
+    """:func:`path_keyframes` and, for each of its K keyframes, the position in ``states`` it plans (K,)."""
     per_state = state_keyframes(model, info, rule)
     if not states or min(states) < 0 or max(states) >= len(per_state):
         raise DataError(f"path_keyframes: path {list(states)} has states outside 0..{len(per_state) - 1}")
     rows: list[np.ndarray] = []
-    for s in states:
+    visits: list[int] = []
+    for i, s in enumerate(states):
         for kf in per_state[int(s)]:
             if not rows or not np.array_equal(rows[-1], kf):
                 rows.append(kf)
-    return np.stack(rows)
+                visits.append(i)
+    return np.stack(rows), np.asarray(visits, dtype=np.intp)

@@ -1,6 +1,6 @@
 """State-path planners of the action model.
 
-The paper's Algorithm 1 and two planners that keep the demonstrated structure.
+The paper's Algorithm 1 and planners that keep the demonstrated structure.
 
 Alg. 1 (:func:`keylfd.execution.action.state_path`) takes the most likely *path* from a
 prior to a terminal state; the shortest chain of likely transitions wins, so a
@@ -39,6 +39,10 @@ the bowl -> tilted over it -> above) is cut out.  The planners here keep it:
     path when none does.  Where the teachers' tilt is split between two states
     that each half of the demonstrations visit, neither is common and ``coverage``
     leaves both out (measured at seeds 0 and 1); a demonstrated path keeps one.
+``"demo_means"``
+    ``demo``'s path through the emission means, except where a state's keyframes form two
+    clusters (rule ``"split_means"``): ``demo``'s gain on pour without the medoids that
+    push close_box's box (README, "Planners").
 
 All need what the demonstrations did -- their lengths, their Viterbi paths
 under the action model and their keyframes -- which :func:`action_structure`
@@ -66,7 +70,7 @@ from typing import Any
 import numpy as np
 
 from keylfd.execution import action
-from keylfd.execution.keyframes import path_keyframes
+from keylfd.execution.keyframes import path_keyframe_visits, path_keyframes
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.hmm._em import viterbi
 from keylfd.ranges import check_int
@@ -74,15 +78,16 @@ from keylfd.execution.trajectory import Trajectory
 
 __all__ = ["COMMON", "DEFAULT_PLANNER", "KEYFRAMES", "PLANNERS", "action_structure", "common_states",
            "coverage_path", "demonstrated_path", "Plan", "plan_keyframes", "plan_path", "plan_trajectory",
-           "retry_plans", "typical_length", "viterbi_path"]
+           "retry_plans", "sampled_keyframes", "typical_length", "viterbi_path"]
 
-#: Planner names: the paper's Alg. 1 and the four of this module.
-PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage", "medoid", "split", "demo")
+#: Planner names: the paper's Alg. 1 and the six of this module.
+PLANNERS: tuple[str, ...] = ("alg1", "viterbi", "coverage", "medoid", "split", "demo", "demo_means")
 #: Where each planner's keyframes come from (a rule of :data:`keylfd.execution.keyframes.KEYFRAME_RULES`).
 KEYFRAMES: dict[str, str] = {"alg1": "means", "viterbi": "means", "coverage": "means", "medoid": "medoids",
-                             "split": "clusters", "demo": "clusters"}
+                             "split": "clusters", "demo": "clusters",
+                             "demo_means": "split_means"}
 #: The planner :meth:`keylfd.skill.Skill.plan` uses unless told (chosen by measurement, see the README).
-DEFAULT_PLANNER = "coverage"
+DEFAULT_PLANNER = "demo_means"
 #: A state is "common" when more than this fraction of the demonstrations visit it.
 COMMON = 0.5
 #: Most required states :func:`coverage_path` accepts (its graph has N * 2**k nodes).
@@ -229,7 +234,7 @@ def plan_path(model: Any, info: Mapping[str, Any], planner: str = DEFAULT_PLANNE
         return paths[0]
     if planner == "viterbi":
         return viterbi_path(model, typical_length(info, n), start_state)
-    if planner == "demo":
+    if planner in ("demo", "demo_means"):
         found = demonstrated_path(model, info, start_state)
         if found is not None:
             return found
@@ -266,7 +271,8 @@ def plan_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath |
     """The keyframes ``planner`` executes along ``path``: shape (K, 7), object frame, K >= len(path).
 
     The emission means for ``alg1``, ``viterbi`` and ``coverage`` (Alg. 1's line 13), demonstrated
-    keyframes for ``medoid`` and ``split`` (:data:`KEYFRAMES`).
+    keyframes for ``medoid``, ``split`` and ``demo``, the means except at split states for
+    ``demo_means`` (:data:`KEYFRAMES`).
     """
     check_planner(planner)
     states = list(path.states if isinstance(path, action.StatePath) else path)
@@ -274,6 +280,29 @@ def plan_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath |
         action._checked_states(model, states)
         return np.asarray(model.means_, dtype=np.float64)[states]
     return path_keyframes(model, info, states, KEYFRAMES[planner])
+
+
+def sampled_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
+                      planner: str = DEFAULT_PLANNER, random_state: int | np.random.Generator | None = None,
+                      scale: float = 1.0) -> np.ndarray:
+    """:func:`plan_keyframes` moved by draws from the states' emission Gaussians: (K, 7), object frame.
+
+    One draw per position of ``path`` (``model.sample`` along it, "the variance on the action
+    model"); each keyframe planned for that position moves by the draw's deviation from the state's
+    mean times ``scale``, so that a split state's two demonstrated keyframes stay two.  With the
+    means (``alg1``, ``coverage``, ...) and ``scale`` 1 the keyframes are the draws.  Quaternions
+    are projected onto unit length with consistent signs (:func:`keylfd.execution.action.keyframe_poses`).
+    """
+    check_planner(planner)
+    states = list(path.states if isinstance(path, action.StatePath) else path)
+    action._checked_states(model, states)
+    means = np.asarray(model.means_, dtype=np.float64)[states]
+    if KEYFRAMES[planner] == "means":
+        rows, visits = means, np.arange(len(states))
+    else:
+        rows, visits = path_keyframe_visits(model, info, states, KEYFRAMES[planner])
+    drawn, _ = model.sample(random_state=random_state, path=np.asarray(states, dtype=np.intp))
+    return action.keyframe_poses(rows + float(scale) * (np.asarray(drawn) - means)[visits])
 
 
 def plan_trajectory(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
@@ -345,7 +374,7 @@ def retry_plans(skill: Any, object_pose: np.ndarray | None = None, tries: int = 
         made += 1
         yield Plan("most_likely" if i == 0 else "next_best", path, traj, action.keyframe_poses(points))
     while made < tries:
-        drawn, _ = model.sample(random_state=rng, path=np.asarray(best.states, dtype=np.intp))
+        drawn = sampled_keyframes(model, info, best, planner, rng)
         traj = action.trajectory_through(drawn, object_pose, **kw)
         made += 1
-        yield Plan("sampled", best, traj, action.keyframe_poses(drawn))
+        yield Plan("sampled", best, traj, drawn)

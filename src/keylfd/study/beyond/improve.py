@@ -12,9 +12,10 @@ Exploration (:class:`SampledPlanner`)
     The state path is the skill's planner's (:mod:`keylfd.execution.planning`, the default;
     ``planner="alg1"`` draws among Alg. 1's candidate paths with probability
     proportional to exp(log pi + sum log T + log zeta)).  Keyframes are drawn from
-    the states' emission Gaussians along it (deviations scaled by ``scale``),
-    projected onto SE(3) and splined at the study's trial speeds; the planner
-    records the object-frame keyframes the arm was commanded to pass through.
+    the states' emission Gaussians along it (deviations scaled by ``scale``) around the planner's
+    keyframes (:func:`keylfd.execution.planning.sampled_keyframes`), projected onto SE(3) and
+    splined at the study's trial speeds; the planner records the object-frame keyframes the arm
+    was commanded to pass through.
 
 Judge
     An execution is eligible when it ran (reachable, not stopped), the object
@@ -124,12 +125,8 @@ class SampledPlanner:
             paths = action.state_paths(am)
             prob = np.exp(np.array([p.log_prob for p in paths]) - path.log_prob)
             path = paths[int(self.rng.choice(len(paths), p=prob / prob.sum()))]
-        states = np.asarray(path.states, dtype=np.intp)
-        drawn, _ = am.sample(random_state=self.rng, path=states)
-        means = np.asarray(am.means_)[states]
-        keyframes = poses.project_to_se3(means + self.scale * (drawn - means), "sampled keyframes")
-        keyframes[:, 3:] = poses.align_quaternion_signs(keyframes[:, 3:])
-        self.keyframes_, self.states_ = keyframes, tuple(int(s) for s in states)
+        keyframes = planners.sampled_keyframes(am, model.info, path, self.planner, self.rng, self.scale)
+        self.keyframes_, self.states_ = keyframes, tuple(int(s) for s in path.states)
         placed = poses.object_to_robot(poses.check_pose(object_pose, "object_pose"), keyframes)
         placed[:, 3:] = poses.align_quaternion_signs(placed[:, 3:])
         return spline(placed, v_avg=V_AVG, dt=0.01, angular_speed=ANGULAR_SPEED, frame="robot")
