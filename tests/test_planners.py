@@ -193,13 +193,19 @@ def test_a_medoid_minimises_the_summed_pose_distance():
     assert np.array_equal(got[0], points[np.argmin(costs)])
 
 
-def test_noise_alone_does_not_split_a_state():
+def _one_kind_state():
+    """One state of upright keyframes with a few degrees and 2 cm of noise, two demonstrations."""
     rng = np.random.default_rng(1)
     points = np.array([_pose(rng.normal(0, 0.02, 3), abs(rng.normal(0, 4)), rng.normal(0, 4))
                        for _ in range(10)])
     model = SimpleNamespace(means_=points.mean(axis=0, keepdims=True))
     info = {"action_paths": [[0] * 5, [0] * 5],
             "action_keyframes": [points[:5].tolist(), points[5:].tolist()]}
+    return model, info
+
+
+def test_noise_alone_does_not_split_a_state():
+    model, info = _one_kind_state()
     assert len(kfs.state_keyframes(model, info, "clusters")[0]) == 1
 
 
@@ -268,12 +274,7 @@ def test_split_means_keeps_the_means_except_where_a_state_holds_two_kinds():
     np.testing.assert_array_equal(got[[0, 1, 4, 5]], model.means_[[0, 1, 1, 0]])  # one kind: its mean
     np.testing.assert_array_equal(got[2:4], split[2:4])  # 55 then fully tipped, as demonstrated
     assert abs(_tilt(got)[2] - 55) < 8 and _tilt(got)[3] > 95
-    rng = np.random.default_rng(1)
-    points = np.array([_pose(rng.normal(0, 0.02, 3), abs(rng.normal(0, 4)), rng.normal(0, 4))
-                       for _ in range(10)])
-    one_kind = SimpleNamespace(means_=points.mean(axis=0, keepdims=True))
-    noise = {"action_paths": [[0] * 5, [0] * 5],
-             "action_keyframes": [points[:5].tolist(), points[5:].tolist()]}
+    one_kind, noise = _one_kind_state()
     np.testing.assert_array_equal(kfs.state_keyframes(one_kind, noise, "split_means")[0], one_kind.means_)
 
 

@@ -70,7 +70,7 @@ from typing import Any
 import numpy as np
 
 from keylfd.execution import action
-from keylfd.execution.keyframes import path_keyframe_visits, path_keyframes
+from keylfd.execution.keyframes import path_keyframe_visits
 from keylfd.errors import DataError, InvalidChoiceError
 from keylfd.hmm._em import viterbi
 from keylfd.ranges import check_int
@@ -274,12 +274,18 @@ def plan_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath |
     keyframes for ``medoid``, ``split`` and ``demo``, the means except at split states for
     ``demo_means`` (:data:`KEYFRAMES`).
     """
+    return _planned_visits(model, info, path, planner)[0]
+
+
+def _planned_visits(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
+                    planner: str) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`plan_keyframes` (K, 7) and the position in ``path`` each keyframe plans (K,)."""
     check_planner(planner)
     states = list(path.states if isinstance(path, action.StatePath) else path)
     if KEYFRAMES[planner] == "means":
         action._checked_states(model, states)
-        return np.asarray(model.means_, dtype=np.float64)[states]
-    return path_keyframes(model, info, states, KEYFRAMES[planner])
+        return np.asarray(model.means_, dtype=np.float64)[states], np.arange(len(states))
+    return path_keyframe_visits(model, info, states, KEYFRAMES[planner])
 
 
 def sampled_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePath | Sequence[int],
@@ -293,14 +299,9 @@ def sampled_keyframes(model: Any, info: Mapping[str, Any], path: action.StatePat
     means (``alg1``, ``coverage``, ...) and ``scale`` 1 the keyframes are the draws.  Quaternions
     are projected onto unit length with consistent signs (:func:`keylfd.execution.action.keyframe_poses`).
     """
-    check_planner(planner)
+    rows, visits = _planned_visits(model, info, path, planner)
     states = list(path.states if isinstance(path, action.StatePath) else path)
-    action._checked_states(model, states)
     means = np.asarray(model.means_, dtype=np.float64)[states]
-    if KEYFRAMES[planner] == "means":
-        rows, visits = means, np.arange(len(states))
-    else:
-        rows, visits = path_keyframe_visits(model, info, states, KEYFRAMES[planner])
     drawn, _ = model.sample(random_state=random_state, path=np.asarray(states, dtype=np.intp))
     return action.keyframe_poses(rows + float(scale) * (np.asarray(drawn) - means)[visits])
 
